@@ -1,1 +1,11 @@
-//! placeholder
+//! The `ik` process: turns the planner's tip setpoints into joint references
+//! q_ref, q̇_ref, q̈_ref, with either the exact polygon inverse or the
+//! pseudo-inverse baseline.
+//!
+//! [`solver`] is the algorithm and never touches transport; [`node`] is the only
+//! module that talks to the bus. The IK never commands the arm: its output goes
+//! through `safety`, so a wrong or dead IK can at worst make the arm stop.
+
+pub mod solver;
+
+pub use solver::{solve_once, IkError, PinvIk, PolygonIk, Setpoint, Solution, SolverKind};

@@ -11,7 +11,11 @@ pub const LINKS_RANGE: std::ops::RangeInclusive<usize> = 2..=1024;
 #[non_exhaustive]
 pub enum ArmError {
     #[error("link count {links} is outside {min}..={max}")]
-    LinkCount { links: usize, min: usize, max: usize },
+    LinkCount {
+        links: usize,
+        min: usize,
+        max: usize,
+    },
     #[error("link length {length} m must be finite and > 0")]
     LinkLength { length: f64 },
 }

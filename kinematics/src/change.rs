@@ -65,7 +65,11 @@ impl StructureChange {
     ///
     /// # Errors
     /// [`ChangeError`] for a line-first structure, k = 0, or bad parameters.
-    pub fn grow(link_length: f64, from: Structure, params: ShapeParams) -> Result<Self, ChangeError> {
+    pub fn grow(
+        link_length: f64,
+        from: Structure,
+        params: ShapeParams,
+    ) -> Result<Self, ChangeError> {
         if from.order() != Order::ArcFirst {
             return Err(ChangeError::NotArcFirst {
                 structure: from.to_string(),
@@ -82,15 +86,17 @@ impl StructureChange {
         let chord = from.tip(link_length, &params) - from.line_vector(link_length, &params);
         let beta0 = params.line_angle;
         let pivot = chord + link_length * Vector2::new(beta0.cos(), beta0.sin());
-        let large = Structure::new(m + 1, from.line_links() - 1, Order::ArcFirst, from.mirrored())?;
+        let large = Structure::new(
+            m + 1,
+            from.line_links() - 1,
+            Order::ArcFirst,
+            from.mirrored(),
+        )?;
         let extension = extension_from_chord(m + 1, link_length, pivot.norm()).extension;
         let rotation = unwrap_angle(pivot.y.atan2(pivot.x), params.rotation);
         let sign = if from.mirrored() { -1.0 } else { 1.0 };
         // Fact 2: link m+1 of P_{m+1} points along θ_rm − θ1_std.
-        let end_angle = unwrap_angle(
-            rotation - sign * first_joint_angle(m + 1, extension),
-            beta0,
-        );
+        let end_angle = unwrap_angle(rotation - sign * first_joint_angle(m + 1, extension), beta0);
         Ok(Self {
             link_length,
             small: from,
@@ -110,7 +116,11 @@ impl StructureChange {
     ///
     /// # Errors
     /// [`ChangeError`] for a line-first structure, m + 1 < 3, or when E is out of P_m's reach.
-    pub fn shrink(link_length: f64, from: Structure, params: ShapeParams) -> Result<Self, ChangeError> {
+    pub fn shrink(
+        link_length: f64,
+        from: Structure,
+        params: ShapeParams,
+    ) -> Result<Self, ChangeError> {
         if from.order() != Order::ArcFirst {
             return Err(ChangeError::NotArcFirst {
                 structure: from.to_string(),
@@ -212,13 +222,20 @@ impl StructureChange {
         let mut arc_params = arc.inverse(l, proximal, 0.0)?;
         arc_params.rotation = unwrap_angle(arc_params.rotation, self.small_start.rotation);
         let zero = ShapeParams::default();
-        let (arc_rates, arc_accs) =
-            arc.inverse_rates(l, &arc_params, proximal_velocity, proximal_acc, &zero, &zero)?;
+        let (arc_rates, arc_accs) = arc.inverse_rates(
+            l,
+            &arc_params,
+            proximal_velocity,
+            proximal_acc,
+            &zero,
+            &zero,
+        )?;
         let theta_rk = self.small_start.line_angle;
         Ok(ChangeSample {
             params: ShapeParams::new(arc_params.extension, arc_params.rotation, theta_rk)
                 .with_bend(beta - theta_rk),
-            rates: ShapeParams::new(arc_rates.extension, arc_rates.rotation, 0.0).with_bend(beta_rate),
+            rates: ShapeParams::new(arc_rates.extension, arc_rates.rotation, 0.0)
+                .with_bend(beta_rate),
             accelerations: ShapeParams::new(arc_accs.extension, arc_accs.rotation, 0.0)
                 .with_bend(beta_acc),
         })

@@ -120,7 +120,9 @@ pub fn extension_from_chord(arc_links: usize, link_length: f64, chord: f64) -> C
     let (mut lo, mut hi) = (0.0_f64, PI);
     // Two starts, kept by residual: the series g ≈ m(1 − (1 − 1/m²)u²/6), exact
     // near α = 1, and the line g ≈ (π − u)/sin(π/m), exact near α = −1.
-    let near_straight = (6.0 * (m - rho) / (m * (1.0 - 1.0 / (m * m)))).sqrt().min(PI);
+    let near_straight = (6.0 * (m - rho) / (m * (1.0 - 1.0 / (m * m))))
+        .sqrt()
+        .min(PI);
     let near_closed = (PI - rho * (PI / m).sin()).max(0.0);
     let residual = |u: f64| (chord_ratio(m, u) - rho).abs();
     let mut u = if residual(near_straight) <= residual(near_closed) {

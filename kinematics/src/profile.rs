@@ -2,8 +2,8 @@
 
 use std::f64::consts::{PI, TAU};
 
-use crate::structure::Structure;
 use crate::shape::ShapeParams;
+use crate::structure::Structure;
 
 /// A rest-to-rest profile: s(0) = 0, s(1) = 1, s′(0) = s′(1) = 0.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]

@@ -201,7 +201,11 @@ impl Structure {
         line_angle: f64,
         bend: f64,
     ) -> Result<ShapeParams, ShapeError> {
-        if !(target.x.is_finite() && target.y.is_finite() && line_angle.is_finite() && bend.is_finite()) {
+        if !(target.x.is_finite()
+            && target.y.is_finite()
+            && line_angle.is_finite()
+            && bend.is_finite())
+        {
             return Err(ShapeError::NonFinite { what: "target" });
         }
         let (line_angle, bend) = match (self.line_links(), self.order()) {
@@ -221,7 +225,11 @@ impl Structure {
             });
         }
         let extension = extension_from_chord(self.arc_links(), link_length, r).extension;
-        let rotation = if r == 0.0 { 0.0 } else { chord.y.atan2(chord.x) };
+        let rotation = if r == 0.0 {
+            0.0
+        } else {
+            chord.y.atan2(chord.x)
+        };
         Ok(ShapeParams {
             extension,
             rotation,

@@ -54,7 +54,11 @@ impl Structure {
             return Err(StructureError::ArcTooShort { arc_links });
         }
         // L_0 P_m is P_m: one canonical form keeps equality and names unique.
-        let order = if line_links == 0 { Order::ArcFirst } else { order };
+        let order = if line_links == 0 {
+            Order::ArcFirst
+        } else {
+            order
+        };
         Ok(Self {
             arc_links,
             line_links,

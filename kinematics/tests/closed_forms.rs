@@ -18,10 +18,16 @@ fn joints_of(s: &Structure, p: &ShapeParams) -> Vec<f64> {
 }
 
 fn any_structure() -> impl Strategy<Value = Structure> {
-    (2usize..=64, 0usize..=8, any::<bool>(), any::<bool>()).prop_map(|(m, k, line_first, mirrored)| {
-        let order = if line_first { Order::LineFirst } else { Order::ArcFirst };
-        Structure::new(m, k, order, mirrored).unwrap()
-    })
+    (2usize..=64, 0usize..=8, any::<bool>(), any::<bool>()).prop_map(
+        |(m, k, line_first, mirrored)| {
+            let order = if line_first {
+                Order::LineFirst
+            } else {
+                Order::ArcFirst
+            };
+            Structure::new(m, k, order, mirrored).unwrap()
+        },
+    )
 }
 
 proptest! {
@@ -177,7 +183,10 @@ fn edge_extensions() {
         assert_eq!(extension_from_chord(m, 1.0, 0.0).extension, -1.0);
         let closed = Structure::arc(m, false).unwrap();
         let q = joints_of(&closed, &ShapeParams::new(-1.0, 0.3, 0.0));
-        assert!(Arm::new(m, 1.0).unwrap().tip(&q).norm() < 1e-12, "closed m-gon returns to base");
+        assert!(
+            Arm::new(m, 1.0).unwrap().tip(&q).norm() < 1e-12,
+            "closed m-gon returns to base"
+        );
     }
 }
 
@@ -191,7 +200,10 @@ fn newton_converges_in_few_steps() {
             let inv = extension_from_chord(m, 1.0, r);
             worst = worst.max(inv.iterations);
             let tip_err = (chord_length(m, 1.0, inv.extension) - r).abs();
-            assert!(tip_err < 1e-12 * m as f64, "m={m} alpha={alpha}: chord error {tip_err}");
+            assert!(
+                tip_err < 1e-12 * m as f64,
+                "m={m} alpha={alpha}: chord error {tip_err}"
+            );
         }
     }
     assert!(worst <= 6, "worst Newton iteration count {worst}");
@@ -208,16 +220,27 @@ fn inverse_edge_cases() {
     assert_eq!(full.extension, 1.0);
     assert!((full.rotation - PI / 2.0).abs() < 1e-15);
     // Unreachable.
-    let err = p4.inverse(1.0, Vector2::new(4.0 + 1e-9, 0.0), 0.0).unwrap_err();
-    assert!(matches!(err, kinematics::ShapeError::OutOfReach { arc_links: 4, .. }), "{err}");
-    assert!(err.to_string().contains("reaches at most 4.000000 m"), "{err}");
+    let err = p4
+        .inverse(1.0, Vector2::new(4.0 + 1e-9, 0.0), 0.0)
+        .unwrap_err();
+    assert!(
+        matches!(err, kinematics::ShapeError::OutOfReach { arc_links: 4, .. }),
+        "{err}"
+    );
+    assert!(
+        err.to_string().contains("reaches at most 4.000000 m"),
+        "{err}"
+    );
     // Line subtracts from the reach: P2L2 with line pointing away from the target.
     let p2l2: Structure = "P2L2".parse().unwrap();
     assert!(p2l2.inverse(1.0, Vector2::new(3.5, 0.0), 0.0).is_ok());
     assert!(p2l2.inverse(1.0, Vector2::new(3.5, 0.0), PI).is_err());
     // NaN and infinity.
     for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
-        assert!(matches!(p4.inverse(1.0, Vector2::new(bad, 0.0), 0.0), Err(kinematics::ShapeError::NonFinite { .. })));
+        assert!(matches!(
+            p4.inverse(1.0, Vector2::new(bad, 0.0), 0.0),
+            Err(kinematics::ShapeError::NonFinite { .. })
+        ));
         assert!(p2l2.inverse(1.0, Vector2::new(1.0, 0.0), bad).is_err());
     }
     // m < 2 and structures that do not fit.
@@ -226,7 +249,9 @@ fn inverse_edge_cases() {
     assert!(p2l2.check_fits(5).is_err());
     assert!(p2l2.check_fits(4).is_ok());
     let mut short = vec![0.0; 3];
-    assert!(p2l2.joint_angles_into(&ShapeParams::default(), &mut short).is_err());
+    assert!(p2l2
+        .joint_angles_into(&ShapeParams::default(), &mut short)
+        .is_err());
     assert!(Arm::new(1, 1.0).is_err());
     assert!(Arm::new(1025, 1.0).is_err());
     assert!(Arm::new(6, f64::NAN).is_err());
@@ -248,8 +273,14 @@ fn enumerate_counts_and_names() {
             assert_eq!(s.to_string().parse::<Structure>().unwrap(), *s);
         }
     }
-    assert_eq!("P\u{304}4".parse::<Structure>().unwrap().to_string(), "Pbar4");
-    assert_eq!("l2pbar3".parse::<Structure>().unwrap().to_string(), "L2Pbar3");
+    assert_eq!(
+        "P\u{304}4".parse::<Structure>().unwrap().to_string(),
+        "Pbar4"
+    );
+    assert_eq!(
+        "l2pbar3".parse::<Structure>().unwrap().to_string(),
+        "L2Pbar3"
+    );
     for bad in ["", "P", "Q3", "P3L", "P3L2P", "L2", "P-3"] {
         assert!(bad.parse::<Structure>().is_err(), "{bad}");
     }

@@ -49,7 +49,11 @@ fn fig6_circle_tracks_and_starts_and_ends_at_rest() {
         }
         if i == 0 || i == steps {
             for j in 0..3 {
-                assert!(qd[j].abs() < 1e-12, "joint {j} velocity {} at t = {t}", qd[j]);
+                assert!(
+                    qd[j].abs() < 1e-12,
+                    "joint {j} velocity {} at t = {t}",
+                    qd[j]
+                );
             }
         }
         prev_q = Some(q.clone());
@@ -57,8 +61,14 @@ fn fig6_circle_tracks_and_starts_and_ends_at_rest() {
     }
     assert!(max_err < 1e-12, "tip off the planned path by {max_err}");
     // Continuity: at 1 ms no velocity jumps more than a small fraction of a rad/s.
-    assert!(max_jump < 0.02, "velocity jump {max_jump} rad/s between 1 ms steps");
-    assert!(max_fd_err < 1e-4, "analytic velocity vs difference: {max_fd_err}");
+    assert!(
+        max_jump < 0.02,
+        "velocity jump {max_jump} rad/s between 1 ms steps"
+    );
+    assert!(
+        max_fd_err < 1e-4,
+        "analytic velocity vs difference: {max_fd_err}"
+    );
 }
 
 /// Fig. 7: P_5 L_2 → P_6 L_1, l = 1 m, θ_rm = θ_rk = 0 at both ends. With the
@@ -72,7 +82,8 @@ fn fig7_structure_change_keeps_distal_links_and_lands_on_p6l1() {
     let p5 = Structure::arc(5, false).unwrap();
     // P_5 chord 1.5 m, so that D = (2.5, 0).
     let start = p5.inverse(l, Vector2::new(1.5, 0.0), 0.0).unwrap();
-    let change = StructureChange::grow(l, p5l2, ShapeParams::new(start.extension, 0.0, 0.0)).unwrap();
+    let change =
+        StructureChange::grow(l, p5l2, ShapeParams::new(start.extension, 0.0, 0.0)).unwrap();
     assert!((change.pivot() - Vector2::new(2.5, 0.0)).norm() < 1e-12);
     let (beta0, beta1) = change.link_angles();
     assert!(beta0.abs() < 1e-15);
@@ -83,7 +94,8 @@ fn fig7_structure_change_keeps_distal_links_and_lands_on_p6l1() {
     let mut pts = Vec::new();
     arm.joint_positions_into(&[0.0; 7], &mut pts);
     let mut q0 = vec![0.0; 7];
-    p5l2.joint_angles_into(&ShapeParams::new(start.extension, 0.0, 0.0), &mut q0).unwrap();
+    p5l2.joint_angles_into(&ShapeParams::new(start.extension, 0.0, 0.0), &mut q0)
+        .unwrap();
     let mut fixed = Vec::new();
     arm.joint_positions_into(&q0, &mut fixed);
     for i in 0..=2000 {
@@ -98,7 +110,10 @@ fn fig7_structure_change_keeps_distal_links_and_lands_on_p6l1() {
         assert!((pts[7] - fixed[7]).norm() < 1e-12, "tip moved at t={t}");
         assert!(((pts[5] - pts[6]).norm() - l).abs() < 1e-12);
         if i == 0 || i == 2000 {
-            assert!(qd.iter().all(|v| v.abs() < 1e-12), "at rest at the ends: {qd:?}");
+            assert!(
+                qd.iter().all(|v| v.abs() < 1e-12),
+                "at rest at the ends: {qd:?}"
+            );
         }
     }
     // At progress 1 the joints are those of P_6 L_1 with θ_rm = θ_rk = 0.
@@ -111,7 +126,12 @@ fn fig7_structure_change_keeps_distal_links_and_lands_on_p6l1() {
     let last = change.sample(1.0, 0.0, 0.0).unwrap();
     p5l2.joint_angles_into(&last.params, &mut q).unwrap();
     for j in 0..7 {
-        assert!((q[j] - q_end[j]).abs() < 1e-9, "joint {j}: {} vs {}", q[j], q_end[j]);
+        assert!(
+            (q[j] - q_end[j]).abs() < 1e-9,
+            "joint {j}: {} vs {}",
+            q[j],
+            q_end[j]
+        );
     }
     // And back: P_6 L_1 shrinks to the very P_5 L_2 it came from.
     let back = StructureChange::shrink(l, p6l1, end).unwrap();
@@ -200,15 +220,26 @@ fn pinv_velocity_step_matches_eq4_and_refuses_bad_input() {
     }
     // Fully stretched: singular without damping, bounded with it.
     let straight = [0.0; 6];
-    assert!(solver.velocity_into(&straight, Vector2::new(1.0, 0.0), &mut qd).is_err());
+    assert!(solver
+        .velocity_into(&straight, Vector2::new(1.0, 0.0), &mut qd)
+        .is_err());
     let mut damped = PseudoInverse::new(arm, Damping::for_link_length(1.0));
-    damped.velocity_into(&straight, Vector2::new(1.0, 0.0), &mut qd).unwrap();
+    damped
+        .velocity_into(&straight, Vector2::new(1.0, 0.0), &mut qd)
+        .unwrap();
     assert!(qd.iter().all(|v| v.is_finite()));
-    assert!(damped.velocity_into(&q, Vector2::new(f64::NAN, 0.0), &mut qd).is_err());
+    assert!(damped
+        .velocity_into(&q, Vector2::new(f64::NAN, 0.0), &mut qd)
+        .is_err());
     assert!(damped.velocity_into(&q[..5], v, &mut qd).is_err());
     let mut scratch = [0.0; 6];
     let mut qq = q;
-    let far = damped.solve_position_into(Vector2::new(7.0, 0.0), &PositionSettings::default(), &mut qq, &mut scratch);
+    let far = damped.solve_position_into(
+        Vector2::new(7.0, 0.0),
+        &PositionSettings::default(),
+        &mut qq,
+        &mut scratch,
+    );
     assert!(matches!(far, Err(kinematics::PinvError::OutOfReach { .. })));
 }
 
@@ -220,7 +251,9 @@ fn profiles_have_their_end_conditions() {
         assert!(s0.abs() < 1e-9 && (s1 - 1.0).abs() < 1e-9);
         assert!(v0.abs() < 1e-9 && v1.abs() < 1e-9);
         // Peak rate is where the code says it is.
-        let peak = (0..=10000).map(|i| p.eval(i as f64 / 10000.0).1).fold(0.0, f64::max);
+        let peak = (0..=10000)
+            .map(|i| p.eval(i as f64 / 10000.0).1)
+            .fold(0.0, f64::max);
         assert!((peak - p.peak_rate()).abs() < 1e-6, "{p:?}");
         // Acceleration is the derivative of the rate.
         for i in 1..100 {
@@ -249,13 +282,20 @@ fn shortest_duration_hits_the_limit_exactly() {
         let mut qd = [0.0; 6];
         for i in 0..=10000 {
             let (_, ds, _) = profile.eval(i as f64 / 10000.0);
-            let rate = ShapeParams::new(delta.extension * ds / t, delta.rotation * ds / t, delta.line_angle * ds / t);
+            let rate = ShapeParams::new(
+                delta.extension * ds / t,
+                delta.rotation * ds / t,
+                delta.line_angle * ds / t,
+            );
             s.joint_rates_into(&rate, &mut qd).unwrap();
             for j in 0..6 {
                 worst = worst.max(qd[j].abs() / limits[j]);
             }
         }
-        assert!((worst - 1.0).abs() < 1e-6, "{profile:?}: peak ratio {worst}");
+        assert!(
+            (worst - 1.0).abs() < 1e-6,
+            "{profile:?}: peak ratio {worst}"
+        );
     }
     // Eqs 30–31 corrected: pure extension of P_m bound by joint 1 or joints 2..m.
     let m = 5;
@@ -263,7 +303,11 @@ fn shortest_duration_hits_the_limit_exactly() {
     let amax = max_extension_rate(m, v1, vi);
     let p5 = Structure::arc(m, false).unwrap();
     let mut qd = [0.0; 5];
-    p5.joint_rates_into(&ShapeParams::new(amax, 0.0, 0.0), &mut qd).unwrap();
+    p5.joint_rates_into(&ShapeParams::new(amax, 0.0, 0.0), &mut qd)
+        .unwrap();
     assert!(qd[0].abs() <= v1 + 1e-12 && qd[1..].iter().all(|v| v.abs() <= vi + 1e-12));
-    assert!((qd[0].abs() - v1).abs() < 1e-12 || (qd[1].abs() - vi).abs() < 1e-12, "one binds");
+    assert!(
+        (qd[0].abs() - v1).abs() < 1e-12 || (qd[1].abs() - vi).abs() < 1e-12,
+        "one binds"
+    );
 }
