@@ -1,11 +1,14 @@
 //! `polyarm`: launches, supervises and measures the polyarm stack, and starts
 //! itself in any node role so that `cargo run --release` needs nothing else built.
 
+use std::ffi::OsString;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{Parser, Subcommand, ValueEnum};
 
 mod ik_cmd;
+mod run_cmd;
+mod summary;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -14,23 +17,76 @@ mod ik_cmd;
     about = "VSRP control stack for hyper-redundant planar arms"
 )]
 struct Cli {
+    /// Print the compiled-in stack configuration (TOML) and exit.
+    #[arg(long)]
+    show_default_config: bool,
     #[command(subcommand)]
     command: Option<Command>,
 }
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Run the four-process stack on a task (the default command).
+    Run(run_cmd::RunArgs),
     /// Solve one target with the polygon or pseudo-inverse IK.
     Ik(ik_cmd::IkArgs),
+    /// Remove what a finished (or killed) stack left in /dev/shm and /tmp/iceoryx2.
+    Clean {
+        /// Namespace of the stack.
+        #[arg(long, default_value = "main")]
+        namespace: String,
+    },
+    /// Run one process of the stack in this terminal (same as its own binary).
+    Node {
+        role: Role,
+        /// The process's own arguments (see `polyarm node <role> --help`).
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<OsString>,
+    },
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+#[value(rename_all = "snake_case")]
+enum Role {
+    Planner,
+    Ik,
+    Safety,
+    ArmSim,
+}
+
+fn node(role: Role, args: Vec<OsString>) -> ExitCode {
+    let argv = |name: &str| std::iter::once(OsString::from(name)).chain(args.clone());
+    let result = match role {
+        Role::Planner => planner::node::run(planner::node::Args::parse_from(argv("planner"))),
+        Role::Ik => ik::node::run(ik::node::Args::parse_from(argv("ik"))),
+        Role::Safety => safety::node::run(safety::node::Args::parse_from(argv("safety"))),
+        Role::ArmSim => arm_sim::node::run(arm_sim::node::Args::parse_from(argv("arm_sim"))),
+    };
+    bus::node::exit_code(result)
 }
 
 fn main() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
+    if cli.show_default_config {
+        print!("{}", bus::StackConfig::default().to_toml());
+        return Ok(ExitCode::SUCCESS);
+    }
     match cli.command {
         Some(Command::Ik(args)) => ik_cmd::run(args),
-        None => {
-            eprintln!("run: not yet");
-            Ok(ExitCode::from(1))
+        Some(Command::Node { role, args }) => Ok(node(role, args)),
+        Some(Command::Run(args)) => run_cmd::run(args),
+        Some(Command::Clean { namespace }) => {
+            let c = bus::topics::clean_namespace(&namespace)?;
+            if c.alive > 0 {
+                eprintln!("namespace '{namespace}' has {} running node(s): removed only what dead nodes left ({})", c.alive, c.dead_removed);
+                return Ok(ExitCode::from(1));
+            }
+            println!(
+                "namespace '{namespace}': removed {} dead node(s), global segment removed: {}",
+                c.dead_removed, c.segment_removed
+            );
+            Ok(ExitCode::SUCCESS)
         }
+        None => run_cmd::run(run_cmd::RunArgs::parse_from(["polyarm run"])),
     }
 }

@@ -1,1 +1,13 @@
-//! placeholder
+//! The `arm_sim` process: the simulated arm and the clock of the stack. Each tick
+//! it applies the newest command, integrates, publishes the state, and books how
+//! every cycle's command came back (on time, late, lost) and how long each hop took.
+//!
+//! [`sim`] and [`clock`] never touch transport; [`node`] is the only module that
+//! talks to the bus. The arm never moves on a stale or non-finite command: it
+//! brakes to rest within the acceleration limit.
+
+pub mod clock;
+pub mod node;
+pub mod sim;
+
+pub use sim::{ArmDriver, SimArm};

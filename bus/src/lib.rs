@@ -1,1 +1,16 @@
-//! placeholder
+//! Everything the polyarm processes share: message types, topic names and QoS,
+//! the stack configuration, monotonic stamps, and the node helpers.
+//!
+//! This is the only crate that touches iceoryx2. It holds no control logic and
+//! must never decide what the arm does; it only carries what others decided.
+
+pub mod config;
+pub mod messages;
+pub mod node;
+pub mod time;
+pub mod timer;
+pub mod topics;
+
+pub use config::{ConfigError, IkSolver, StackConfig};
+pub use iceoryx2;
+pub use topics::BusError;

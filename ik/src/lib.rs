@@ -6,6 +6,7 @@
 //! module that talks to the bus. The IK never commands the arm: its output goes
 //! through `safety`, so a wrong or dead IK can at worst make the arm stop.
 
+pub mod node;
 pub mod solver;
 
 pub use solver::{solve_once, IkError, PinvIk, PolygonIk, Setpoint, Solution, SolverKind};

@@ -322,6 +322,48 @@ impl Structure {
         ))
     }
 
+    /// Forward tip motion of a moving shape: (x, ẋ, ẍ) from p, ṗ, p̈. The inverse of
+    /// [`Structure::inverse_rates`]; in polar form of the chord,
+    /// `ċ = ṙ·e_r + r·θ̇_rm·e_θ`, `c̈ = (r̈ − r·θ̇_rm²)·e_r + (2ṙ·θ̇_rm + r·θ̈_rm)·e_θ`,
+    /// with `ṙ = r′·α̇` and `r̈ = r″·α̇² + r′·α̈`, plus the line's rotation terms.
+    pub fn tip_motion(
+        &self,
+        link_length: f64,
+        p: &ShapeParams,
+        rates: &ShapeParams,
+        accelerations: &ShapeParams,
+    ) -> (Vector2<f64>, Vector2<f64>, Vector2<f64>) {
+        let (r, dr, ddr) = chord_length_derivatives(self.arc_links(), link_length, p.extension);
+        let r_rate = dr * rates.extension;
+        let r_acc = ddr * rates.extension * rates.extension + dr * accelerations.extension;
+        let (sr, cr) = p.rotation.sin_cos();
+        let radial = Vector2::new(cr, sr);
+        let tangential = Vector2::new(-sr, cr);
+        let w = rates.rotation;
+        let mut position = r * radial;
+        let mut velocity = r_rate * radial + r * w * tangential;
+        let mut acceleration = (r_acc - r * w * w) * radial
+            + (2.0 * r_rate * w + r * accelerations.rotation) * tangential;
+        let bends = if self.order() == Order::ArcFirst {
+            [(p.bend, rates.bend, accelerations.bend), (0.0, 0.0, 0.0)]
+        } else {
+            [(0.0, 0.0, 0.0); 2]
+        };
+        if self.line_links() > 0 {
+            for (&(len, _), (offset, offset_rate, offset_acc)) in
+                self.line_segments(link_length, p.bend).iter().zip(bends)
+            {
+                let (s, c) = (p.line_angle + offset).sin_cos();
+                let w = rates.line_angle + offset_rate;
+                let dw = accelerations.line_angle + offset_acc;
+                position += len * Vector2::new(c, s);
+                velocity += len * w * Vector2::new(-s, c);
+                acceleration += len * (dw * Vector2::new(-s, c) - w * w * Vector2::new(c, s));
+            }
+        }
+        (position, velocity, acceleration)
+    }
+
     /// Checks α ∈ [−1, 1] and finiteness.
     ///
     /// # Errors

@@ -171,6 +171,30 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(1000))]
+    /// tip_motion and inverse_rates are inverses; tip_motion's position is eq 40.
+    #[test]
+    fn tip_motion_inverts_inverse_rates(
+        s in any_structure(), alpha in -0.95f64..0.9, rot in -PI..PI, line in -PI..PI, bend in -1.0f64..1.0,
+        da in -1.0f64..1.0, dr in -1.0f64..1.0, dl in -1.0f64..1.0, db in -1.0f64..1.0,
+        aa in -1.0f64..1.0, ar in -1.0f64..1.0, al in -1.0f64..1.0, ab in -1.0f64..1.0,
+    ) {
+        let bend = if s.order() == Order::ArcFirst && s.line_links() > 0 { bend } else { 0.0 };
+        let (db, ab) = if bend == 0.0 { (0.0, 0.0) } else { (db, ab) };
+        let (dl, al) = if s.line_links() == 0 { (0.0, 0.0) } else { (dl, al) };
+        let p = ShapeParams::new(alpha, rot, line).with_bend(bend);
+        let rates = ShapeParams::new(da, dr, dl).with_bend(db);
+        let accs = ShapeParams::new(aa, ar, al).with_bend(ab);
+        let (x, v, a) = s.tip_motion(1.0, &p, &rates, &accs);
+        let q = joints_of(&s, &p);
+        prop_assert!((Arm::new(s.links(), 1.0).unwrap().tip(&q) - x).norm() < TOL * s.links() as f64);
+        let (r2, a2) = s.inverse_rates(1.0, &p, v, a, &rates, &accs).unwrap();
+        prop_assert!((r2.extension - da).abs() < 1e-8 && (r2.rotation - dr).abs() < 1e-8);
+        prop_assert!((a2.extension - aa).abs() < 1e-6 && (a2.rotation - ar).abs() < 1e-6);
+    }
+}
+
 #[test]
 fn edge_extensions() {
     for m in 2..=64 {

@@ -1,0 +1,412 @@
+//! The arm_sim process: the clock. Each tick it applies the newest command,
+//! integrates, and publishes the state; it books every cycle's return.
+
+use std::time::Duration;
+
+use anyhow::{bail, Context};
+use bus::iceoryx2::prelude::*;
+use bus::messages::{flags, phase, Stamps, StateHeader};
+use bus::node::{init_logging, waitset, write_report, CommonArgs};
+use bus::time::now_ns;
+use bus::topics;
+use kinematics::Arm;
+use planner::{Plan, ProfileName, TaskSpec};
+use serde::Serialize;
+
+use crate::clock::{CycleBook, Percentiles, Returned, HOPS};
+use crate::sim::{ArmDriver, SimArm};
+use bus::messages::CommandHeader;
+use bus::timer::PeriodicTimer;
+use bus::topics::{SliceInlet, SliceOutlet};
+
+/// Consecutive on-time commands from the whole pipeline that close the loop.
+const WARMUP_CYCLES: u32 = 10;
+use bus::messages::SETTLE_CYCLES;
+
+/// `arm_sim [--task NAME|FILE]` + the common arguments.
+#[derive(Debug, clap::Parser)]
+#[command(
+    name = "arm_sim",
+    about = "polyarm simulated arm: the clock of the stack"
+)]
+pub struct Args {
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// Task whose start shape the arm begins in (same as the planner's).
+    #[arg(long, default_value = "circle")]
+    pub task: String,
+    /// Launch time (CLOCK_MONOTONIC ns) for the start-up measurement; set by `polyarm run`.
+    #[arg(long)]
+    pub launch_ns: Option<u64>,
+}
+
+#[derive(Debug, Default, Serialize)]
+pub struct LatencyReport {
+    pub end_to_end: Percentiles,
+    pub hops: std::collections::BTreeMap<String, Percentiles>,
+}
+
+#[derive(Debug, Default, Serialize)]
+struct Report {
+    rate_hz: f64,
+    links: usize,
+    cycles: u64,
+    on_time_cycles: u64,
+    late_cycles: u64,
+    lost_cycles: u64,
+    warmup_cycles: u64,
+    achieved_rate_hz: f64,
+    max_joint_speed_ratio: f64,
+    max_joint_accel_ratio: f64,
+    /// Times the arm stopped itself for lack of a fresh command.
+    command_timeouts: u64,
+    /// Timer periods that passed while arm_sim itself was not scheduled (not simulated).
+    missed_ticks: u64,
+    /// Steps in which the drive's ramp limiter cut a commanded speed change.
+    ramp_limited_steps: u64,
+    /// Cycles whose state was flagged as disturbed (a late, missing or stale
+    /// command within the last `SETTLE_CYCLES`).
+    disturbed_cycles: u64,
+    stale_command_cycles: u64,
+    latency_ns: LatencyReport,
+    startup_ms: Option<f64>,
+    final_joints: Vec<f64>,
+    final_velocities: Vec<f64>,
+    completed: bool,
+}
+
+/// Runs the clock until the pipeline reports done or a signal arrives.
+///
+/// # Errors
+/// Bad configuration or task, a bus failure (e.g. a second arm_sim), a peer on
+/// another config, or a loop that never closes within `startup_timeout_s`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    init_logging("arm_sim");
+    let config = args.common.load_config(&[])?;
+    let task = TaskSpec::load(&args.task)?;
+    let arm = Arm::new(config.links, config.link_length)?;
+    let n = arm.links();
+    let vmax = config.velocity_limits();
+    let amax = config.acceleration_limits();
+    let plan = Plan::new(&task, arm, &vmax, None::<ProfileName>)?;
+    let mut sim = SimArm::new(plan.start_joints(), config.arm.actuator_lag_s, &amax);
+    let dt = config.period_s();
+    let config_hash = config.stack_hash();
+    let task_hash = task.hash();
+    let ns = config.namespace.clone();
+    let deadline_cycles = u64::from(config.deadline_cycles);
+    let warmup_limit = (config.startup_timeout_s * config.rate_hz).ceil() as u64;
+
+    let node = topics::create_node("arm_sim", &ns)?;
+    let commands = topics::command_inlet(&node, &ns)?;
+    let state = topics::state_outlet(&node, &ns, n)?;
+    let ws = waitset("arm_sim")?;
+    let timer = PeriodicTimer::new(Duration::from_secs_f64(dt))?;
+    let tick_guard = ws
+        .attach_notification(&timer)
+        .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
+    let cmd_guard = ws
+        .attach_notification(&commands.listener)
+        .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
+    tracing::info!(rate_hz = config.rate_hz, links = n, namespace = %ns, "arm_sim up");
+
+    let mut clock = Clock {
+        n,
+        dt,
+        config_hash,
+        task_hash,
+        deadline_cycles,
+        vmax,
+        amax,
+        book: CycleBook::default(),
+        cycle: 0,
+        run_start: None,
+        run_start_ns: 0,
+        newest: vec![0.0; n],
+        newest_cycle: None,
+        newest_pipeline: false,
+        newest_flags: 0,
+        consecutive: 0,
+        timed_out: false,
+        prev_velocity: vec![0.0; n],
+        brake: vec![0.0; n],
+        done: false,
+        report: Report {
+            rate_hz: config.rate_hz,
+            links: n,
+            ..Default::default()
+        },
+        launch_ns: args.launch_ns,
+        since_disturbance: u32::MAX,
+        done_cycle: None,
+    };
+    let mut failure: Option<anyhow::Error> = None;
+    if let Err(e) = clock.publish(&state, &sim) {
+        failure = Some(e.into());
+    }
+
+    let result = ws.wait_and_process(|id| {
+        if failure.is_some() {
+            return CallbackProgression::Stop;
+        }
+        // Commands first, so one that is already here counts for the tick below.
+        if let Err(e) = clock.take_commands(&commands) {
+            failure = Some(e);
+            return CallbackProgression::Stop;
+        }
+        if id.has_event_from(&cmd_guard) || !id.has_event_from(&tick_guard) {
+            return CallbackProgression::Continue;
+        }
+        // Periods that passed while this process was not running are not
+        // simulated: the simulated world stops with its clock. They are counted.
+        let expired = timer.expirations();
+        if expired == 0 {
+            return CallbackProgression::Continue;
+        }
+        clock.report.missed_ticks += expired - 1;
+        {
+            if clock.cycle >= warmup_limit && clock.run_start.is_none() {
+                failure = Some(anyhow::anyhow!(
+                    "no command came back through planner, ik and safety within {} s (namespace '{}'): is every node running?",
+                    config.startup_timeout_s, ns
+                ));
+                return CallbackProgression::Stop;
+            }
+            clock.tick(&mut sim);
+            if let Err(e) = clock.publish(&state, &sim) {
+                failure = Some(e.into());
+                return CallbackProgression::Stop;
+            }
+            if clock.done {
+                clock.report.completed = true;
+                return CallbackProgression::Stop;
+            }
+        }
+        CallbackProgression::Continue
+    });
+
+    let Clock {
+        mut book,
+        cycle,
+        run_start,
+        run_start_ns,
+        mut report,
+        done_cycle,
+        ..
+    } = clock;
+    if run_start.is_some() {
+        book.close(done_cycle.map_or(cycle, |c| c + 1));
+        let elapsed = now_ns().saturating_sub(run_start_ns) as f64 * 1e-9;
+        report.cycles = book.cycles();
+        report.on_time_cycles = book.on_time;
+        report.late_cycles = book.late;
+        report.lost_cycles = book.lost;
+        report.achieved_rate_hz = if elapsed > 0.0 {
+            report.cycles as f64 / elapsed
+        } else {
+            0.0
+        };
+        report.latency_ns.end_to_end = Percentiles::of(&book.end_to_end);
+        for (name, h) in HOPS.iter().zip(&book.hops) {
+            report
+                .latency_ns
+                .hops
+                .insert(name.to_string(), Percentiles::of(h));
+        }
+    }
+    report.ramp_limited_steps = sim.ramp_limited_steps();
+    report.final_joints = sim.joints().to_vec();
+    report.final_velocities = sim.velocities().to_vec();
+    if let Some(path) = &args.common.report {
+        write_report(path, &report).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    if result.is_err() {
+        bail!("waitset failed: {result:?}");
+    }
+    Ok(())
+}
+
+/// The clock's state between wake-ups.
+struct Clock {
+    n: usize,
+    dt: f64,
+    config_hash: u64,
+    task_hash: u64,
+    deadline_cycles: u64,
+    vmax: Vec<f64>,
+    amax: Vec<f64>,
+    book: CycleBook,
+    cycle: u64,
+    run_start: Option<u64>,
+    run_start_ns: u64,
+    newest: Vec<f64>,
+    newest_cycle: Option<u64>,
+    /// The newest command came through the whole pipeline (not a stale brake).
+    newest_pipeline: bool,
+    newest_flags: u32,
+    consecutive: u32,
+    timed_out: bool,
+    prev_velocity: Vec<f64>,
+    brake: Vec<f64>,
+    done: bool,
+    report: Report,
+    launch_ns: Option<u64>,
+    since_disturbance: u32,
+    /// The cycle whose command carried `done`: the run ends there.
+    done_cycle: Option<u64>,
+}
+
+impl Clock {
+    /// Books and keeps every pending command (arrival = now).
+    fn take_commands(&mut self, commands: &SliceInlet<CommandHeader>) -> anyhow::Result<()> {
+        let arrival = now_ns();
+        let mut mismatch = None;
+        commands.drain(|h, payload| {
+            if h.config_hash != self.config_hash {
+                mismatch = Some(h.config_hash);
+                return;
+            }
+            if payload.len() != self.n || h.cycle > self.cycle {
+                return;
+            }
+            let pipeline = h.flags & flags::STALE == 0;
+            if self.newest_cycle.is_none_or(|c| h.cycle >= c) {
+                self.newest.copy_from_slice(payload);
+                self.newest_cycle = Some(h.cycle);
+                self.newest_pipeline = pipeline;
+                self.newest_flags = h.flags;
+            }
+            if self.run_start.is_some() && pipeline {
+                self.book.returned(
+                    &Returned {
+                        cycle: h.cycle,
+                        state_ns: h.stamps.state_ns,
+                        planner_ns: h.stamps.planner_ns,
+                        ik_ns: h.stamps.ik_ns,
+                        safety_ns: h.stamps.safety_ns,
+                        arrival_ns: arrival,
+                    },
+                    self.cycle,
+                );
+                if h.flags & flags::DONE != 0 && !self.done {
+                    self.done = true;
+                    self.done_cycle = Some(h.cycle);
+                }
+            }
+        });
+        if let Some(theirs) = mismatch {
+            bail!(
+                "config mismatch: safety runs stack hash {theirs:016x}, arm_sim {:016x}",
+                self.config_hash
+            );
+        }
+        Ok(())
+    }
+
+    /// One period: apply the newest command (or brake), integrate, advance the cycle.
+    fn tick(&mut self, sim: &mut SimArm) {
+        let n = self.n;
+        let fresh = self
+            .newest_cycle
+            .is_some_and(|c| c + self.deadline_cycles >= self.cycle);
+        // Disturbed: the command was not there on time, or a limit, a fallback or a
+        // stale brake changed it. Only undisturbed cycles measure the method itself.
+        let on_time = self.newest_pipeline && self.newest_cycle == Some(self.cycle);
+        let unfiltered =
+            self.newest_flags & (flags::QP_ACTIVE | flags::FALLBACK | flags::STALE) == 0;
+        let on_time_unfiltered = on_time && unfiltered;
+        self.since_disturbance = if on_time_unfiltered {
+            self.since_disturbance.saturating_add(1)
+        } else {
+            0
+        };
+        match self.run_start {
+            None => {
+                // Warm-up: hold still until the pipeline answers on time, cycle after cycle.
+                if on_time {
+                    self.consecutive += 1;
+                } else {
+                    self.consecutive = 0;
+                }
+            }
+            Some(_) => {
+                if fresh {
+                    sim.command(&self.newest);
+                    self.timed_out = false;
+                } else {
+                    if !self.timed_out {
+                        tracing::warn!(cycle = self.cycle, "no fresh command: stopping the arm");
+                        self.report.command_timeouts += 1;
+                        self.timed_out = true;
+                    }
+                    self.report.stale_command_cycles += 1;
+                    for i in 0..n {
+                        let v = sim.velocities()[i];
+                        let da = self.amax[i] * self.dt;
+                        self.brake[i] = v - v.clamp(-da, da);
+                    }
+                    sim.command(&self.brake);
+                }
+                sim.step(self.dt);
+                if self.since_disturbance < SETTLE_CYCLES {
+                    self.report.disturbed_cycles += 1;
+                }
+                for i in 0..n {
+                    let v = sim.velocities()[i];
+                    let r = &mut self.report;
+                    r.max_joint_speed_ratio = r.max_joint_speed_ratio.max(v.abs() / self.vmax[i]);
+                    let a = (v - self.prev_velocity[i]) / self.dt;
+                    r.max_joint_accel_ratio = r.max_joint_accel_ratio.max(a.abs() / self.amax[i]);
+                    self.prev_velocity[i] = v;
+                }
+            }
+        }
+        self.cycle += 1;
+        if self.run_start.is_none() && self.consecutive >= WARMUP_CYCLES {
+            self.run_start = Some(self.cycle);
+            self.run_start_ns = now_ns();
+            self.book.start_at(self.cycle);
+            self.report.warmup_cycles = self.cycle;
+            if let Some(launch) = self.launch_ns {
+                self.report.startup_ms =
+                    Some(self.run_start_ns.saturating_sub(launch) as f64 / 1e6);
+            }
+            tracing::info!(cycle = self.cycle, "loop closed: running");
+        }
+    }
+
+    fn publish(
+        &mut self,
+        state: &SliceOutlet<StateHeader>,
+        sim: &SimArm,
+    ) -> Result<(), bus::BusError> {
+        let n = self.n;
+        self.book.published(self.cycle);
+        let (run_cycle, ph) = match self.run_start {
+            Some(s) if self.done => (self.cycle as i64 - s as i64, phase::DONE),
+            Some(s) => (self.cycle as i64 - s as i64, phase::RUNNING),
+            None => (-1, phase::WARMUP),
+        };
+        state.send(2 * n, |p| {
+            p[..n].copy_from_slice(sim.joints());
+            p[n..].copy_from_slice(sim.velocities());
+            StateHeader {
+                cycle: self.cycle,
+                run_cycle,
+                phase: ph,
+                links: n as u32,
+                cycles_since_disturbance: self.since_disturbance,
+                _reserved: 0,
+                config_hash: self.config_hash,
+                task_hash: self.task_hash,
+                stamps: Stamps {
+                    state_ns: now_ns(),
+                    ..Stamps::default()
+                },
+            }
+        })
+    }
+}

@@ -1,0 +1,393 @@
+//! The stack configuration: one TOML file, compiled-in defaults, `key=value` overrides.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Which IK process drives the arm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum IkSolver {
+    /// Exact VSRP polygon inverse.
+    #[default]
+    Polygon,
+    /// Damped Jacobian pseudo-inverse (eqs 3–4).
+    Pinv,
+}
+
+impl IkSolver {
+    pub fn name(self) -> &'static str {
+        match self {
+            IkSolver::Polygon => "polygon",
+            IkSolver::Pinv => "pinv",
+        }
+    }
+    pub fn code(self) -> u32 {
+        self as u32
+    }
+}
+
+/// A limit given once for all joints or once per joint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum PerJoint {
+    All(f64),
+    Each(Vec<f64>),
+}
+
+impl PerJoint {
+    /// The n per-joint values.
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] when a list has the wrong length or a value is not finite and > 0.
+    pub fn resolve(&self, key: &str, links: usize) -> Result<Vec<f64>, ConfigError> {
+        let values = match self {
+            PerJoint::All(v) => vec![*v; links],
+            PerJoint::Each(v) if v.len() == links => v.clone(),
+            PerJoint::Each(v) => {
+                return Err(ConfigError::Invalid {
+                    key: key.to_string(),
+                    reason: format!("has {} entries, the arm has {links} joints", v.len()),
+                })
+            }
+        };
+        if let Some(bad) = values.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+            return Err(ConfigError::Invalid {
+                key: key.to_string(),
+                reason: format!("{bad} is not a finite positive limit"),
+            });
+        }
+        Ok(values)
+    }
+}
+
+/// `[ik]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct IkConfig {
+    /// `polygon` or `pinv`. Not part of the stack hash: IKs are swapped live.
+    pub solver: IkSolver,
+}
+
+/// `[limits]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LimitsConfig {
+    /// |q̇_i| bound, rad/s, one number or one per joint (typical 0.5–5).
+    pub joint_velocity: PerJoint,
+    /// |q̈_i| bound, rad/s², one number or one per joint (typical 2–50).
+    pub joint_acceleration: PerJoint,
+}
+
+impl Default for LimitsConfig {
+    fn default() -> Self {
+        Self {
+            joint_velocity: PerJoint::All(3.0),
+            joint_acceleration: PerJoint::All(30.0),
+        }
+    }
+}
+
+/// `[safety]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetyConfig {
+    /// Fraction of the joint tracking error removed per cycle, in (0, 1]:
+    /// K = gain·rate_hz in `q̇ = q̇_ref + K·(q_ref − q)`. 1 is deadbeat (typical 0.2–1).
+    pub feedback_gain: f64,
+    /// Weight w of the tip-velocity term ½w‖J q̇ − ẋ_ref‖², 1/m² (typical 1–100).
+    pub tip_weight: f64,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        Self {
+            feedback_gain: 0.5,
+            tip_weight: 10.0,
+        }
+    }
+}
+
+/// `[arm]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct ArmConfig {
+    /// First-order actuator lag τ, seconds; 0 applies commands exactly (typical 0–0.02).
+    pub actuator_lag_s: f64,
+}
+
+/// The whole stack's configuration. Every process loads the same file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StackConfig {
+    /// n, number of links (2–1024).
+    pub links: usize,
+    /// l, link length in metres (typical 0.05–2).
+    pub link_length: f64,
+    /// Control rate set by `arm_sim`, Hz (1–20000; typical 500–4000).
+    pub rate_hz: f64,
+    /// Names the stack: services `polyarm/<namespace>/…`, files `iox2_<namespace>_…`.
+    /// 1–32 characters of `[A-Za-z0-9_-]`.
+    pub namespace: String,
+    /// Cycles without fresh input before `safety` brakes and `arm_sim` stops (1–100).
+    pub deadline_cycles: u32,
+    /// How long `arm_sim` waits for the loop to close before giving up, seconds.
+    pub startup_timeout_s: f64,
+    pub ik: IkConfig,
+    pub limits: LimitsConfig,
+    pub safety: SafetyConfig,
+    pub arm: ArmConfig,
+}
+
+impl Default for StackConfig {
+    fn default() -> Self {
+        Self {
+            links: 6,
+            link_length: 1.0,
+            rate_hz: 1000.0,
+            namespace: "main".to_string(),
+            deadline_cycles: 3,
+            startup_timeout_s: 20.0,
+            ik: IkConfig::default(),
+            limits: LimitsConfig::default(),
+            safety: SafetyConfig::default(),
+            arm: ArmConfig::default(),
+        }
+    }
+}
+
+/// Why a configuration was refused.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
+pub enum ConfigError {
+    #[error("cannot read config {path}: {reason}")]
+    Read { path: String, reason: String },
+    #[error("config {source_name}: {reason}")]
+    Parse { source_name: String, reason: String },
+    #[error("--set '{text}': expected key=value")]
+    SetSyntax { text: String },
+    #[error("config key '{key}' {reason}")]
+    Invalid { key: String, reason: String },
+}
+
+impl StackConfig {
+    /// Defaults, then the file (if any), then each `key=value` override in order, validated.
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming the file, the key or the override at fault.
+    pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<Self, ConfigError> {
+        let mut value =
+            toml::Value::try_from(StackConfig::default()).map_err(|e| ConfigError::Parse {
+                source_name: "defaults".into(),
+                reason: e.to_string(),
+            })?;
+        if let Some(path) = path {
+            let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
+                path: path.display().to_string(),
+                reason: e.to_string(),
+            })?;
+            let file: toml::Table = toml::from_str(&text).map_err(|e| ConfigError::Parse {
+                source_name: path.display().to_string(),
+                reason: one_line(&e.to_string()),
+            })?;
+            merge(&mut value, toml::Value::Table(file));
+        }
+        for text in overrides {
+            apply_override(&mut value, text)?;
+        }
+        let config: StackConfig =
+            value
+                .try_into()
+                .map_err(|e: toml::de::Error| ConfigError::Parse {
+                    source_name: path.map_or("overrides".to_string(), |p| p.display().to_string()),
+                    reason: one_line(&e.to_string()),
+                })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Parses a complete TOML document (e.g. the compiled-in defaults).
+    ///
+    /// # Errors
+    /// [`ConfigError::Parse`] or a validation error.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let config: StackConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            source_name: "text".into(),
+            reason: one_line(&e.to_string()),
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// # Errors
+    /// [`ConfigError::Invalid`] naming the first key out of range.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |key: &str, reason: String| {
+            Err(ConfigError::Invalid {
+                key: key.into(),
+                reason,
+            })
+        };
+        if !(2..=1024).contains(&self.links) {
+            return bad("links", format!("= {} is outside 2..=1024", self.links));
+        }
+        if !(self.link_length.is_finite() && self.link_length > 0.0) {
+            return bad(
+                "link_length",
+                format!("= {} must be finite and > 0", self.link_length),
+            );
+        }
+        if !(self.rate_hz.is_finite() && (1.0..=20000.0).contains(&self.rate_hz)) {
+            return bad(
+                "rate_hz",
+                format!("= {} is outside 1..=20000", self.rate_hz),
+            );
+        }
+        let ns_ok = !self.namespace.is_empty()
+            && self.namespace.len() <= 32
+            && self
+                .namespace
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+        if !ns_ok {
+            return bad(
+                "namespace",
+                format!(
+                    "'{}' must be 1-32 characters of A-Z a-z 0-9 _ -",
+                    self.namespace
+                ),
+            );
+        }
+        if !(1..=100).contains(&self.deadline_cycles) {
+            return bad(
+                "deadline_cycles",
+                format!("= {} is outside 1..=100", self.deadline_cycles),
+            );
+        }
+        if !(self.startup_timeout_s.is_finite() && self.startup_timeout_s > 0.0) {
+            return bad(
+                "startup_timeout_s",
+                format!("= {} must be > 0", self.startup_timeout_s),
+            );
+        }
+        self.limits
+            .joint_velocity
+            .resolve("limits.joint_velocity", self.links)?;
+        self.limits
+            .joint_acceleration
+            .resolve("limits.joint_acceleration", self.links)?;
+        let g = self.safety.feedback_gain;
+        if !(g.is_finite() && g > 0.0 && g <= 1.0) {
+            return bad("safety.feedback_gain", format!("= {g} is outside (0, 1]"));
+        }
+        if !(self.safety.tip_weight.is_finite() && self.safety.tip_weight >= 0.0) {
+            return bad(
+                "safety.tip_weight",
+                format!("= {} must be >= 0", self.safety.tip_weight),
+            );
+        }
+        if !(self.arm.actuator_lag_s.is_finite() && self.arm.actuator_lag_s >= 0.0) {
+            return bad(
+                "arm.actuator_lag_s",
+                format!("= {} must be >= 0", self.arm.actuator_lag_s),
+            );
+        }
+        Ok(())
+    }
+
+    /// Cycle period, seconds.
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+
+    /// Per-joint velocity limits (validated at load).
+    pub fn velocity_limits(&self) -> Vec<f64> {
+        self.limits
+            .joint_velocity
+            .resolve("limits.joint_velocity", self.links)
+            .unwrap_or_else(|_| vec![0.0; self.links])
+    }
+
+    /// Per-joint acceleration limits (validated at load).
+    pub fn acceleration_limits(&self) -> Vec<f64> {
+        self.limits
+            .joint_acceleration
+            .resolve("limits.joint_acceleration", self.links)
+            .unwrap_or_else(|_| vec![0.0; self.links])
+    }
+
+    /// FNV-1a over the canonical TOML of everything that must agree across the
+    /// stack. `ik.solver` is left out: it is the one thing a live swap changes.
+    pub fn stack_hash(&self) -> u64 {
+        let mut shared = self.clone();
+        shared.ik = IkConfig::default();
+        fnv1a(shared.to_toml().as_bytes())
+    }
+}
+
+/// 64-bit FNV-1a: stable across processes and builds, unlike `DefaultHasher`.
+pub fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= u64::from(*b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+fn one_line(text: &str) -> String {
+    text.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+fn merge(base: &mut toml::Value, over: toml::Value) {
+    match (base, over) {
+        (toml::Value::Table(b), toml::Value::Table(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot @ toml::Value::Table(_)) if v.is_table() => merge(slot, v),
+                    _ => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (b, o) => *b = o,
+    }
+}
+
+/// `a.b.c=value`: the value is read as TOML (number, bool, array, quoted string),
+/// or else taken as a bare string.
+fn apply_override(root: &mut toml::Value, text: &str) -> Result<(), ConfigError> {
+    let (key, raw) = text
+        .split_once('=')
+        .ok_or_else(|| ConfigError::SetSyntax { text: text.into() })?;
+    let key = key.trim();
+    if key.is_empty() {
+        return Err(ConfigError::SetSyntax { text: text.into() });
+    }
+    let value = toml::from_str::<toml::Table>(&format!("v = {}", raw.trim()))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.trim().to_string()));
+    let mut slot = root;
+    let parts: Vec<&str> = key.split('.').collect();
+    for (i, part) in parts.iter().enumerate() {
+        let table = slot.as_table_mut().ok_or_else(|| ConfigError::Invalid {
+            key: key.into(),
+            reason: "is not a table path".into(),
+        })?;
+        if i + 1 == parts.len() {
+            table.insert(part.to_string(), value);
+            return Ok(());
+        }
+        slot = table
+            .entry(part.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    }
+    Ok(())
+}

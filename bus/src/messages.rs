@@ -1,0 +1,123 @@
+//! Message types. Each is `#[repr(C)]` and `ZeroCopySend`, defined here only:
+//! iceoryx2 compares type names and layouts, so a second definition elsewhere
+//! would be refused as IncompatibleTypes.
+//!
+//! Joint data travels as `[f64]` slices sized by n, with these types as the
+//! iceoryx2 user header; the setpoint does not scale with n and is a plain struct.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Publication stamps (CLOCK_MONOTONIC ns) of each stage a cycle passed; 0 = not yet.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+pub struct Stamps {
+    pub state_ns: u64,
+    pub planner_ns: u64,
+    pub ik_ns: u64,
+    pub safety_ns: u64,
+}
+
+/// Run phase, set by `arm_sim`, which owns the clock.
+pub mod phase {
+    /// The loop is not closed yet; the arm holds still.
+    pub const WARMUP: u32 = 0;
+    /// `run_cycle` counts from 0; the task runs.
+    pub const RUNNING: u32 = 1;
+    /// The run is over; nodes exit.
+    pub const DONE: u32 = 2;
+}
+
+/// Bits of `flags` in setpoints, references and commands.
+pub mod flags {
+    /// The task is finished: forward and exit.
+    pub const DONE: u32 = 1;
+    /// The setpoint carries a shape hint (structure and line).
+    pub const HAS_SHAPE: u32 = 2;
+    /// `safety` is braking for lack of a fresh, valid reference.
+    pub const STALE: u32 = 4;
+    /// `safety` fell back to braking after a QP failure.
+    pub const FALLBACK: u32 = 8;
+    /// The QP ran this cycle (the reference violated a limit).
+    pub const QP_ACTIVE: u32 = 16;
+}
+
+/// Cycles after a disturbance (a late or missing command, or one a limit, a
+/// fallback or a stale brake changed) until tracking counts as undisturbed again: with the default feedback gain 0.5 an error
+/// halves each cycle, so 50 cycles take any error below 1e-15 of its size.
+pub const SETTLE_CYCLES: u32 = 50;
+
+/// Header of `arm/state`; payload `[q (n), q̇ (n)]`, rad and rad/s.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+pub struct StateHeader {
+    /// Tick counter of `arm_sim`, from 0 at its start.
+    pub cycle: u64,
+    /// Run time in cycles, from 0 when the loop closed; −1 in warm-up.
+    pub run_cycle: i64,
+    pub phase: u32,
+    pub links: u32,
+    /// Cycles since the last disturbed one (see [`SETTLE_CYCLES`]; u32::MAX: never).
+    /// Lets the planner tell tracking error from scheduling disturbance.
+    pub cycles_since_disturbance: u32,
+    pub _reserved: u32,
+    pub config_hash: u64,
+    /// Hash of the task `arm_sim` started from, so the planner can refuse a mismatch.
+    pub task_hash: u64,
+    pub stamps: Stamps,
+}
+
+/// `planner/setpoint`: the tip setpoint for the cycle after `cycle`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+pub struct SetpointMsg {
+    pub cycle: u64,
+    pub run_cycle: i64,
+    pub config_hash: u64,
+    pub stamps: Stamps,
+    pub flags: u32,
+    /// Index of the running stage.
+    pub stage: u32,
+    /// Tip position, velocity, acceleration: m, m/s, m/s².
+    pub position: [f64; 2],
+    pub velocity: [f64; 2],
+    pub acceleration: [f64; 2],
+    /// Shape hint (valid with `flags::HAS_SHAPE`): m, k, order (0 arc first, 1 line first), mirrored.
+    pub arc_links: u32,
+    pub line_links: u32,
+    pub order: u32,
+    pub mirrored: u32,
+    /// θ_rk and the bend of link m+1 with their rates and accelerations: rad, rad/s, rad/s².
+    pub line: [f64; 3],
+    pub bend: [f64; 3],
+    /// Planner compute time this cycle, ns.
+    pub compute_ns: u64,
+}
+
+/// Header of `ik/reference`; payload `[q_ref, q̇_ref, q̈_ref]`, 3n values.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+pub struct ReferenceHeader {
+    pub cycle: u64,
+    pub run_cycle: i64,
+    pub config_hash: u64,
+    pub stamps: Stamps,
+    pub links: u32,
+    pub flags: u32,
+    /// `IkSolver::code()` of the producing IK.
+    pub solver: u32,
+    pub _reserved: u32,
+    pub compute_ns: u64,
+}
+
+/// Header of `safety/command`; payload q̇_cmd, n values in rad/s.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+pub struct CommandHeader {
+    pub cycle: u64,
+    pub run_cycle: i64,
+    pub config_hash: u64,
+    pub stamps: Stamps,
+    pub links: u32,
+    pub flags: u32,
+    pub compute_ns: u64,
+}

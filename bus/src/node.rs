@@ -1,0 +1,98 @@
+//! What every process does the same way: its common arguments, logging,
+//! configuration loading, the WaitSet it blocks in, and its JSON report.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use iceoryx2::prelude::*;
+use serde::Serialize;
+
+use crate::config::{ConfigError, StackConfig};
+use crate::topics::BusError;
+
+/// Arguments shared by all four processes (`planner`, `ik`, `safety`, `arm_sim`).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct CommonArgs {
+    /// Stack configuration file (TOML); compiled-in defaults otherwise.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Override one key, e.g. `--set limits.joint_velocity=1.5` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Namespace of the stack (same as `--set namespace=…`).
+    #[arg(long)]
+    pub namespace: Option<String>,
+    /// Write this process's end-of-run report here (JSON).
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+}
+
+impl CommonArgs {
+    /// # Errors
+    /// [`ConfigError`] from the file or an override.
+    pub fn load_config(&self, extra: &[String]) -> Result<StackConfig, ConfigError> {
+        let mut overrides = self.set.clone();
+        overrides.extend_from_slice(extra);
+        if let Some(ns) = &self.namespace {
+            overrides.push(format!("namespace=\"{ns}\""));
+        }
+        StackConfig::load(self.config.as_deref(), &overrides)
+    }
+}
+
+/// Logs to stderr, filtered by RUST_LOG (default `info`), prefixed with the role.
+pub fn init_logging(role: &'static str) {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .compact()
+        .try_init();
+    tracing::debug!(role, "logging started");
+    // iceoryx2 logs through its own logger; keep it to warnings and above.
+    iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Warn);
+}
+
+/// A WaitSet that returns on SIGINT/SIGTERM instead of dying.
+///
+/// # Errors
+/// [`BusError::Node`] if the WaitSet cannot be created.
+pub fn waitset(role: &str) -> Result<WaitSet<ipc::Service>, BusError> {
+    WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+        .create::<ipc::Service>()
+        .map_err(|e| BusError::Node {
+            role: role.to_string(),
+            reason: format!("waitset: {e:?}"),
+        })
+}
+
+/// `deadline_cycles` periods.
+pub fn deadline(config: &StackConfig) -> Duration {
+    Duration::from_secs_f64(config.deadline_cycles as f64 * config.period_s())
+}
+
+/// Writes `report` as pretty JSON to `path` (atomically: temp file, then rename).
+///
+/// # Errors
+/// I/O errors, with the path.
+pub fn write_report<T: Serialize>(path: &Path, report: &T) -> std::io::Result<()> {
+    let text = serde_json::to_string_pretty(report).map_err(std::io::Error::other)?;
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, text)?;
+    std::fs::rename(&tmp, path)
+}
+
+/// Exit status of a process: 0, or 1 with a one-line `error:` message on stderr.
+pub fn exit_code(result: anyhow::Result<()>) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+            eprintln!("error: {}", chain.join(": "));
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

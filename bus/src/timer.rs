@@ -1,0 +1,74 @@
+//! A periodic timer a WaitSet can wait on.
+//!
+//! The WaitSet's own intervals and deadlines are epoll timeouts, rounded up to
+//! whole milliseconds: too coarse for a 1 kHz clock. A timerfd with an absolute
+//! schedule wakes on time, and reports how many periods passed, so a late wake-up
+//! is caught up rather than silently lost.
+
+use std::time::Duration;
+
+use iceoryx2::prelude::{FileDescriptor, FileDescriptorBased, SynchronousMultiplexing};
+
+/// A CLOCK_MONOTONIC timerfd firing every period, starting one period from now.
+#[derive(Debug)]
+pub struct PeriodicTimer {
+    fd: FileDescriptor,
+}
+
+impl PeriodicTimer {
+    /// # Errors
+    /// The OS error from `timerfd_create` / `timerfd_settime`.
+    pub fn new(period: Duration) -> std::io::Result<Self> {
+        // SAFETY: plain syscalls; the fd is owned by `FileDescriptor` and closed on drop.
+        let raw = unsafe {
+            libc::timerfd_create(
+                libc::CLOCK_MONOTONIC,
+                libc::TFD_NONBLOCK | libc::TFD_CLOEXEC,
+            )
+        };
+        if raw < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        let fd = FileDescriptor::new(raw)
+            .ok_or_else(|| std::io::Error::other("timerfd is not a valid descriptor"))?;
+        let spec = |d: Duration| libc::timespec {
+            tv_sec: d.as_secs() as libc::time_t,
+            tv_nsec: d.subsec_nanos() as libc::c_long,
+        };
+        let value = libc::itimerspec {
+            it_interval: spec(period),
+            it_value: spec(period),
+        };
+        // SAFETY: `value` outlives the call; no old value is requested.
+        if unsafe { libc::timerfd_settime(raw, 0, &value, std::ptr::null_mut()) } < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        Ok(Self { fd })
+    }
+
+    /// Periods that have elapsed since the last call (0 if none).
+    pub fn expirations(&self) -> u64 {
+        let mut count: u64 = 0;
+        // SAFETY: reads exactly 8 bytes into `count`; non-blocking fd.
+        let got = unsafe {
+            libc::read(
+                self.fd.native_handle(),
+                (&mut count as *mut u64).cast(),
+                std::mem::size_of::<u64>(),
+            )
+        };
+        if got == 8 {
+            count
+        } else {
+            0
+        }
+    }
+}
+
+impl FileDescriptorBased for PeriodicTimer {
+    fn file_descriptor(&self) -> &FileDescriptor {
+        &self.fd
+    }
+}
+
+impl SynchronousMultiplexing for PeriodicTimer {}

@@ -1,0 +1,465 @@
+//! Topics, their QoS, and the port helpers. Nobody else spells a service name.
+//!
+//! Every topic is a publish-subscribe service plus an event service of the same
+//! name: the publisher notifies after each send, so subscribers block in a
+//! WaitSet instead of polling.
+//!
+//! QoS reasons (each sized to what the pipeline needs, since iceoryx2
+//! preallocates shared memory for the worst case the QoS allows):
+//! - `max_publishers = 1` on every topic: one clock, one planner, one IK, one
+//!   safety filter. A second one is refused at port creation.
+//! - `subscriber_max_buffer_size = 128` with safe overflow: every stage answers
+//!   every cycle in order, so a scheduling stall of up to 128 cycles (128 ms at
+//!   1 kHz; stalls of 20–70 ms were measured on the 2-core VM this was built on)
+//!   shows up as late cycles, not as lost ones. A longer one overwrites the
+//!   oldest sample instead of blocking the publisher.
+//! - `history_size = 0`: a late joiner must not act on an old cycle.
+//! - `max_subscribers`: the real consumers plus one spare for an observer
+//!   (the `iox2` tool or a test).
+//! - `max_loaned_samples = 1`: each stage loans, writes and sends one sample per cycle.
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use thiserror::Error;
+
+use crate::messages::{CommandHeader, ReferenceHeader, SetpointMsg, StateHeader};
+
+/// A topic's name below `polyarm/<namespace>/` and its fan-out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Topic {
+    pub path: &'static str,
+    /// Consumers that hold a subscriber, including one spare.
+    pub max_subscribers: usize,
+    /// Who publishes it, for error messages.
+    pub publisher_role: &'static str,
+    /// Payload values per link (the slice is this × n long; 0 for a fixed struct).
+    pub values_per_link: usize,
+}
+
+/// `arm_sim` → planner, ik, safety (+1 spare).
+pub const STATE: Topic = Topic {
+    path: "arm/state",
+    max_subscribers: 4,
+    publisher_role: "arm_sim",
+    values_per_link: 2,
+};
+/// planner → ik (+1 spare).
+pub const SETPOINT: Topic = Topic {
+    path: "planner/setpoint",
+    max_subscribers: 2,
+    publisher_role: "planner",
+    values_per_link: 0,
+};
+/// ik → safety (+1 spare).
+pub const REFERENCE: Topic = Topic {
+    path: "ik/reference",
+    max_subscribers: 2,
+    publisher_role: "ik",
+    values_per_link: 3,
+};
+/// safety → arm_sim (+1 spare).
+pub const COMMAND: Topic = Topic {
+    path: "safety/command",
+    max_subscribers: 2,
+    publisher_role: "safety",
+    values_per_link: 1,
+};
+
+pub const ALL: [Topic; 4] = [STATE, SETPOINT, REFERENCE, COMMAND];
+
+const BUFFER: usize = 128;
+const MAX_NODES: usize = 8;
+
+/// Why a bus resource could not be set up.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[non_exhaustive]
+pub enum BusError {
+    #[error("cannot create iceoryx2 node '{role}': {reason}")]
+    Node { role: String, reason: String },
+    #[error("cannot open service {service}: {reason}")]
+    Service { service: String, reason: String },
+    #[error("{service} already has its one publisher (max_publishers = 1): another {role} is running in this namespace")]
+    PublisherTaken { service: String, role: String },
+    #[error("cannot create a port on {service}: {reason}")]
+    Port { service: String, reason: String },
+    #[error("send on {service} failed: {reason}")]
+    Send { service: String, reason: String },
+}
+
+/// Full service name, `polyarm/<namespace>/<path>`.
+pub fn service_name(namespace: &str, topic: &Topic) -> String {
+    format!("polyarm/{namespace}/{}", topic.path)
+}
+
+/// File prefix of everything this namespace puts in /dev/shm and /tmp/iceoryx2.
+pub fn file_prefix(namespace: &str) -> String {
+    format!("iox2_{namespace}_")
+}
+
+/// The iceoryx2 configuration of a namespace: defaults with the namespace's file prefix.
+///
+/// # Errors
+/// [`BusError::Node`] if the prefix is not a valid file name.
+pub fn namespace_config(namespace: &str) -> Result<Config, BusError> {
+    let mut config = Config::default();
+    config.global.prefix =
+        FileName::new(file_prefix(namespace).as_bytes()).map_err(|e| BusError::Node {
+            role: namespace.to_string(),
+            reason: format!("namespace is not a valid file prefix: {e:?}"),
+        })?;
+    Ok(config)
+}
+
+/// What [`clean_namespace`] found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Cleanup {
+    /// Nodes still running in the namespace (nothing shared is removed then).
+    pub alive: usize,
+    /// Dead nodes whose stale files were removed.
+    pub dead_removed: usize,
+    /// Whether the namespace's global management segment was removed.
+    pub segment_removed: bool,
+}
+
+/// Removes what dead processes of `namespace` left behind and, when no node of the
+/// namespace is alive, its global management segment, so that a finished stack
+/// leaves no file in /dev/shm or /tmp/iceoryx2.
+///
+/// # Errors
+/// [`BusError::Node`] if the node list cannot be read.
+pub fn clean_namespace(namespace: &str) -> Result<Cleanup, BusError> {
+    let config = namespace_config(namespace)?;
+    let mut cleanup = Cleanup::default();
+    let mut dead = Vec::new();
+    Node::<ipc::Service>::list(&config, |state| {
+        match state {
+            NodeState::Alive(_) => cleanup.alive += 1,
+            NodeState::Dead(view) => dead.push(view),
+            _ => {}
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| BusError::Node {
+        role: namespace.to_string(),
+        reason: format!("listing nodes: {e:?}"),
+    })?;
+    for view in dead {
+        if view
+            .blocking_remove_stale_resources(std::time::Duration::from_secs(1))
+            .is_ok()
+        {
+            cleanup.dead_removed += 1;
+        }
+    }
+    if cleanup.alive == 0 {
+        // SAFETY: no node of this namespace is alive, and the namespace's prefix
+        // is used by polyarm alone, so no process uses the segment.
+        cleanup.segment_removed =
+            unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&config) }
+                .unwrap_or(false);
+    }
+    Ok(cleanup)
+}
+
+/// Creates this process's node, with files under the namespace's prefix.
+///
+/// # Errors
+/// [`BusError::Node`] with iceoryx2's reason.
+pub fn create_node(role: &str, namespace: &str) -> Result<Node<ipc::Service>, BusError> {
+    let err = |reason: String| BusError::Node {
+        role: role.to_string(),
+        reason,
+    };
+    let config = namespace_config(namespace)?;
+    let name = NodeName::new(role).map_err(|e| err(format!("{e:?}")))?;
+    NodeBuilder::new()
+        .config(&config)
+        .name(&name)
+        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+        .create::<ipc::Service>()
+        .map_err(|e| err(format!("{e:?}")))
+}
+
+fn name_of(namespace: &str, topic: &Topic) -> Result<ServiceName, BusError> {
+    let full = service_name(namespace, topic);
+    ServiceName::new(&full).map_err(|e| BusError::Service {
+        service: full.clone(),
+        reason: format!("{e:?}"),
+    })
+}
+
+fn event_ports(
+    node: &Node<ipc::Service>,
+    namespace: &str,
+    topic: &Topic,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, BusError> {
+    let full = service_name(namespace, topic);
+    node.service_builder(&name_of(namespace, topic)?)
+        .event()
+        .max_notifiers(2)
+        .max_listeners(topic.max_subscribers)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| BusError::Service {
+            service: full,
+            reason: format!("event service: {e:?}"),
+        })
+}
+
+fn publisher_error(namespace: &str, topic: &Topic, e: PublisherCreateError) -> BusError {
+    let service = service_name(namespace, topic);
+    match e {
+        PublisherCreateError::ExceedsMaxSupportedPublishers => BusError::PublisherTaken {
+            service,
+            role: topic.publisher_role.to_string(),
+        },
+        other => BusError::Port {
+            service,
+            reason: format!("{other:?}"),
+        },
+    }
+}
+
+macro_rules! open_pubsub {
+    ($node:expr, $ns:expr, $topic:expr, $payload:ty, $header:ty) => {{
+        let full = service_name($ns, &$topic);
+        $node
+            .service_builder(&name_of($ns, &$topic)?)
+            .publish_subscribe::<$payload>()
+            .user_header::<$header>()
+            .max_publishers(1)
+            .max_subscribers($topic.max_subscribers)
+            .max_nodes(MAX_NODES)
+            .history_size(0)
+            .subscriber_max_buffer_size(BUFFER)
+            .subscriber_max_borrowed_samples(1)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|e| BusError::Service {
+                service: full,
+                reason: format!(
+                    "{e:?} (a process built from another polyarm version, or other QoS?)"
+                ),
+            })
+    }};
+}
+
+/// Publisher + notifier of one slice topic.
+pub struct SliceOutlet<H: std::fmt::Debug + ZeroCopySend + Default + Copy + 'static> {
+    service: String,
+    publisher: Publisher<ipc::Service, [f64], H>,
+    notifier: Notifier<ipc::Service>,
+}
+
+impl<H: std::fmt::Debug + ZeroCopySend + Default + Copy + 'static> SliceOutlet<H> {
+    /// Loans a sample of `len` values, lets `fill` write the payload and return the
+    /// header, sends, notifies.
+    ///
+    /// # Errors
+    /// [`BusError::Send`] when loaning or sending fails.
+    pub fn send(&self, len: usize, fill: impl FnOnce(&mut [f64]) -> H) -> Result<(), BusError> {
+        let err = |reason: String| BusError::Send {
+            service: self.service.clone(),
+            reason,
+        };
+        let mut sample = self
+            .publisher
+            .loan_slice_uninit(len)
+            .map_err(|e| err(format!("{e:?}")))?;
+        *sample.user_header_mut() = H::default();
+        let mut sample = sample.write_from_fn(|_| 0.0);
+        let header = fill(sample.payload_mut());
+        *sample.user_header_mut() = header;
+        sample.send().map_err(|e| err(format!("{e:?}")))?;
+        self.notifier
+            .notify()
+            .map_err(|e| err(format!("notify: {e:?}")))?;
+        Ok(())
+    }
+}
+
+/// Subscriber + listener of one slice topic.
+pub struct SliceInlet<H: std::fmt::Debug + ZeroCopySend + 'static> {
+    pub listener: Listener<ipc::Service>,
+    subscriber: Subscriber<ipc::Service, [f64], H>,
+}
+
+impl<H: std::fmt::Debug + ZeroCopySend + 'static> SliceInlet<H> {
+    /// Drains pending events and hands every pending sample to `each`, oldest first.
+    /// Returns how many samples there were.
+    pub fn drain(&self, mut each: impl FnMut(&H, &[f64])) -> usize {
+        let _ = self.listener.try_wait(|_| {});
+        let mut count = 0;
+        while let Ok(Some(sample)) = self.subscriber.receive() {
+            each(sample.user_header(), sample.payload());
+            count += 1;
+        }
+        count
+    }
+}
+
+/// Publisher + notifier of the setpoint topic.
+pub struct SetpointOutlet {
+    service: String,
+    publisher: Publisher<ipc::Service, SetpointMsg, ()>,
+    notifier: Notifier<ipc::Service>,
+}
+
+impl SetpointOutlet {
+    /// # Errors
+    /// [`BusError::Send`] when sending fails.
+    pub fn send(&self, msg: SetpointMsg) -> Result<(), BusError> {
+        let err = |reason: String| BusError::Send {
+            service: self.service.clone(),
+            reason,
+        };
+        self.publisher
+            .send_copy(msg)
+            .map_err(|e| err(format!("{e:?}")))?;
+        self.notifier
+            .notify()
+            .map_err(|e| err(format!("notify: {e:?}")))?;
+        Ok(())
+    }
+}
+
+/// Subscriber + listener of the setpoint topic.
+pub struct SetpointInlet {
+    pub listener: Listener<ipc::Service>,
+    subscriber: Subscriber<ipc::Service, SetpointMsg, ()>,
+}
+
+impl SetpointInlet {
+    /// Drains events and samples; hands each to `each`, oldest first.
+    pub fn drain(&self, mut each: impl FnMut(&SetpointMsg)) -> usize {
+        let _ = self.listener.try_wait(|_| {});
+        let mut count = 0;
+        while let Ok(Some(sample)) = self.subscriber.receive() {
+            each(sample.payload());
+            count += 1;
+        }
+        count
+    }
+}
+
+macro_rules! slice_topic {
+    ($outlet:ident, $inlet:ident, $topic:expr, $header:ty) => {
+        /// # Errors
+        /// [`BusError`] naming the service, or [`BusError::PublisherTaken`].
+        pub fn $outlet(
+            node: &Node<ipc::Service>,
+            namespace: &str,
+            links: usize,
+        ) -> Result<SliceOutlet<$header>, BusError> {
+            let service = open_pubsub!(node, namespace, $topic, [f64], $header)?;
+            let publisher = service
+                .publisher_builder()
+                .initial_max_slice_len($topic.values_per_link * links)
+                .max_loaned_samples(1)
+                .create()
+                .map_err(|e| publisher_error(namespace, &$topic, e))?;
+            let notifier = event_ports(node, namespace, &$topic)?
+                .notifier_builder()
+                .create()
+                .map_err(|e| BusError::Port {
+                    service: service_name(namespace, &$topic),
+                    reason: format!("notifier: {e:?}"),
+                })?;
+            Ok(SliceOutlet {
+                service: service_name(namespace, &$topic),
+                publisher,
+                notifier,
+            })
+        }
+
+        /// # Errors
+        /// [`BusError`] naming the service.
+        pub fn $inlet(
+            node: &Node<ipc::Service>,
+            namespace: &str,
+        ) -> Result<SliceInlet<$header>, BusError> {
+            let service = open_pubsub!(node, namespace, $topic, [f64], $header)?;
+            let port_err = |what: &str, e: String| BusError::Port {
+                service: service_name(namespace, &$topic),
+                reason: format!("{what}: {e}"),
+            };
+            let subscriber = service
+                .subscriber_builder()
+                .buffer_size(BUFFER)
+                .create()
+                .map_err(|e| port_err("subscriber", format!("{e:?}")))?;
+            let listener = event_ports(node, namespace, &$topic)?
+                .listener_builder()
+                .create()
+                .map_err(|e| port_err("listener", format!("{e:?}")))?;
+            Ok(SliceInlet {
+                listener,
+                subscriber,
+            })
+        }
+    };
+}
+
+slice_topic!(state_outlet, state_inlet, STATE, StateHeader);
+slice_topic!(
+    reference_outlet,
+    reference_inlet,
+    REFERENCE,
+    ReferenceHeader
+);
+slice_topic!(command_outlet, command_inlet, COMMAND, CommandHeader);
+
+/// # Errors
+/// [`BusError`] naming the service, or [`BusError::PublisherTaken`].
+pub fn setpoint_outlet(
+    node: &Node<ipc::Service>,
+    namespace: &str,
+) -> Result<SetpointOutlet, BusError> {
+    let service = open_pubsub!(node, namespace, SETPOINT, SetpointMsg, ())?;
+    let publisher = service
+        .publisher_builder()
+        .max_loaned_samples(1)
+        .create()
+        .map_err(|e| publisher_error(namespace, &SETPOINT, e))?;
+    let notifier = event_ports(node, namespace, &SETPOINT)?
+        .notifier_builder()
+        .create()
+        .map_err(|e| BusError::Port {
+            service: service_name(namespace, &SETPOINT),
+            reason: format!("notifier: {e:?}"),
+        })?;
+    Ok(SetpointOutlet {
+        service: service_name(namespace, &SETPOINT),
+        publisher,
+        notifier,
+    })
+}
+
+/// # Errors
+/// [`BusError`] naming the service.
+pub fn setpoint_inlet(
+    node: &Node<ipc::Service>,
+    namespace: &str,
+) -> Result<SetpointInlet, BusError> {
+    let service = open_pubsub!(node, namespace, SETPOINT, SetpointMsg, ())?;
+    let port_err = |what: &str, e: String| BusError::Port {
+        service: service_name(namespace, &SETPOINT),
+        reason: format!("{what}: {e}"),
+    };
+    let subscriber = service
+        .subscriber_builder()
+        .buffer_size(BUFFER)
+        .create()
+        .map_err(|e| port_err("subscriber", format!("{e:?}")))?;
+    let listener = event_ports(node, namespace, &SETPOINT)?
+        .listener_builder()
+        .create()
+        .map_err(|e| port_err("listener", format!("{e:?}")))?;
+    Ok(SetpointInlet {
+        listener,
+        subscriber,
+    })
+}

@@ -1,0 +1,226 @@
+//! Task files: TOML scenarios in `tasks/`, also compiled in by name.
+
+use std::path::Path;
+
+use kinematics::Profile;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Tasks shipped in `tasks/`, compiled in so `--task NAME` works from any directory.
+pub const BUILTIN: &[(&str, &str)] = &[
+    ("point", include_str!("../../tasks/point.toml")),
+    ("circle", include_str!("../../tasks/circle.toml")),
+    (
+        "structure-change",
+        include_str!("../../tasks/structure-change.toml"),
+    ),
+];
+
+/// Profile names in task files and on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum ProfileName {
+    /// The paper's sinusoid (eqs 27, 33, 38).
+    #[default]
+    Paper,
+    /// τ − sin(2πτ)/2π: zero acceleration at both ends.
+    Cycloid,
+    /// 10τ³ − 15τ⁴ + 6τ⁵: zero acceleration at both ends.
+    Quintic,
+}
+
+impl ProfileName {
+    pub fn profile(self) -> Profile {
+        match self {
+            ProfileName::Paper => Profile::Sinusoid,
+            ProfileName::Cycloid => Profile::Cycloid,
+            ProfileName::Quintic => Profile::Quintic,
+        }
+    }
+}
+
+/// Units of positions in a task: metres, or fractions of the reach n·l.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Units {
+    #[default]
+    M,
+    Reach,
+}
+
+/// The arm's shape at the start. Either shape parameters or a tip (solved exactly).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StartSpec {
+    /// Structure name (`P6`, `P5L2`, …); `Pn` is the pure arc of the configured arm.
+    pub structure: String,
+    /// α; with `rotation` (θ_rm, rad), unless `tip` is given.
+    #[serde(default)]
+    pub extension: Option<f64>,
+    #[serde(default)]
+    pub rotation: Option<f64>,
+    /// θ_rk, rad.
+    #[serde(default)]
+    pub line_angle: f64,
+    /// Tip position, in the task's units.
+    #[serde(default)]
+    pub tip: Option<[f64; 2]>,
+}
+
+/// One stage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum StageSpec {
+    /// Extend/rotate the current structure to new shape parameters (eqs 27, 33).
+    Shape {
+        #[serde(default)]
+        extension: Option<f64>,
+        #[serde(default)]
+        rotation: Option<f64>,
+        #[serde(default)]
+        line_angle: Option<f64>,
+        #[serde(default)]
+        duration: Option<f64>,
+        #[serde(default)]
+        profile: Option<ProfileName>,
+    },
+    /// P_m L_k → P_{m+1} L_{k−1} (section III.C).
+    Grow {
+        #[serde(default)]
+        duration: Option<f64>,
+        #[serde(default)]
+        profile: Option<ProfileName>,
+    },
+    /// P_{m+1} L_{k−1} → P_m L_k.
+    Shrink {
+        #[serde(default)]
+        duration: Option<f64>,
+        #[serde(default)]
+        profile: Option<ProfileName>,
+    },
+    /// Tip along a straight line to `target`, holding the current structure.
+    Line {
+        target: [f64; 2],
+        #[serde(default)]
+        duration: Option<f64>,
+        #[serde(default)]
+        profile: Option<ProfileName>,
+    },
+    /// Tip along a straight line back to where it started the task.
+    Home {
+        #[serde(default)]
+        duration: Option<f64>,
+        #[serde(default)]
+        profile: Option<ProfileName>,
+    },
+    /// Tip around a circle (eqs 36–38): φ = start_angle + turn·s(t/T).
+    Circle {
+        centre: [f64; 2],
+        radius: f64,
+        #[serde(default)]
+        start_angle: f64,
+        #[serde(default = "full_turn")]
+        turn: f64,
+        #[serde(default)]
+        duration: Option<f64>,
+        #[serde(default)]
+        profile: Option<ProfileName>,
+    },
+    /// Stay still.
+    Hold { duration: f64 },
+}
+
+fn full_turn() -> f64 {
+    std::f64::consts::TAU
+}
+
+/// A task file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskSpec {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    /// Links the task is written for; `None` runs on any arm.
+    #[serde(default)]
+    pub links: Option<usize>,
+    /// Link length the task is written for, metres.
+    #[serde(default)]
+    pub link_length: Option<f64>,
+    #[serde(default)]
+    pub units: Units,
+    /// Default profile of every stage.
+    #[serde(default)]
+    pub profile: ProfileName,
+    /// Repeat the stages until the run's duration is over.
+    #[serde(default)]
+    pub repeat: bool,
+    /// Seconds to hold the final setpoint after the last stage.
+    #[serde(default = "default_settle")]
+    pub settle_s: f64,
+    pub start: StartSpec,
+    #[serde(rename = "stage")]
+    pub stages: Vec<StageSpec>,
+}
+
+fn default_settle() -> f64 {
+    0.1
+}
+
+/// Why a task could not be loaded.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
+pub enum TaskError {
+    #[error("no task named '{name}' (built in: {known}) and no such file")]
+    Unknown { name: String, known: String },
+    #[error("cannot read task {path}: {reason}")]
+    Read { path: String, reason: String },
+    #[error("task {source_name}: {reason}")]
+    Parse { source_name: String, reason: String },
+}
+
+impl TaskSpec {
+    /// A built-in name, or a path to a TOML file.
+    ///
+    /// # Errors
+    /// [`TaskError`] naming the task or file and the problem.
+    pub fn load(name_or_path: &str) -> Result<Self, TaskError> {
+        if let Some((_, text)) = BUILTIN.iter().find(|(n, _)| *n == name_or_path) {
+            return Self::parse(name_or_path, text);
+        }
+        let path = Path::new(name_or_path);
+        if !path.exists() {
+            return Err(TaskError::Unknown {
+                name: name_or_path.to_string(),
+                known: BUILTIN
+                    .iter()
+                    .map(|(n, _)| *n)
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            });
+        }
+        let text = std::fs::read_to_string(path).map_err(|e| TaskError::Read {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        Self::parse(&path.display().to_string(), &text)
+    }
+
+    /// # Errors
+    /// [`TaskError::Parse`] with the TOML error on one line.
+    pub fn parse(source_name: &str, text: &str) -> Result<Self, TaskError> {
+        toml::from_str(text).map_err(|e| TaskError::Parse {
+            source_name: source_name.to_string(),
+            reason: e
+                .to_string()
+                .split_whitespace()
+                .collect::<Vec<_>>()
+                .join(" "),
+        })
+    }
+
+    /// Stable identity of the task, shared by planner and arm_sim.
+    pub fn hash(&self) -> u64 {
+        bus::config::fnv1a(toml::to_string(self).unwrap_or_default().as_bytes())
+    }
+}

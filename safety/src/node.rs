@@ -1,0 +1,286 @@
+//! The safety process: wakes on each joint reference (and on each arm state, to
+//! brake in step with the clock when references stop) and publishes the command.
+
+use anyhow::Context;
+use bus::iceoryx2::prelude::*;
+use bus::messages::{flags, CommandHeader, Stamps};
+use bus::node::{deadline, init_logging, waitset, write_report, CommonArgs};
+use bus::time::now_ns;
+use bus::topics;
+use hdrhistogram::Histogram;
+use kinematics::polygon::max_extension_rate;
+use kinematics::Arm;
+use serde::Serialize;
+
+use crate::filter::{FilterSettings, Outcome, SafetyFilter};
+
+/// `safety` + the common arguments.
+#[derive(Debug, clap::Parser)]
+#[command(
+    name = "safety",
+    about = "polyarm safety filter: joint reference → safe velocity command"
+)]
+pub struct Args {
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
+
+#[derive(Debug, Default, Serialize)]
+struct Report {
+    cycles: u64,
+    fast_path_cycles: u64,
+    qp_active_cycles: u64,
+    fallback_cycles: u64,
+    bad_input_cycles: u64,
+    /// Cycles braked for lack of a fresh valid reference, and how many episodes.
+    stale_cycles: u64,
+    stale_stops: u64,
+    filter_time_ns: Percentiles,
+    /// α̇_max of the arc from the corrected eqs 30–31, per structure size m = n.
+    alpha_rate_max_per_s: f64,
+}
+
+/// p50/p99/max of a histogram, ns.
+#[derive(Debug, Default, Serialize)]
+struct Percentiles {
+    p50: u64,
+    p99: u64,
+    max: u64,
+}
+
+/// Runs the filter until the task is done or a signal arrives.
+///
+/// # Errors
+/// Bad configuration, a bus failure (e.g. a second safety on the command topic),
+/// or a peer running another config.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    init_logging("safety");
+    let config = args.common.load_config(&[])?;
+    let arm = Arm::new(config.links, config.link_length)?;
+    let n = arm.links();
+    let dt = config.period_s();
+    let config_hash = config.stack_hash();
+    let ns = config.namespace.clone();
+    let vmax = config.velocity_limits();
+    let amax = config.acceleration_limits();
+    let gain = config.safety.feedback_gain;
+    let mut filter = SafetyFilter::new(
+        &vmax,
+        &amax,
+        FilterSettings {
+            period: dt,
+            tip_weight: config.safety.tip_weight,
+            max_iterations: 50,
+        },
+    )?;
+
+    let node = topics::create_node("safety", &ns)?;
+    let references = topics::reference_inlet(&node, &ns)?;
+    let state = topics::state_inlet(&node, &ns)?;
+    let command = topics::command_outlet(&node, &ns, n)?;
+    let ws = waitset("safety")?;
+    let ref_guard = ws
+        .attach_deadline(&references.listener, deadline(&config))
+        .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
+    let state_guard = ws
+        .attach_notification(&state.listener)
+        .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
+    tracing::info!(namespace = %ns, "safety up");
+
+    let (mut q, mut qd_arm) = (vec![0.0; n], vec![0.0; n]);
+    let (mut q_ref, mut qd_ref, mut qdd_ref) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let (mut jx, mut jy) = (vec![0.0; n], vec![0.0; n]);
+    let (mut nominal, mut out) = (vec![0.0; n], vec![0.0; n]);
+    let mut state_cycle: Option<u64> = None;
+    let mut state_stamp = 0u64;
+    let mut last_ref_cycle: Option<u64> = None;
+    let mut stale = false;
+    let mut fallback_episode = false;
+    let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
+    let mut report = Report {
+        alpha_rate_max_per_s: max_extension_rate(
+            n,
+            vmax[0],
+            vmax[1..].iter().copied().fold(f64::INFINITY, f64::min),
+        ),
+        ..Default::default()
+    };
+    let mut failure: Option<anyhow::Error> = None;
+    let deadline_cycles = u64::from(config.deadline_cycles);
+
+    let result = ws.wait_and_process(|id| {
+        if id.has_event_from(&state_guard) {
+            let mut latest = None;
+            state.drain(|h, payload| {
+                if payload.len() == 2 * n {
+                    q.copy_from_slice(&payload[..n]);
+                    qd_arm.copy_from_slice(&payload[n..]);
+                }
+                latest = Some(*h);
+            });
+            let Some(h) = latest else {
+                return CallbackProgression::Continue;
+            };
+            if h.config_hash != config_hash {
+                failure = Some(anyhow::anyhow!(
+                    "config mismatch: arm_sim runs stack hash {:016x}, safety {:016x}",
+                    h.config_hash,
+                    config_hash
+                ));
+                return CallbackProgression::Stop;
+            }
+            if h.phase == bus::messages::phase::DONE {
+                return CallbackProgression::Stop;
+            }
+            state_cycle = Some(h.cycle);
+            state_stamp = h.stamps.state_ns;
+            // Brake in step with the clock when the reference has gone stale.
+            let fresh = last_ref_cycle.is_some_and(|c| c + deadline_cycles >= h.cycle);
+            if !fresh {
+                if !stale && last_ref_cycle.is_some() {
+                    tracing::warn!(cycle = h.cycle, "no fresh joint reference: braking to rest");
+                    report.stale_stops += 1;
+                }
+                stale = last_ref_cycle.is_some() || stale;
+                filter.brake_into(&qd_arm, &mut out);
+                report.stale_cycles += u64::from(last_ref_cycle.is_some());
+                let stamps = Stamps {
+                    state_ns: state_stamp,
+                    safety_ns: now_ns(),
+                    ..Stamps::default()
+                };
+                if let Err(e) = command.send(n, |p| {
+                    p.copy_from_slice(&out);
+                    CommandHeader {
+                        cycle: h.cycle,
+                        run_cycle: h.run_cycle,
+                        config_hash,
+                        stamps,
+                        links: n as u32,
+                        flags: flags::STALE,
+                        compute_ns: 0,
+                    }
+                }) {
+                    failure = Some(e.into());
+                    return CallbackProgression::Stop;
+                }
+            }
+            return CallbackProgression::Continue;
+        }
+        if id.has_missed_deadline(&ref_guard) {
+            return CallbackProgression::Continue;
+        }
+        if !id.has_event_from(&ref_guard) {
+            return CallbackProgression::Continue;
+        }
+        let mut stop = false;
+        references.drain(|h, payload| {
+            if stop {
+                return;
+            }
+            let valid = h.config_hash == config_hash
+                && h.links as usize == n
+                && payload.len() == 3 * n
+                && payload.iter().all(|v| v.is_finite())
+                && last_ref_cycle.is_none_or(|c| h.cycle >= c);
+            if !valid {
+                report.bad_input_cycles += 1;
+                tracing::debug!(
+                    cycle = h.cycle,
+                    "dropped invalid reference (NaN, wrong n, config or seq going backwards)"
+                );
+                return;
+            }
+            if state_cycle.is_none() {
+                return;
+            }
+            q_ref.copy_from_slice(&payload[..n]);
+            qd_ref.copy_from_slice(&payload[n..2 * n]);
+            qdd_ref.copy_from_slice(&payload[2 * n..]);
+            if stale {
+                tracing::info!(cycle = h.cycle, "fresh joint reference again: resuming");
+                stale = false;
+            }
+            last_ref_cycle = Some(h.cycle);
+            let started = now_ns();
+            // Mean velocity over the coming cycle, plus a fraction `gain` of the error
+            // that will be left at its end: u = (1 − g)·q̄̇ + g·(q_ref − q)/dt.
+            for i in 0..n {
+                let mean = qd_ref[i] - 0.5 * qdd_ref[i] * dt;
+                nominal[i] = (1.0 - gain) * mean + gain * (q_ref[i] - q[i]) / dt;
+            }
+            arm.jacobian_into(&q, &mut jx, &mut jy);
+            let outcome = filter.filter_into(&nominal, &jx, &jy, &qd_arm, &mut out);
+            let mut cmd_flags = h.flags & flags::DONE;
+            match outcome {
+                Outcome::FastPath => {
+                    report.fast_path_cycles += 1;
+                    fallback_episode = false;
+                }
+                Outcome::Qp => {
+                    report.qp_active_cycles += 1;
+                    cmd_flags |= flags::QP_ACTIVE;
+                    fallback_episode = false;
+                }
+                Outcome::Fallback(status) => {
+                    report.fallback_cycles += 1;
+                    cmd_flags |= flags::FALLBACK;
+                    if !fallback_episode {
+                        tracing::warn!(
+                            cycle = h.cycle,
+                            ?status,
+                            "QP failed: braking inside the limits"
+                        );
+                        fallback_episode = true;
+                    }
+                }
+                Outcome::BadInput => {
+                    report.bad_input_cycles += 1;
+                    cmd_flags |= flags::FALLBACK;
+                }
+            }
+            let compute_ns = now_ns().saturating_sub(started);
+            let _ = hist.record(compute_ns.max(1));
+            let mut stamps = h.stamps;
+            stamps.safety_ns = now_ns();
+            if let Err(e) = command.send(n, |p| {
+                p.copy_from_slice(&out);
+                CommandHeader {
+                    cycle: h.cycle,
+                    run_cycle: h.run_cycle,
+                    config_hash,
+                    stamps,
+                    links: n as u32,
+                    flags: cmd_flags,
+                    compute_ns,
+                }
+            }) {
+                failure = Some(e.into());
+                stop = true;
+                return;
+            }
+            report.cycles += 1;
+            if h.flags & flags::DONE != 0 {
+                stop = true;
+            }
+        });
+        if stop {
+            CallbackProgression::Stop
+        } else {
+            CallbackProgression::Continue
+        }
+    });
+    report.filter_time_ns = Percentiles {
+        p50: hist.value_at_quantile(0.5),
+        p99: hist.value_at_quantile(0.99),
+        max: hist.max(),
+    };
+    if let Some(path) = &args.common.report {
+        write_report(path, &report).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    result.map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
+    Ok(())
+}

@@ -1,0 +1,349 @@
+//! `polyarm run`: start the four processes, supervise them, merge their reports.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use bus::StackConfig;
+use kinematics::Arm;
+use planner::{Plan, ProfileName, TaskSpec};
+use serde_json::Value;
+
+/// Default task of `polyarm run` and of `cargo run --release`.
+pub const DEFAULT_TASK: &str = "circle";
+
+#[derive(Debug, clap::Parser)]
+#[command(name = "polyarm run")]
+pub struct RunArgs {
+    /// Stack configuration (TOML); compiled-in defaults otherwise.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Built-in task (point, circle, structure-change) or a task file.
+    #[arg(long, default_value = DEFAULT_TASK)]
+    pub task: String,
+    /// IK process to run (overrides `ik.solver`).
+    #[arg(long, value_enum)]
+    pub ik: Option<ik::SolverKind>,
+    /// Number of links (a task written for another n is refused).
+    #[arg(long)]
+    pub links: Option<usize>,
+    /// Control rate, Hz.
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Stop after this many seconds of task time.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Time profile of every stage.
+    #[arg(long, value_enum)]
+    pub profile: Option<ProfileName>,
+    /// Override a config key, e.g. `--set limits.joint_velocity=1.0` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Also write the JSON summary here.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
+    /// Parent folder of the run folder.
+    #[arg(long, default_value = "runs")]
+    pub out: PathBuf,
+    /// Print the summary as JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::SeqCst);
+}
+
+const ROLES: [&str; 4] = ["arm_sim", "safety", "ik", "planner"];
+
+/// The merged configuration and task of a run, validated before anything starts.
+pub struct Prepared {
+    pub config: StackConfig,
+    pub task: TaskSpec,
+    pub plan: Plan,
+}
+
+/// Loads config and task, reconciles the link count, and checks the plan.
+///
+/// # Errors
+/// Any configuration, task or plan error, naming what is wrong.
+pub fn prepare(args: &RunArgs) -> anyhow::Result<Prepared> {
+    let task = TaskSpec::load(&args.task)?;
+    let mut overrides = args.set.clone();
+    let explicit_links = args.links.is_some()
+        || args
+            .set
+            .iter()
+            .any(|s| s.trim_start().starts_with("links="))
+        || args
+            .config
+            .as_deref()
+            .and_then(|p| std::fs::read_to_string(p).ok())
+            .and_then(|t| t.parse::<toml::Table>().ok())
+            .is_some_and(|t| t.contains_key("links"));
+    if let Some(n) = args.links {
+        overrides.push(format!("links={n}"));
+    }
+    if let Some(r) = args.rate {
+        overrides.push(format!("rate_hz={r}"));
+    }
+    if let Some(ik) = args.ik {
+        overrides.push(format!("ik.solver=\"{}\"", ik.name()));
+    }
+    if let Some(want) = task.links {
+        if !explicit_links {
+            overrides.push(format!("links={want}"));
+        }
+    }
+    if let Some(l) = task.link_length {
+        overrides.push(format!("link_length={l}"));
+    }
+    let config = StackConfig::load(args.config.as_deref(), &overrides)?;
+    let arm = Arm::new(config.links, config.link_length)?;
+    let limits = config.velocity_limits();
+    let plan = Plan::new(&task, arm, &limits, args.profile)?;
+    plan.verify(&limits, 0.002)?;
+    if plan.repeat && args.duration.is_none() {
+        bail!(
+            "task {} repeats until stopped: give --duration S",
+            task.name
+        );
+    }
+    Ok(Prepared { config, task, plan })
+}
+
+fn timestamp() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm), UTC.
+    let days = (secs / 86_400) as i64;
+    let rem = secs % 86_400;
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60
+    )
+}
+
+fn describe(status: std::process::ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exited with status {c}"),
+        (None, Some(s)) => {
+            let name = match s {
+                libc::SIGKILL => " (SIGKILL)",
+                libc::SIGTERM => " (SIGTERM)",
+                libc::SIGSEGV => " (SIGSEGV)",
+                libc::SIGBUS => " (SIGBUS)",
+                libc::SIGABRT => " (SIGABRT)",
+                libc::SIGINT => " (SIGINT)",
+                _ => "",
+            };
+            format!("was killed by signal {s}{name}")
+        }
+        _ => "ended".into(),
+    }
+}
+
+fn last_error_line(log: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(log).ok()?;
+    text.lines()
+        .rev()
+        .find(|l| l.starts_with("error:"))
+        .map(str::to_string)
+}
+
+fn read_json(path: &Path) -> Value {
+    std::fs::read_to_string(path)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(Value::Null)
+}
+
+/// Runs the stack; exit code 0 if the summary says ok, 1 otherwise, 2 on bad input.
+pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
+    let prepared = match prepare(&args) {
+        Ok(p) => p,
+        Err(e) => {
+            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+            eprintln!("error: {}", chain.join(": "));
+            return Ok(ExitCode::from(2));
+        }
+    };
+    let Prepared { config, task, plan } = prepared;
+    let run_dir = args.out.join(format!("{}-{}", task.name, timestamp()));
+    std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
+    let config_path = run_dir.join("stack.toml");
+    std::fs::write(&config_path, config.to_toml())?;
+    let task_path = run_dir.join("task.toml");
+    std::fs::write(&task_path, toml::to_string(&task)?)?;
+
+    // SAFETY: the handler only stores to an atomic.
+    unsafe {
+        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+    }
+    let exe = std::env::current_exe().context("locating the polyarm binary")?;
+    let launch_ns = bus::time::now_ns();
+    let started = Instant::now();
+    let mut children: Vec<(&str, Child)> = Vec::new();
+    let mut pgid: i32 = 0;
+    for role in ROLES {
+        let mut cmd = Command::new(&exe);
+        cmd.arg("node").arg(role).arg("--config").arg(&config_path);
+        cmd.arg("--report")
+            .arg(run_dir.join(format!("{role}.json")));
+        match role {
+            "arm_sim" => {
+                cmd.arg("--task")
+                    .arg(&task_path)
+                    .arg("--launch-ns")
+                    .arg(launch_ns.to_string());
+            }
+            "planner" => {
+                cmd.arg("--task").arg(&task_path);
+                if let Some(p) = args.profile {
+                    cmd.arg("--profile").arg(format!("{p:?}").to_lowercase());
+                }
+                if let Some(d) = args.duration {
+                    cmd.arg("--duration").arg(d.to_string());
+                }
+            }
+            _ => {}
+        }
+        let log = std::fs::File::create(run_dir.join(format!("{role}.log")))?;
+        cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(log);
+        {
+            use std::os::unix::process::CommandExt;
+            cmd.process_group(pgid);
+        }
+        let child = cmd.spawn().with_context(|| format!("starting {role}"))?;
+        if pgid == 0 {
+            pgid = child.id() as i32;
+        }
+        children.push((role, child));
+    }
+    std::fs::write(
+        run_dir.join("pids.json"),
+        serde_json::to_string_pretty(
+            &children
+                .iter()
+                .map(|(r, c)| (r.to_string(), c.id()))
+                .collect::<std::collections::BTreeMap<_, _>>(),
+        )?,
+    )?;
+    if !args.json {
+        eprintln!(
+            "polyarm: {} on {} links at {} Hz with the {} IK, namespace '{}', run folder {}",
+            task.name,
+            config.links,
+            config.rate_hz,
+            config.ik.solver.name(),
+            config.namespace,
+            run_dir.display()
+        );
+    }
+
+    // Supervise: any child ending badly stops the others; Ctrl-C stops all.
+    let planned = args.duration.unwrap_or(plan.duration_s());
+    let limit = Duration::from_secs_f64(planned + config.startup_timeout_s + 30.0);
+    let mut statuses: Vec<Option<std::process::ExitStatus>> = vec![None; children.len()];
+    let mut failure: Option<String> = None;
+    let mut stopping_since: Option<Instant> = None;
+    loop {
+        for (i, (role, child)) in children.iter_mut().enumerate() {
+            if statuses[i].is_none() {
+                if let Ok(Some(status)) = child.try_wait() {
+                    statuses[i] = Some(status);
+                    if !status.success() && stopping_since.is_none() && failure.is_none() {
+                        let why = last_error_line(&run_dir.join(format!("{role}.log")))
+                            .map(|l| format!(": {l}"))
+                            .unwrap_or_default();
+                        failure = Some(format!("{role} {}{why}", describe(status)));
+                    }
+                }
+            }
+        }
+        if statuses.iter().all(Option::is_some) {
+            break;
+        }
+        let interrupted = STOP.load(Ordering::SeqCst);
+        if stopping_since.is_none()
+            && (failure.is_some() || interrupted || started.elapsed() > limit)
+        {
+            if failure.is_none() {
+                failure = Some(if interrupted {
+                    "interrupted".to_string()
+                } else {
+                    format!("run did not finish within {:.0} s", limit.as_secs_f64())
+                });
+            }
+            // SAFETY: signals only the process group this launcher created.
+            unsafe { libc::kill(-pgid, libc::SIGTERM) };
+            stopping_since = Some(Instant::now());
+        }
+        if stopping_since.is_some_and(|t| t.elapsed() > Duration::from_secs(5)) {
+            // SAFETY: as above; a child that ignores SIGTERM for 5 s is killed.
+            unsafe { libc::kill(-pgid, libc::SIGKILL) };
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+
+    // Every child is gone: remove what the namespace holds in /dev/shm and /tmp/iceoryx2.
+    if let Err(e) = bus::topics::clean_namespace(&config.namespace) {
+        eprintln!("warning: cleaning namespace '{}': {e}", config.namespace);
+    }
+    let reports: Vec<Value> = ROLES
+        .iter()
+        .map(|r| read_json(&run_dir.join(format!("{r}.json"))))
+        .collect();
+    let summary = crate::summary::merge(&crate::summary::RunInfo {
+        task: &task.name,
+        ik: config.ik.solver,
+        links: config.links,
+        rate_hz: config.rate_hz,
+        namespace: &config.namespace,
+        profile: args.profile,
+        run_dir: &run_dir,
+        failure: failure.as_deref(),
+        arm_sim: &reports[0],
+        safety: &reports[1],
+        ik_report: &reports[2],
+        planner: &reports[3],
+    });
+    std::fs::write(
+        run_dir.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
+    if let Some(path) = &args.summary {
+        std::fs::write(path, serde_json::to_string_pretty(&summary)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print!("{}", crate::summary::human(&summary));
+    }
+    let ok = summary["ok"].as_bool().unwrap_or(false);
+    Ok(if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}

@@ -1,0 +1,176 @@
+//! The run summary: the four processes' reports merged into one JSON object.
+
+use std::path::Path;
+
+use bus::IkSolver;
+use planner::ProfileName;
+use serde_json::{json, Value};
+
+pub struct RunInfo<'a> {
+    pub task: &'a str,
+    pub ik: IkSolver,
+    pub links: usize,
+    pub rate_hz: f64,
+    pub namespace: &'a str,
+    pub profile: Option<ProfileName>,
+    pub run_dir: &'a Path,
+    pub failure: Option<&'a str>,
+    pub arm_sim: &'a Value,
+    pub safety: &'a Value,
+    pub ik_report: &'a Value,
+    pub planner: &'a Value,
+}
+
+/// Tolerance on `max_joint_speed_ratio ≤ 1`: the last bits of a clamp.
+const RATIO_SLACK: f64 = 1e-9;
+
+pub fn merge(info: &RunInfo<'_>) -> Value {
+    let a = info.arm_sim;
+    let p = info.planner;
+    let s = info.safety;
+    let num = |v: &Value, k: &str| v.get(k).cloned().unwrap_or(Value::Null);
+    let lost = a["lost_cycles"].as_u64();
+    let ratio = a["max_joint_speed_ratio"].as_f64();
+    let completed =
+        a["completed"].as_bool() == Some(true) && p["completed"].as_bool() == Some(true);
+    let mut problems: Vec<String> = Vec::new();
+    if let Some(f) = info.failure {
+        problems.push(f.to_string());
+    }
+    if !completed && info.failure.is_none() {
+        problems.push("the task did not complete".into());
+    }
+    if lost != Some(0) {
+        problems.push(format!(
+            "{} lost cycles",
+            lost.map_or("unknown".into(), |l| l.to_string())
+        ));
+    }
+    if ratio.is_none_or(|r| r > 1.0 + RATIO_SLACK) {
+        problems.push(format!(
+            "max_joint_speed_ratio {}",
+            ratio.map_or("unknown".into(), |r| format!("{r:.6}"))
+        ));
+    }
+    let ok = problems.is_empty();
+    json!({
+        "task": info.task,
+        "ik": info.ik.name(),
+        "links": info.links,
+        "rate_hz": info.rate_hz,
+        "namespace": info.namespace,
+        "profile": info.profile.map(|p| format!("{p:?}").to_lowercase()),
+        "cycles": num(a, "cycles"),
+        "late_cycles": num(a, "late_cycles"),
+        "lost_cycles": num(a, "lost_cycles"),
+        "missed_ticks": num(a, "missed_ticks"),
+        "achieved_rate_hz": num(a, "achieved_rate_hz"),
+        "disturbed_cycles": num(a, "disturbed_cycles"),
+        "max_tip_error_m": num(p, "max_tip_error_m"),
+        "rms_tip_error_m": num(p, "rms_tip_error_m"),
+        "max_tip_error_undisturbed_m": num(p, "max_tip_error_undisturbed_m"),
+        "undisturbed_cycles": num(p, "undisturbed_cycles"),
+        "final_tip_error_m": num(p, "final_tip_error_m"),
+        "max_joint_speed_ratio": num(a, "max_joint_speed_ratio"),
+        "max_joint_accel_ratio": num(a, "max_joint_accel_ratio"),
+        "planned_max_joint_speed_ratio": num(p, "planned_max_joint_speed_ratio"),
+        "alpha_rate_max_per_s": num(s, "alpha_rate_max_per_s"),
+        "latency_ns": num(a, "latency_ns"),
+        "qp_active_cycles": num(s, "qp_active_cycles"),
+        "fallback_cycles": num(s, "fallback_cycles"),
+        "stale_stops": num(s, "stale_stops"),
+        "command_timeouts": num(a, "command_timeouts"),
+        "ramp_limited_steps": num(a, "ramp_limited_steps"),
+        "filter_time_ns": num(s, "filter_time_ns"),
+        "ik_max_compute_ns": num(info.ik_report, "max_compute_ns"),
+        "min_clearance_m": Value::Null,
+        "startup_ms": num(a, "startup_ms"),
+        "stages": num(p, "stages"),
+        "final_joints": num(a, "final_joints"),
+        "run_dir": info.run_dir.display().to_string(),
+        "ok": ok,
+        "problems": problems,
+    })
+}
+
+fn us(v: &Value) -> String {
+    v.as_u64()
+        .map_or("-".into(), |ns| format!("{:.1}", ns as f64 / 1000.0))
+}
+
+fn e(v: &Value) -> String {
+    v.as_f64().map_or("-".into(), |x| format!("{x:.3e}"))
+}
+
+/// The summary for a person.
+pub fn human(s: &Value) -> String {
+    let mut out = String::new();
+    let lat = &s["latency_ns"];
+    let e2e = &lat["end_to_end"];
+    out += &format!(
+        "{} with {} IK, {} links at {} Hz: {}\n",
+        s["task"].as_str().unwrap_or("?"),
+        s["ik"].as_str().unwrap_or("?"),
+        s["links"],
+        s["rate_hz"],
+        if s["ok"].as_bool() == Some(true) {
+            "ok".to_string()
+        } else {
+            format!(
+                "NOT OK ({})",
+                s["problems"]
+                    .as_array()
+                    .map(|p| p
+                        .iter()
+                        .filter_map(|x| x.as_str())
+                        .collect::<Vec<_>>()
+                        .join("; "))
+                    .unwrap_or_default()
+            )
+        }
+    );
+    out += &format!(
+        "  cycles {}  late {}  lost {}  missed ticks {}  achieved {:.1} Hz  start-up {} ms\n",
+        s["cycles"],
+        s["late_cycles"],
+        s["lost_cycles"],
+        s["missed_ticks"],
+        s["achieved_rate_hz"].as_f64().unwrap_or(0.0),
+        s["startup_ms"]
+            .as_f64()
+            .map_or("-".into(), |m| format!("{m:.0}"))
+    );
+    out += &format!(
+        "  tip error max {} m  rms {} m  undisturbed max {} m over {} cycles\n",
+        e(&s["max_tip_error_m"]),
+        e(&s["rms_tip_error_m"]),
+        e(&s["max_tip_error_undisturbed_m"]),
+        s["undisturbed_cycles"]
+    );
+    out += &format!(
+        "  max |q̇|/limit {:.3}  QP active {} cycles  fallbacks {}  stale stops {}  α̇_max {:.3} /s\n",
+        s["max_joint_speed_ratio"].as_f64().unwrap_or(f64::NAN),
+        s["qp_active_cycles"], s["fallback_cycles"], s["stale_stops"],
+        s["alpha_rate_max_per_s"].as_f64().unwrap_or(f64::NAN)
+    );
+    out += &format!(
+        "  latency end-to-end µs  p50 {}  p90 {}  p99 {}  p99.9 {}  max {}\n",
+        us(&e2e["p50"]),
+        us(&e2e["p90"]),
+        us(&e2e["p99"]),
+        us(&e2e["p999"]),
+        us(&e2e["max"])
+    );
+    if let Some(hops) = lat["hops"].as_object() {
+        for (name, h) in hops {
+            out += &format!(
+                "    {name:<17} p50 {}  p99 {}  max {}\n",
+                us(&h["p50"]),
+                us(&h["p99"]),
+                us(&h["max"])
+            );
+        }
+    }
+    out += &format!("  run folder {}\n", s["run_dir"].as_str().unwrap_or("?"));
+    out
+}
