@@ -24,6 +24,8 @@ pub enum ChangeError {
     NoLineLink { structure: String },
     #[error("{structure} cannot shrink: its arc would have fewer than 2 links")]
     ArcTooShort { structure: String },
+    #[error("changing {structure}: link m+1 cannot turn about its distal end without carrying P_m's tip out of reach")]
+    LeavesReach { structure: String },
     #[error(transparent)]
     Shape(#[from] ShapeError),
     #[error(transparent)]
@@ -95,8 +97,27 @@ impl StructureChange {
         let extension = extension_from_chord(m + 1, link_length, pivot.norm()).extension;
         let rotation = unwrap_angle(pivot.y.atan2(pivot.x), params.rotation);
         let sign = if from.mirrored() { -1.0 } else { 1.0 };
-        // Fact 2: link m+1 of P_{m+1} points along θ_rm − θ1_std.
-        let end_angle = unwrap_angle(rotation - sign * first_joint_angle(m + 1, extension), beta0);
+        // Fact 2: link m+1 of P_{m+1} points along θ_rm − θ1_std. Of the two ways
+        // to turn link m+1 about D, take the shorter one along which E stays within
+        // P_m's reach.
+        let shortest = unwrap_angle(rotation - sign * first_joint_angle(m + 1, extension), beta0);
+        let other = shortest - std::f64::consts::TAU.copysign(shortest - beta0);
+        let reach = m as f64 * link_length * (1.0 + 1e-12);
+        let stays_in_reach = |end: f64| {
+            (0..=256).all(|i| {
+                let b = beta0 + (end - beta0) * i as f64 / 256.0;
+                (pivot - link_length * Vector2::new(b.cos(), b.sin())).norm() <= reach
+            })
+        };
+        let end_angle = if stays_in_reach(shortest) {
+            shortest
+        } else if stays_in_reach(other) {
+            other
+        } else {
+            return Err(ChangeError::LeavesReach {
+                structure: from.to_string(),
+            });
+        };
         Ok(Self {
             link_length,
             small: from,
@@ -195,7 +216,8 @@ impl StructureChange {
     /// Shape of [`Self::sampled_structure`] at progress σ, with rates for σ̇, σ̈.
     ///
     /// # Errors
-    /// [`ShapeError`] when the P_m tip is singular for velocity (a straight P_m).
+    /// [`ShapeError`] when the change moves (σ̇ or σ̈ ≠ 0) through a shape that is
+    /// singular for velocity (a straight P_m, or a zero chord).
     pub fn sample(
         &self,
         progress: f64,

@@ -153,7 +153,7 @@ impl PseudoInverse {
         let lambda2 = self.damping.lambda_squared(sigma_min);
         let (a, c) = (a + lambda2, c + lambda2);
         let det = a * c - b * b;
-        if !(det.abs() > 1e-300) || !det.is_finite() {
+        if det.abs() <= 1e-300 || !det.is_finite() {
             return Err(PinvError::Singular);
         }
         let wx = (c * tip_velocity.x - b * tip_velocity.y) / det;

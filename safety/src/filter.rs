@@ -70,6 +70,9 @@ pub struct SafetyFilter {
     b: Vec<f64>,
     lo: Vec<f64>,
     hi: Vec<f64>,
+    /// Active bound per joint in the polish: 1 upper, −1 lower, 0 free.
+    active: Vec<i8>,
+    polished: bool,
 }
 
 impl SafetyFilter {
@@ -140,10 +143,16 @@ impl SafetyFilter {
             SupportedConeT::ZeroConeT(2),
             SupportedConeT::NonnegativeConeT(2 * n),
         ];
+        // Interior-point iterates stop short of an active bound by about the gap
+        // tolerance; 1e-10 puts a binding joint within ~1e-9 rad/s of its limit,
+        // and the box projection then removes the rest.
         let clarabel_settings = DefaultSettings {
             verbose: false,
             presolve_enable: false,
             max_iter: settings.max_iterations,
+            tol_gap_abs: 1e-10,
+            tol_gap_rel: 1e-10,
+            tol_feas: 1e-10,
             ..DefaultSettings::default()
         };
         let solver =
@@ -163,6 +172,8 @@ impl SafetyFilter {
             b,
             lo: vec![0.0; n],
             hi: vec![0.0; n],
+            active: vec![0; n],
+            polished: false,
         })
     }
 
@@ -265,6 +276,7 @@ impl SafetyFilter {
             self.brake_into(previous, out);
             return Outcome::Fallback(SolverStatus::Unsolved);
         }
+        self.polished = false;
         self.solver.solve();
         let status = self.solver.solution.status;
         let x = &self.solver.solution.x;
@@ -278,7 +290,128 @@ impl SafetyFilter {
         for i in 0..n {
             out[i] = x[i].clamp(self.lo[i], self.hi[i]);
         }
+        self.polish(nominal, jac_x, jac_y, (tx, ty), out);
         Outcome::Qp
+    }
+
+    /// Active-set polish. An interior-point iterate stops short of a binding
+    /// bound by μ/z, which is large where the reference only just crosses it
+    /// (small dual z). Starting from the active set the duals suggest (z > s),
+    /// a primal-dual active-set loop solves the QP with the active joints fixed,
+    /// in closed form for the free joints F,
+    /// `q̇_F = u_F − w·J_Fᵀ·(I + w·J_F·J_Fᵀ)⁻¹·(J_F·u_F − r)`, `r = ẋ_ref − J_A·q̇_A`
+    /// (a 2×2 solve, O(n)), fixes free joints that leave their box, releases fixed
+    /// joints whose gradient points inward, and stops when the KKT conditions
+    /// hold. `out` is replaced only then.
+    fn polish(&mut self, u: &[f64], jx: &[f64], jy: &[f64], target: (f64, f64), out: &mut [f64]) {
+        let n = self.links;
+        let w = self.settings.tip_weight.max(0.0);
+        {
+            let z = &self.solver.solution.z;
+            let s = &self.solver.solution.s;
+            if z.len() != 2 + 2 * n || s.len() != 2 + 2 * n {
+                return;
+            }
+            for j in 0..n {
+                self.active[j] = if z[2 + j] > s[2 + j] {
+                    1
+                } else if z[2 + n + j] > s[2 + n + j] {
+                    -1
+                } else {
+                    0
+                };
+            }
+        }
+        let tol = 1e-12;
+        let grad_tol = 1e-10 * (1.0 + w);
+        for _ in 0..(8 + n) {
+            let (mut rx, mut ry) = target;
+            let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
+            let (mut jux, mut juy) = (0.0, 0.0);
+            for j in 0..n {
+                match self.active[j] {
+                    1 | -1 => {
+                        let v = if self.active[j] == 1 {
+                            self.hi[j]
+                        } else {
+                            self.lo[j]
+                        };
+                        rx -= jx[j] * v;
+                        ry -= jy[j] * v;
+                    }
+                    _ => {
+                        a += jx[j] * jx[j];
+                        b += jx[j] * jy[j];
+                        c += jy[j] * jy[j];
+                        jux += jx[j] * u[j];
+                        juy += jy[j] * u[j];
+                    }
+                }
+            }
+            // M = I + w·J_F·J_Fᵀ is symmetric positive definite; solve M·m = J_F·u_F − r.
+            let (m11, m12, m22) = (1.0 + w * a, w * b, 1.0 + w * c);
+            let det = m11 * m22 - m12 * m12;
+            if !(det.is_finite() && det > 0.0) {
+                return;
+            }
+            let (ex, ey) = (jux - rx, juy - ry);
+            let mx = (m22 * ex - m12 * ey) / det;
+            let my = (m11 * ey - m12 * ex) / det;
+            let mut changed = false;
+            for j in 0..n {
+                self.q[j] = match self.active[j] {
+                    1 => self.hi[j],
+                    -1 => self.lo[j],
+                    _ => u[j] - w * (jx[j] * mx + jy[j] * my),
+                };
+                if !self.q[j].is_finite() {
+                    return;
+                }
+                if self.active[j] == 0 {
+                    if self.q[j] > self.hi[j] + tol {
+                        self.active[j] = 1;
+                        changed = true;
+                    } else if self.q[j] < self.lo[j] - tol {
+                        self.active[j] = -1;
+                        changed = true;
+                    }
+                }
+            }
+            if changed {
+                continue;
+            }
+            // Gradient at the candidate: a fixed joint must push outward, else release it.
+            let (mut vx, mut vy) = (-target.0, -target.1);
+            for j in 0..n {
+                vx += jx[j] * self.q[j];
+                vy += jy[j] * self.q[j];
+            }
+            for j in 0..n {
+                let g = (self.q[j] - u[j]) + w * (jx[j] * vx + jy[j] * vy);
+                if (self.active[j] == 1 && g > grad_tol) || (self.active[j] == -1 && g < -grad_tol)
+                {
+                    self.active[j] = 0;
+                    changed = true;
+                }
+            }
+            if !changed {
+                for j in 0..n {
+                    out[j] = self.q[j].clamp(self.lo[j], self.hi[j]);
+                }
+                self.polished = true;
+                return;
+            }
+        }
+    }
+
+    /// Whether the last QP solution was replaced by its exact active-set polish.
+    pub fn polished(&self) -> bool {
+        self.polished
+    }
+
+    /// Status and iteration count of the last QP solve.
+    pub fn last_status(&self) -> (SolverStatus, u32) {
+        (self.solver.solution.status, self.solver.solution.iterations)
     }
 
     /// The bounds used in the last `filter_into` call.

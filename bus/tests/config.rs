@@ -1,0 +1,93 @@
+//! The stack configuration: defaults, files, overrides and their errors.
+
+use bus::config::{PerJoint, StackConfig};
+
+#[test]
+fn defaults_round_trip_and_validate() {
+    let d = StackConfig::default();
+    d.validate().unwrap();
+    let back = StackConfig::from_toml(&d.to_toml()).unwrap();
+    assert_eq!(back, d);
+    assert_eq!(d.velocity_limits().len(), 6);
+}
+
+#[test]
+fn overrides_apply_in_order_and_reach_nested_keys() {
+    let c = StackConfig::load(
+        None,
+        &[
+            "links=4".into(),
+            "limits.joint_velocity=[1.0, 2.0, 3.0, 4.0]".into(),
+            "ik.solver=pinv".into(),
+            "namespace=\"abc\"".into(),
+            "rate_hz=500".into(),
+        ],
+    )
+    .unwrap();
+    assert_eq!(c.links, 4);
+    assert_eq!(c.velocity_limits(), vec![1.0, 2.0, 3.0, 4.0]);
+    assert_eq!(c.ik.solver, bus::IkSolver::Pinv);
+    assert_eq!(c.namespace, "abc");
+    assert_eq!(c.period_s(), 0.002);
+    assert_eq!(
+        c.limits.joint_velocity,
+        PerJoint::Each(vec![1.0, 2.0, 3.0, 4.0])
+    );
+}
+
+#[test]
+fn errors_name_the_key() {
+    let cases: &[(&[&str], &str)] = &[
+        (&["nope=1"], "nope"),
+        (&["limits.nope=1"], "nope"),
+        (&["links=1"], "links"),
+        (
+            &["links=6", "limits.joint_velocity=[1.0]"],
+            "limits.joint_velocity",
+        ),
+        (
+            &["limits.joint_acceleration=-1.0"],
+            "limits.joint_acceleration",
+        ),
+        (&["namespace=\"a/b\""], "namespace"),
+        (&["rate_hz=nan"], "rate_hz"),
+        (&["safety.feedback_gain=2.0"], "safety.feedback_gain"),
+        (&["deadline_cycles=0"], "deadline_cycles"),
+        (&["links"], "key=value"),
+    ];
+    for (sets, needle) in cases {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        let err = StackConfig::load(None, &sets).unwrap_err().to_string();
+        assert!(err.contains(needle), "{sets:?}: {err}");
+        assert!(!err.contains('\n'), "one line: {err}");
+    }
+}
+
+#[test]
+fn file_errors_name_the_file() {
+    let dir = std::env::temp_dir().join(format!("polyarm-config-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "links = 6\n[limits]\nspeed = 1\n").unwrap();
+    let err = StackConfig::load(Some(&bad), &[]).unwrap_err().to_string();
+    assert!(err.contains("bad.toml") && err.contains("speed"), "{err}");
+    let missing = StackConfig::load(Some(&dir.join("missing.toml")), &[])
+        .unwrap_err()
+        .to_string();
+    assert!(missing.contains("missing.toml"), "{missing}");
+    let good = dir.join("good.toml");
+    std::fs::write(&good, "links = 8\n[safety]\ntip_weight = 3.0\n").unwrap();
+    let c = StackConfig::load(Some(&good), &["links=9".into()]).unwrap();
+    assert_eq!((c.links, c.safety.tip_weight), (9, 3.0));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn stack_hash_ignores_only_the_ik_choice() {
+    let a = StackConfig::default();
+    let mut b = a.clone();
+    b.ik.solver = bus::IkSolver::Pinv;
+    assert_eq!(a.stack_hash(), b.stack_hash());
+    b.rate_hz = 999.0;
+    assert_ne!(a.stack_hash(), b.stack_hash());
+}

@@ -1,0 +1,197 @@
+//! The safety filter's guarantees, on thousands of random inputs.
+
+use proptest::prelude::*;
+use safety::{FilterSettings, Outcome, SafetyFilter};
+
+const DT: f64 = 0.001;
+
+fn settings(w: f64) -> FilterSettings {
+    FilterSettings {
+        period: DT,
+        tip_weight: w,
+        max_iterations: 50,
+    }
+}
+
+fn wild() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        8 => -50.0f64..50.0,
+        1 => Just(f64::NAN),
+        1 => Just(f64::INFINITY),
+        1 => Just(f64::NEG_INFINITY),
+        1 => -1e12f64..1e12,
+    ]
+}
+
+fn inside(out: &[f64], prev: &[f64], v: &[f64], a: &[f64]) -> Result<(), String> {
+    for i in 0..out.len() {
+        if !out[i].is_finite() {
+            return Err(format!("joint {i} not finite"));
+        }
+        if out[i].abs() > v[i] + 1e-9 && out[i].abs() > prev[i].abs() {
+            return Err(format!("joint {i}: |{}| > v {}", out[i], v[i]));
+        }
+        if (out[i] - prev[i]).abs() > a[i] * DT + 1e-9 {
+            return Err(format!(
+                "joint {i}: step {} > a·dt {}",
+                out[i] - prev[i],
+                a[i] * DT
+            ));
+        }
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(3000))]
+
+    /// Output always finite and inside the velocity and acceleration rows; equal
+    /// to the reference wherever the reference is feasible.
+    #[test]
+    fn output_is_inside_the_rows(
+        n in 2usize..24,
+        seed in prop::collection::vec((wild(), -3.0f64..3.0, -1.0f64..1.0, -1.0f64..1.0, 0.2f64..5.0, 1.0f64..100.0), 24),
+        w in 0.0f64..50.0,
+    ) {
+        let nominal: Vec<f64> = seed[..n].iter().map(|s| s.0).collect();
+        let v: Vec<f64> = seed[..n].iter().map(|s| s.4).collect();
+        let a: Vec<f64> = seed[..n].iter().map(|s| s.5).collect();
+        // The arm's velocity is always within its own limit.
+        let prev: Vec<f64> = seed[..n].iter().map(|s| s.1.clamp(-s.4, s.4)).collect();
+        let jx: Vec<f64> = seed[..n].iter().map(|s| s.2).collect();
+        let jy: Vec<f64> = seed[..n].iter().map(|s| s.3).collect();
+        let mut f = SafetyFilter::new(&v, &a, settings(w)).unwrap();
+        let mut out = vec![0.0; n];
+        let outcome = f.filter_into(&nominal, &jx, &jy, &prev, &mut out);
+        inside(&out, &prev, &v, &a).map_err(TestCaseError::fail)?;
+        let feasible = nominal.iter().enumerate().all(|(i, &u)| {
+            u.is_finite() && u.abs() <= v[i] && (u - prev[i]).abs() <= a[i] * DT
+        });
+        if feasible {
+            prop_assert_eq!(outcome, Outcome::FastPath);
+            prop_assert_eq!(&out, &nominal);
+        }
+        if nominal.iter().any(|u| !u.is_finite()) {
+            prop_assert_eq!(outcome, Outcome::BadInput);
+        }
+    }
+
+    /// With only velocity rows (huge acceleration limit) and w = 0, the QP optimum
+    /// is the per-joint clamp.
+    #[test]
+    fn clamp_oracle(n in 2usize..32, seed in prop::collection::vec((-10.0f64..10.0, 0.1f64..3.0, -1.0f64..1.0, -1.0f64..1.0), 32)) {
+        let nominal: Vec<f64> = seed[..n].iter().map(|s| s.0).collect();
+        let v: Vec<f64> = seed[..n].iter().map(|s| s.1).collect();
+        let a = vec![1e9; n];
+        let jx: Vec<f64> = seed[..n].iter().map(|s| s.2).collect();
+        let jy: Vec<f64> = seed[..n].iter().map(|s| s.3).collect();
+        let mut f = SafetyFilter::new(&v, &a, settings(0.0)).unwrap();
+        let mut out = vec![0.0; n];
+        f.filter_into(&nominal, &jx, &jy, &vec![0.0; n], &mut out);
+        for i in 0..n {
+            let clamp = nominal[i].clamp(-v[i], v[i]);
+            prop_assert!((out[i] - clamp).abs() < 1e-12, "joint {}: {} vs clamp {}", i, out[i], clamp);
+        }
+    }
+
+    /// With the tip term (w > 0) the output satisfies the QP's optimality
+    /// conditions: zero gradient on free joints, outward gradient on bound ones.
+    #[test]
+    fn output_is_the_qp_optimum(n in 2usize..32, w in 0.1f64..100.0,
+        seed in prop::collection::vec((-6.0f64..6.0, 0.2f64..3.0, -1.0f64..1.0, -1.0f64..1.0), 32)) {
+        let u: Vec<f64> = seed[..n].iter().map(|s| s.0).collect();
+        let v: Vec<f64> = seed[..n].iter().map(|s| s.1).collect();
+        let jx: Vec<f64> = seed[..n].iter().map(|s| s.2).collect();
+        let jy: Vec<f64> = seed[..n].iter().map(|s| s.3).collect();
+        let mut f = SafetyFilter::new(&v, &vec![1e9; n], settings(w)).unwrap();
+        let mut out = vec![0.0; n];
+        if f.filter_into(&u, &jx, &jy, &vec![0.0; n], &mut out) != Outcome::Qp {
+            return Ok(());
+        }
+        let tx: f64 = jx.iter().zip(&u).map(|(a, b)| a * b).sum();
+        let ty: f64 = jy.iter().zip(&u).map(|(a, b)| a * b).sum();
+        let vx: f64 = jx.iter().zip(&out).map(|(a, b)| a * b).sum::<f64>() - tx;
+        let vy: f64 = jy.iter().zip(&out).map(|(a, b)| a * b).sum::<f64>() - ty;
+        for j in 0..n {
+            let g = (out[j] - u[j]) + w * (jx[j] * vx + jy[j] * vy);
+            let scale = 1e-7 * (1.0 + w);
+            if out[j] >= v[j] - 1e-12 {
+                prop_assert!(g <= scale, "joint {} at +v pushes {}", j, g);
+            } else if out[j] <= -v[j] + 1e-12 {
+                prop_assert!(g >= -scale, "joint {} at -v pushes {}", j, g);
+            } else {
+                prop_assert!(g.abs() <= scale, "free joint {} gradient {} status {:?} polished {}", j, g, f.last_status(), f.polished());
+            }
+        }
+    }
+}
+
+/// When limits bind, the tip-velocity term keeps the tip on course better than
+/// per-joint clamping (the arm's redundancy is used).
+#[test]
+fn tip_term_beats_clamping_when_limits_bind() {
+    let n = 6;
+    let v = vec![1.0; n];
+    let a = vec![1e9; n];
+    // A curled arm's Jacobian rows.
+    let arm = kinematics::Arm::new(n, 1.0).unwrap();
+    let q = [1.0, -0.6, -0.6, -0.6, -0.6, -0.6];
+    let (mut jx, mut jy) = (vec![0.0; n], vec![0.0; n]);
+    arm.jacobian_into(&q, &mut jx, &mut jy);
+    let nominal = [2.5, -0.3, 0.2, 0.1, 1.8, -0.4];
+    let tip = |u: &[f64]| {
+        (
+            jx.iter().zip(u).map(|(a, b)| a * b).sum::<f64>(),
+            jy.iter().zip(u).map(|(a, b)| a * b).sum::<f64>(),
+        )
+    };
+    let (tx, ty) = tip(&nominal);
+    let clamp: Vec<f64> = nominal.iter().map(|u| u.clamp(-1.0, 1.0)).collect();
+    let (cx, cy) = tip(&clamp);
+    let mut f = SafetyFilter::new(&v, &a, settings(100.0)).unwrap();
+    let mut out = vec![0.0; n];
+    assert_eq!(
+        f.filter_into(&nominal, &jx, &jy, &[0.0; 6], &mut out),
+        Outcome::Qp
+    );
+    let (qx, qy) = tip(&out);
+    let clamp_err = ((cx - tx).powi(2) + (cy - ty).powi(2)).sqrt();
+    let qp_err = ((qx - tx).powi(2) + (qy - ty).powi(2)).sqrt();
+    assert!(out.iter().all(|u| u.abs() <= 1.0 + 1e-12));
+    assert!(
+        qp_err < 0.25 * clamp_err,
+        "QP tip error {qp_err} vs clamp {clamp_err}"
+    );
+}
+
+#[test]
+fn bad_limits_are_refused() {
+    assert!(SafetyFilter::new(&[1.0, 0.0], &[1.0, 1.0], settings(1.0)).is_err());
+    assert!(SafetyFilter::new(&[1.0, 1.0], &[1.0], settings(1.0)).is_err());
+    assert!(SafetyFilter::new(&[1.0, f64::NAN], &[1.0, 1.0], settings(1.0)).is_err());
+    assert!(SafetyFilter::new(
+        &[1.0],
+        &[1.0],
+        FilterSettings {
+            period: 0.0,
+            ..settings(1.0)
+        }
+    )
+    .is_err());
+}
+
+#[test]
+fn brake_reaches_zero_within_the_acceleration_limit() {
+    let f = SafetyFilter::new(&[2.0; 3], &[10.0; 3], settings(1.0)).unwrap();
+    let mut v = vec![1.5, -0.004, f64::NAN];
+    let mut out = vec![0.0; 3];
+    for _ in 0..200 {
+        f.brake_into(&v, &mut out);
+        for i in 0..3 {
+            let prev = if v[i].is_finite() { v[i] } else { 0.0 };
+            assert!((out[i] - prev).abs() <= 10.0 * DT + 1e-12);
+        }
+        v.copy_from_slice(&out);
+    }
+    assert_eq!(v, vec![0.0; 3]);
+}

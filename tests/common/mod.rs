@@ -1,0 +1,226 @@
+//! Helpers of the multi-process tests: namespaces, launching, leftovers, cleanup.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+pub const POLYARM: &str = env!("CARGO_BIN_EXE_polyarm");
+
+/// The stack tests of one test binary run one at a time. Each needs four
+/// processes woken 1000 times a second; on a 2-core machine two stacks at once
+/// turn scheduling stalls into late cycles, and "0 lost cycles" would then test
+/// the machine. Namespaces keep them apart anyway (see `parallel_namespaces`).
+pub static SERIAL: Mutex<()> = Mutex::new(());
+
+pub fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A namespace unique to this test and process.
+pub fn namespace(tag: &str) -> String {
+    format!("t{}{}", std::process::id(), tag)
+}
+
+pub fn scratch(ns: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join("polyarm-tests").join(ns);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Every file of `ns` in /dev/shm and /tmp/iceoryx2.
+pub fn leftovers(ns: &str) -> Vec<String> {
+    let prefix = format!("iox2_{ns}_");
+    let mut found = Vec::new();
+    if let Ok(rd) = std::fs::read_dir("/dev/shm") {
+        for e in rd.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if name.starts_with(&prefix) {
+                found.push(format!("/dev/shm/{name}"));
+            }
+        }
+    }
+    fn walk(dir: &Path, prefix: &str, found: &mut Vec<String>) {
+        if let Ok(rd) = std::fs::read_dir(dir) {
+            for e in rd.flatten() {
+                let p = e.path();
+                if p.is_dir() {
+                    walk(&p, prefix, found);
+                } else if e.file_name().to_string_lossy().starts_with(prefix) {
+                    found.push(p.display().to_string());
+                }
+            }
+        }
+    }
+    walk(Path::new("/tmp/iceoryx2"), &prefix, &mut found);
+    found
+}
+
+pub fn assert_no_leftovers(ns: &str) {
+    let left = leftovers(ns);
+    assert!(
+        left.is_empty(),
+        "namespace {ns} left {} files, e.g. {:?}",
+        left.len(),
+        &left[..left.len().min(3)]
+    );
+}
+
+pub fn alive(pid: u32) -> bool {
+    // SAFETY: signal 0 only checks for existence.
+    unsafe { libc::kill(pid as i32, 0) == 0 }
+}
+
+/// `polyarm run` with the test's namespace; returns the exit code and the summary.
+pub fn run_stack(ns: &str, args: &[&str]) -> (i32, Value, PathBuf) {
+    let dir = scratch(ns);
+    let summary = dir.join("summary.json");
+    let out = Command::new(POLYARM)
+        .arg("run")
+        .args(["--set", &format!("namespace=\"{ns}\"")])
+        .args(args)
+        .arg("--out")
+        .arg(&dir)
+        .arg("--summary")
+        .arg(&summary)
+        .output()
+        .expect("start polyarm run");
+    let code = out.status.code().unwrap_or(-1);
+    let value = std::fs::read_to_string(&summary)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(Value::Null);
+    if value.is_null() {
+        panic!(
+            "no summary; stderr: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    // The launcher's children must all be gone.
+    let run_dir = PathBuf::from(value["run_dir"].as_str().unwrap());
+    let pids: Value =
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join("pids.json")).unwrap()).unwrap();
+    for (role, pid) in pids.as_object().unwrap() {
+        assert!(
+            !alive(pid.as_u64().unwrap() as u32),
+            "{role} (pid {pid}) outlived polyarm run"
+        );
+    }
+    (code, value, run_dir)
+}
+
+/// Processes started by a test, by role; killed by PID (never by name) if the
+/// test ends early, and the namespace cleaned.
+pub struct Procs {
+    pub ns: String,
+    pub dir: PathBuf,
+    pub children: Vec<(String, Child)>,
+}
+
+impl Procs {
+    pub fn new(ns: &str) -> Self {
+        Self {
+            ns: ns.to_string(),
+            dir: scratch(ns),
+            children: Vec::new(),
+        }
+    }
+
+    /// `polyarm node <role> --namespace ns --report dir/<name>.json <args>`.
+    pub fn start(&mut self, name: &str, role: &str, args: &[&str]) {
+        let log = std::fs::File::create(self.dir.join(format!("{name}.log"))).unwrap();
+        let child = Command::new(POLYARM)
+            .args(["node", role, "--namespace", &self.ns])
+            .arg("--report")
+            .arg(self.dir.join(format!("{name}.json")))
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .expect("start node");
+        self.children.push((name.to_string(), child));
+    }
+
+    pub fn pid(&self, name: &str) -> u32 {
+        self.children
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, c)| c.id())
+            .unwrap()
+    }
+
+    pub fn signal(&self, name: &str, sig: i32) {
+        // SAFETY: a PID this test started and has not reaped.
+        unsafe { libc::kill(self.pid(name) as i32, sig) };
+    }
+
+    /// Waits for `name` to exit, up to `limit`; returns its exit status.
+    pub fn wait(&mut self, name: &str, limit: Duration) -> std::process::ExitStatus {
+        let start = Instant::now();
+        let child = &mut self.children.iter_mut().find(|(n, _)| n == name).unwrap().1;
+        loop {
+            if let Some(s) = child.try_wait().unwrap() {
+                return s;
+            }
+            assert!(
+                start.elapsed() < limit,
+                "{name} still running after {limit:?}"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    pub fn report(&self, name: &str) -> Value {
+        let text = std::fs::read_to_string(self.dir.join(format!("{name}.json")))
+            .unwrap_or_else(|_| panic!("{name} wrote no report; log: {}", self.log(name)));
+        serde_json::from_str(&text).unwrap()
+    }
+
+    pub fn log(&self, name: &str) -> String {
+        std::fs::read_to_string(self.dir.join(format!("{name}.log"))).unwrap_or_default()
+    }
+
+    pub fn clean(&self) {
+        let out = Command::new(POLYARM)
+            .args(["clean", "--namespace", &self.ns])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "clean: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for (_, child) in &mut self.children {
+            if child.try_wait().ok().flatten().is_none() {
+                let _ = child.kill();
+                let _ = child.wait();
+            }
+        }
+        let _ = Command::new(POLYARM)
+            .args(["clean", "--namespace", &self.ns])
+            .output();
+    }
+}
+
+/// Waits until `path` holds a report-like JSON file or `limit` passes.
+pub fn wait_for_file(path: &Path, limit: Duration) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < limit {
+        if path.exists() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    false
+}

@@ -1,0 +1,317 @@
+//! The stack as users run it: the real binaries, each test in its own iceoryx2
+//! namespace, and no process or shared-memory file left behind.
+//!
+//! Tip-error bound, on undisturbed cycles (no late or missing command, and no
+//! limit, fallback or stale brake changing one, in the last `SETTLE_CYCLES`):
+//! the feedforward is exact, so what remains is the mean-velocity approximation
+//! `q̄̇ = q̇ − q̈·dt/2`, an O(q⃛·dt²) error of ~1e-8 rad per cycle for these tasks
+//! (measured: 1e-9 to 4e-7 m). 1e-6 m leaves margin for the end of the settle
+//! window. Disturbed cycles measure the machine's scheduling, not the method:
+//! their error is reported, not asserted.
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+
+const TIP_BOUND_M: f64 = 1e-6;
+/// Stalls of 20–120 ms were measured on the 2-core VM: a 50-cycle deadline keeps
+/// the arm from braking on each of them, so tracking can be measured at all.
+const TEST_DEADLINE: &str = "deadline_cycles=50";
+
+fn check_tracking(task: &str, ik: &str) {
+    let _guard = serial();
+    let ns = namespace(&format!("{}{}", &task[..3], ik));
+    let (code, s, _) = run_stack(&ns, &["--task", task, "--ik", ik, "--set", TEST_DEADLINE]);
+    assert_eq!(code, 0, "summary: {s:#}");
+    assert_eq!(s["ok"], true, "{:?}", s["problems"]);
+    assert_eq!(s["lost_cycles"], 0);
+    assert!(s["max_joint_speed_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
+    let cycles = s["cycles"].as_u64().unwrap();
+    let planned = if task == "circle" { 3.1 } else { 2.1 };
+    assert!(
+        cycles as f64 >= planned * 1000.0 - 1.0,
+        "ran {cycles} cycles"
+    );
+    let undisturbed = s["undisturbed_cycles"].as_u64().unwrap();
+    assert!(
+        undisturbed * 4 >= cycles,
+        "only {undisturbed} of {cycles} cycles undisturbed"
+    );
+    let err = s["max_tip_error_undisturbed_m"].as_f64().unwrap();
+    assert!(
+        err <= TIP_BOUND_M,
+        "{task}/{ik}: tip error {err:e} m on undisturbed cycles"
+    );
+    assert_eq!(s["latency_ns"]["hops"].as_object().unwrap().len(), 4);
+    assert!(s["latency_ns"]["end_to_end"]["p50"].as_u64().unwrap() > 0);
+    assert_no_leftovers(&ns);
+}
+
+#[test]
+fn circle_with_polygon_ik() {
+    check_tracking("circle", "polygon");
+}
+
+#[test]
+fn circle_with_pinv_ik() {
+    check_tracking("circle", "pinv");
+}
+
+#[test]
+fn structure_change_with_polygon_ik() {
+    check_tracking("structure-change", "polygon");
+}
+
+/// The pseudo-inverse tracks the tip only. During a structure change the tip
+/// does not move, so the pinv arm does not change structure: it holds still.
+#[test]
+fn structure_change_with_pinv_ik_holds_still() {
+    check_tracking("structure-change", "pinv");
+    let _guard = serial();
+    let ns = namespace("scpinv2");
+    let (_, s, _) = run_stack(
+        &ns,
+        &[
+            "--task",
+            "structure-change",
+            "--ik",
+            "pinv",
+            "--set",
+            TEST_DEADLINE,
+        ],
+    );
+    assert!(
+        s["max_joint_speed_ratio"].as_f64().unwrap() < 1e-6,
+        "{}",
+        s["max_joint_speed_ratio"]
+    );
+    assert_no_leftovers(&ns);
+}
+
+/// Swap the IK while the task runs: SIGTERM the polygon IK, start the pinv one.
+/// Safety holds the arm meanwhile; the new IK starts from the measured joints,
+/// and the arm finishes the task on the path without exceeding any limit.
+#[test]
+fn live_ik_swap_resumes_within_limits() {
+    let _guard = serial();
+    let ns = namespace("swap");
+    let mut p = Procs::new(&ns);
+    let common = ["--set", "links=3", "--set", TEST_DEADLINE];
+    p.start(
+        "arm_sim",
+        "arm_sim",
+        &[&common[..], &["--task", "circle"]].concat(),
+    );
+    p.start("safety", "safety", &common);
+    p.start(
+        "ik_polygon",
+        "ik",
+        &[&common[..], &["--solver", "polygon"]].concat(),
+    );
+    p.start(
+        "planner",
+        "planner",
+        &[&common[..], &["--task", "circle"]].concat(),
+    );
+    // Swap early in the circle, while the sinusoid profile is still slow: the
+    // hold then leaves the arm a short way behind, and the rest of the task is
+    // long enough to catch up within the limits.
+    std::thread::sleep(Duration::from_millis(400));
+    p.signal("ik_polygon", libc::SIGTERM);
+    assert!(
+        p.wait("ik_polygon", Duration::from_secs(5)).success(),
+        "{}",
+        p.log("ik_polygon")
+    );
+    // A gap well past the 50-cycle deadline, so safety must hold the arm.
+    std::thread::sleep(Duration::from_millis(200));
+    p.start(
+        "ik_pinv",
+        "ik",
+        &[&common[..], &["--solver", "pinv"]].concat(),
+    );
+    let arm = p.wait("arm_sim", Duration::from_secs(30));
+    assert!(arm.success(), "{}", p.log("arm_sim"));
+    for name in ["planner", "safety", "ik_pinv"] {
+        assert!(
+            p.wait(name, Duration::from_secs(10)).success(),
+            "{name}: {}",
+            p.log(name)
+        );
+    }
+    let a = p.report("arm_sim");
+    let planner = p.report("planner");
+    let safety = p.report("safety");
+    assert_eq!(a["completed"], true);
+    assert!(a["max_joint_speed_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
+    assert!(a["max_joint_accel_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
+    assert!(
+        p.report("ik_pinv")["cycles"].as_u64().unwrap() > 500,
+        "the new IK drove the arm"
+    );
+    assert!(
+        p.report("ik_polygon")["cycles"].as_u64().unwrap() > 100,
+        "the old IK drove it first"
+    );
+    assert!(
+        safety["stale_stops"].as_u64().unwrap() >= 1,
+        "safety held the arm during the gap"
+    );
+    // Back on the path by the end (the settle hold is 0.1 s).
+    let end = planner["final_tip_error_m"].as_f64().unwrap();
+    assert!(end <= TIP_BOUND_M, "final tip error {end:e} m");
+    p.clean();
+    assert_no_leftovers(&ns);
+}
+
+/// SIGKILL the IK mid-task with the default 3-cycle deadline: safety brakes the
+/// arm to rest within the acceleration limit and no other process fails. The
+/// killed IK leaves files behind; the next node in the namespace cleans them.
+#[test]
+fn sigkill_ik_brakes_to_rest_and_stale_files_are_cleaned() {
+    let _guard = serial();
+    let ns = namespace("kill");
+    let mut p = Procs::new(&ns);
+    let common = ["--set", "links=3"];
+    p.start(
+        "arm_sim",
+        "arm_sim",
+        &[&common[..], &["--task", "circle"]].concat(),
+    );
+    p.start("safety", "safety", &common);
+    p.start("ik", "ik", &common);
+    p.start(
+        "planner",
+        "planner",
+        &[&common[..], &["--task", "circle"]].concat(),
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    p.signal("ik", libc::SIGKILL);
+    let killed = p.wait("ik", Duration::from_secs(5));
+    assert!(!killed.success());
+    std::thread::sleep(Duration::from_millis(800));
+    let stale = leftovers(&ns).len();
+    assert!(stale > 0);
+    // Stop the planner, so nothing drives the arm again; then a new node in the
+    // namespace (a second IK, idle without setpoints) removes the dead IK's
+    // resources on creation.
+    p.signal("planner", libc::SIGTERM);
+    assert!(
+        p.wait("planner", Duration::from_secs(5)).success(),
+        "{}",
+        p.log("planner")
+    );
+    p.start("ik2", "ik", &common);
+    std::thread::sleep(Duration::from_millis(300));
+    p.signal("ik2", libc::SIGTERM);
+    assert!(
+        p.wait("ik2", Duration::from_secs(5)).success(),
+        "{}",
+        p.log("ik2")
+    );
+    for name in ["safety", "arm_sim"] {
+        p.signal(name, libc::SIGTERM);
+        let status = p.wait(name, Duration::from_secs(5));
+        assert!(
+            status.success(),
+            "{name} did not survive the IK's death: {}",
+            p.log(name)
+        );
+    }
+    let a = p.report("arm_sim");
+    let velocities = a["final_velocities"].as_array().unwrap();
+    assert!(
+        velocities.iter().all(|v| v.as_f64().unwrap() == 0.0),
+        "arm at rest: {velocities:?}"
+    );
+    assert!(a["max_joint_accel_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
+    assert!(a["max_joint_speed_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
+    assert!(p.report("safety")["stale_stops"].as_u64().unwrap() >= 1);
+    // No dead node remains: what is left belongs to nodes that exited cleanly.
+    let out = std::process::Command::new(POLYARM)
+        .args(["clean", "--namespace", &ns])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("removed 0 dead node"),
+        "the IK's stale files were already cleaned: {text}"
+    );
+    assert_no_leftovers(&ns);
+}
+
+/// The command topic has exactly one publisher: a second safety is refused.
+#[test]
+fn second_safety_is_refused() {
+    let _guard = serial();
+    let ns = namespace("twosafety");
+    let mut p = Procs::new(&ns);
+    p.start("safety1", "safety", &[]);
+    std::thread::sleep(Duration::from_millis(500));
+    p.start("safety2", "safety", &[]);
+    let second = p.wait("safety2", Duration::from_secs(10));
+    assert_eq!(second.code(), Some(1));
+    let log = p.log("safety2");
+    assert!(
+        log.contains("safety/command already has its one publisher"),
+        "{log}"
+    );
+    assert_eq!(log.lines().filter(|l| l.starts_with("error:")).count(), 1);
+    p.signal("safety1", libc::SIGTERM);
+    assert!(p.wait("safety1", Duration::from_secs(5)).success());
+    p.clean();
+    assert_no_leftovers(&ns);
+}
+
+/// Two stacks at once, each in its own namespace, both finish their task.
+/// (Cycle timing is not asserted here: two stacks share two cores.)
+#[test]
+fn parallel_namespaces_do_not_interfere() {
+    let _guard = serial();
+    let a = namespace("para");
+    let b = namespace("parb");
+    let (ra, rb) = std::thread::scope(|s| {
+        let ja = s.spawn(|| run_stack(&a, &["--task", "circle", "--set", TEST_DEADLINE]));
+        let jb = s.spawn(|| run_stack(&b, &["--task", "structure-change", "--set", TEST_DEADLINE]));
+        (ja.join().unwrap(), jb.join().unwrap())
+    });
+    for (s, task) in [(&ra.1, "circle"), (&rb.1, "structure-change")] {
+        assert_eq!(s["task"], task);
+        let problems = s["problems"].as_array().unwrap();
+        assert!(
+            !problems
+                .iter()
+                .any(|p| p.as_str().unwrap().contains("did not complete")),
+            "{problems:?}"
+        );
+        assert!(s["cycles"].as_u64().unwrap() > 2000);
+    }
+    assert_no_leftovers(&a);
+    assert_no_leftovers(&b);
+}
+
+/// Bad input is refused before any process starts, with one line naming it.
+#[test]
+fn bad_config_and_task_are_refused_before_start() {
+    for (args, needle) in [
+        (&["run", "--set", "no_such_key=1"][..], "no_such_key"),
+        (
+            &["run", "--set", "limits.joint_velocity=[1.0, 2.0]"],
+            "limits.joint_velocity",
+        ),
+        (&["run", "--task", "no-such-task"], "no-such-task"),
+        (&["run", "--task", "circle", "--links", "6"], "3 links"),
+        (&["run", "--rate", "0"], "rate_hz"),
+    ] {
+        let out = std::process::Command::new(POLYARM)
+            .args(args)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+}
