@@ -315,3 +315,50 @@ fn bad_config_and_task_are_refused_before_start() {
         assert!(err.contains(needle), "{args:?}: {err}");
     }
 }
+
+/// Velocity limits low enough to bind (the circle needs 1.23× of 1.5 rad/s):
+/// the QP is active, no joint exceeds its limit, and the tip-velocity term keeps
+/// the tip closer to the path than per-joint clamping does (w = 0, where the QP
+/// optimum is the clamp).
+#[test]
+fn binding_limits_keep_the_tip_on_course_better_than_clamping() {
+    let _guard = serial();
+    let mut errors = Vec::new();
+    for (tag, weight) in [
+        ("qp", "safety.tip_weight=100"),
+        ("clamp", "safety.tip_weight=0"),
+    ] {
+        let ns = namespace(&format!("bind{tag}"));
+        let (code, s, _) = run_stack(
+            &ns,
+            &[
+                "--task",
+                "circle",
+                "--set",
+                TEST_DEADLINE,
+                "--set",
+                "limits.joint_velocity=1.5",
+                "--set",
+                weight,
+            ],
+        );
+        assert_eq!(code, 0, "{tag}: {:?}", s["problems"]);
+        assert!(
+            s["qp_active_cycles"].as_u64().unwrap() > 100,
+            "{tag}: QP active {}",
+            s["qp_active_cycles"]
+        );
+        assert!(s["max_joint_speed_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
+        assert!(
+            s["planned_max_joint_speed_ratio"].as_f64().unwrap() > 1.1,
+            "the limits must bind"
+        );
+        errors.push(s["rms_tip_error_m"].as_f64().unwrap());
+        assert_no_leftovers(&ns);
+    }
+    let (qp, clamp) = (errors[0], errors[1]);
+    assert!(
+        qp < 0.5 * clamp,
+        "rms tip error: QP {qp:e} m vs clamping {clamp:e} m"
+    );
+}

@@ -3,10 +3,10 @@
 
 use std::time::Duration;
 
-use anyhow::{bail, Context};
+use anyhow::bail;
 use bus::iceoryx2::prelude::*;
 use bus::messages::{flags, phase, Stamps, StateHeader};
-use bus::node::{init_logging, waitset, write_report, CommonArgs};
+use bus::node::{finish, init_logging, waitset, CommonArgs};
 use bus::time::now_ns;
 use bus::topics;
 use kinematics::Arm;
@@ -217,16 +217,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     report.ramp_limited_steps = sim.ramp_limited_steps();
     report.final_joints = sim.joints().to_vec();
     report.final_velocities = sim.velocities().to_vec();
-    if let Some(path) = &args.common.report {
-        write_report(path, &report).with_context(|| format!("writing {}", path.display()))?;
-    }
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    if result.is_err() {
-        bail!("waitset failed: {result:?}");
-    }
-    Ok(())
+    finish(args.common.report.as_deref(), &report, failure, result)
 }
 
 /// The clock's state between wake-ups.

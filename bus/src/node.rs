@@ -96,3 +96,34 @@ pub fn exit_code(result: anyhow::Result<()>) -> std::process::ExitCode {
         }
     }
 }
+
+/// Maps a drain loop's `stop` flag to the WaitSet's progression.
+pub fn progression(stop: bool) -> CallbackProgression {
+    if stop {
+        CallbackProgression::Stop
+    } else {
+        CallbackProgression::Continue
+    }
+}
+
+/// The common end of a node: write its report (if asked), then return the
+/// first failure, else the WaitSet's own error, else success.
+///
+/// # Errors
+/// The node's failure, a WaitSet error, or the report's I/O error.
+pub fn finish<T: Serialize, R: std::fmt::Debug, E: std::fmt::Debug>(
+    report_path: Option<&Path>,
+    report: &T,
+    failure: Option<anyhow::Error>,
+    waited: Result<R, E>,
+) -> anyhow::Result<()> {
+    if let Some(path) = report_path {
+        write_report(path, report)
+            .map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))?;
+    }
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    waited.map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
+    Ok(())
+}

@@ -1,9 +1,8 @@
 //! The IK process: wakes on each setpoint and publishes the joint reference.
 
-use anyhow::Context;
 use bus::iceoryx2::prelude::*;
 use bus::messages::{flags, ReferenceHeader};
-use bus::node::{deadline, init_logging, waitset, write_report, CommonArgs};
+use bus::node::{deadline, finish, init_logging, progression, waitset, CommonArgs};
 use bus::time::now_ns;
 use bus::{topics, IkSolver};
 use kinematics::{Arm, Order, ShapeParams, Structure};
@@ -202,18 +201,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 stop = true;
             }
         });
-        if stop {
-            CallbackProgression::Stop
-        } else {
-            CallbackProgression::Continue
-        }
+        progression(stop)
     });
-    if let Some(path) = &args.common.report {
-        write_report(path, &report).with_context(|| format!("writing {}", path.display()))?;
-    }
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    result.map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
-    Ok(())
+    finish(args.common.report.as_deref(), &report, failure, result)
 }

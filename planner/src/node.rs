@@ -2,10 +2,10 @@
 
 use std::time::Duration;
 
-use anyhow::{bail, Context};
+use anyhow::bail;
 use bus::iceoryx2::prelude::*;
 use bus::messages::{flags, phase, SetpointMsg, Stamps};
-use bus::node::{deadline, init_logging, waitset, write_report, CommonArgs};
+use bus::node::{deadline, finish, init_logging, progression, waitset, CommonArgs};
 use bus::time::now_ns;
 use bus::topics;
 use kinematics::{Arm, Order};
@@ -214,22 +214,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 report.completed = args.duration.is_none() || plan.duration_s() <= end_s + dt;
             }
         });
-        if stop {
-            CallbackProgression::Stop
-        } else {
-            CallbackProgression::Continue
-        }
+        progression(stop)
     });
     if report.tracked_cycles > 0 {
         report.rms_tip_error_m = (sum_sq / report.tracked_cycles as f64).sqrt();
     }
-    if let Some(path) = &args.common.report {
-        write_report(path, &report).with_context(|| format!("writing {}", path.display()))?;
-    }
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    let _ = finished;
-    result.map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
-    Ok(())
+    finish(args.common.report.as_deref(), &report, failure, result)
 }

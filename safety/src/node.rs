@@ -1,10 +1,9 @@
 //! The safety process: wakes on each joint reference (and on each arm state, to
 //! brake in step with the clock when references stop) and publishes the command.
 
-use anyhow::Context;
 use bus::iceoryx2::prelude::*;
 use bus::messages::{flags, CommandHeader, Stamps};
-use bus::node::{deadline, init_logging, waitset, write_report, CommonArgs};
+use bus::node::{deadline, finish, init_logging, progression, waitset, CommonArgs};
 use bus::time::now_ns;
 use bus::topics;
 use hdrhistogram::Histogram;
@@ -108,6 +107,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut failure: Option<anyhow::Error> = None;
     let deadline_cycles = u64::from(config.deadline_cycles);
 
+    let send = |out: &[f64],
+                cycle: u64,
+                run_cycle: i64,
+                stamps: Stamps,
+                cmd_flags: u32,
+                compute_ns: u64| {
+        command.send(n, |p| {
+            p.copy_from_slice(out);
+            CommandHeader {
+                cycle,
+                run_cycle,
+                config_hash,
+                stamps,
+                links: n as u32,
+                flags: cmd_flags,
+                compute_ns,
+            }
+        })
+    };
     let result = ws.wait_and_process(|id| {
         if id.has_event_from(&state_guard) {
             let mut latest = None;
@@ -149,18 +167,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     safety_ns: now_ns(),
                     ..Stamps::default()
                 };
-                if let Err(e) = command.send(n, |p| {
-                    p.copy_from_slice(&out);
-                    CommandHeader {
-                        cycle: h.cycle,
-                        run_cycle: h.run_cycle,
-                        config_hash,
-                        stamps,
-                        links: n as u32,
-                        flags: flags::STALE,
-                        compute_ns: 0,
-                    }
-                }) {
+                if let Err(e) = send(&out, h.cycle, h.run_cycle, stamps, flags::STALE, 0) {
                     failure = Some(e.into());
                     return CallbackProgression::Stop;
                 }
@@ -243,18 +250,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let _ = hist.record(compute_ns.max(1));
             let mut stamps = h.stamps;
             stamps.safety_ns = now_ns();
-            if let Err(e) = command.send(n, |p| {
-                p.copy_from_slice(&out);
-                CommandHeader {
-                    cycle: h.cycle,
-                    run_cycle: h.run_cycle,
-                    config_hash,
-                    stamps,
-                    links: n as u32,
-                    flags: cmd_flags,
-                    compute_ns,
-                }
-            }) {
+            if let Err(e) = send(&out, h.cycle, h.run_cycle, stamps, cmd_flags, compute_ns) {
                 failure = Some(e.into());
                 stop = true;
                 return;
@@ -264,23 +260,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 stop = true;
             }
         });
-        if stop {
-            CallbackProgression::Stop
-        } else {
-            CallbackProgression::Continue
-        }
+        progression(stop)
     });
     report.filter_time_ns = Percentiles {
         p50: hist.value_at_quantile(0.5),
         p99: hist.value_at_quantile(0.99),
         max: hist.max(),
     };
-    if let Some(path) = &args.common.report {
-        write_report(path, &report).with_context(|| format!("writing {}", path.display()))?;
-    }
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    result.map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
-    Ok(())
+    finish(args.common.report.as_deref(), &report, failure, result)
 }

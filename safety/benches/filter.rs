@@ -1,0 +1,60 @@
+//! Filter time per cycle at n = 6, 24, 100: the fast path, and the QP with the
+//! velocity rows binding (acceleration rows present but slack) and with both
+//! the velocity and the acceleration rows binding.
+
+use std::hint::black_box;
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use kinematics::{Arm, ShapeParams, Structure};
+use safety::{FilterSettings, SafetyFilter};
+
+fn bench(c: &mut Criterion) {
+    let mut group = c.benchmark_group("filter");
+    for n in [6usize, 24, 100] {
+        let arm = Arm::new(n, 1.0).unwrap();
+        let mut q = vec![0.0; n];
+        Structure::arc(n, false)
+            .unwrap()
+            .joint_angles_into(&ShapeParams::new(0.2, 0.5, 0.0), &mut q)
+            .unwrap();
+        let (mut jx, mut jy) = (vec![0.0; n], vec![0.0; n]);
+        arm.jacobian_into(&q, &mut jx, &mut jy);
+        let settings = FilterSettings {
+            period: 0.001,
+            tip_weight: 10.0,
+            max_iterations: 50,
+        };
+        let v = vec![1.0; n];
+        let mut out = vec![0.0; n];
+        // Alternating signs, a third of the joints over the velocity limit.
+        let nominal: Vec<f64> = (0..n)
+            .map(|i| if i % 3 == 0 { 1.6 } else { 0.4 } * if i % 2 == 0 { 1.0 } else { -1.0 })
+            .collect();
+        let slow: Vec<f64> = nominal.iter().map(|u| 0.5 * u.clamp(-1.0, 1.0)).collect();
+
+        let mut fast = SafetyFilter::new(&v, &vec![1e6; n], settings).unwrap();
+        group.bench_with_input(BenchmarkId::new("fast_path", n), &n, |b, _| {
+            b.iter(|| black_box(fast.filter_into(black_box(&slow), &jx, &jy, &slow, &mut out)))
+        });
+        let mut velocity_rows = SafetyFilter::new(&v, &vec![1e6; n], settings).unwrap();
+        group.bench_with_input(BenchmarkId::new("qp_velocity_rows", n), &n, |b, _| {
+            b.iter(|| {
+                black_box(velocity_rows.filter_into(black_box(&nominal), &jx, &jy, &slow, &mut out))
+            })
+        });
+        let mut all_rows = SafetyFilter::new(&v, &vec![300.0; n], settings).unwrap();
+        group.bench_with_input(
+            BenchmarkId::new("qp_velocity_and_acceleration_rows", n),
+            &n,
+            |b, _| {
+                b.iter(|| {
+                    black_box(all_rows.filter_into(black_box(&nominal), &jx, &jy, &slow, &mut out))
+                })
+            },
+        );
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
