@@ -42,6 +42,21 @@ impl PerJoint {
     /// # Errors
     /// [`ConfigError::Invalid`] when a list has the wrong length or a value is not finite and > 0.
     pub fn resolve(&self, key: &str, links: usize) -> Result<Vec<f64>, ConfigError> {
+        let values = self.resolve_signed(key, links)?;
+        if let Some(bad) = values.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+            return Err(ConfigError::Invalid {
+                key: key.to_string(),
+                reason: format!("{bad} is not a finite positive limit"),
+            });
+        }
+        Ok(values)
+    }
+
+    /// The n per-joint values, any finite sign (joint-position bounds).
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] when a list has the wrong length or a value is not finite.
+    pub fn resolve_signed(&self, key: &str, links: usize) -> Result<Vec<f64>, ConfigError> {
         let values = match self {
             PerJoint::All(v) => vec![*v; links],
             PerJoint::Each(v) if v.len() == links => v.clone(),
@@ -52,10 +67,10 @@ impl PerJoint {
                 })
             }
         };
-        if let Some(bad) = values.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+        if let Some(bad) = values.iter().find(|v| !v.is_finite()) {
             return Err(ConfigError::Invalid {
                 key: key.to_string(),
-                reason: format!("{bad} is not a finite positive limit"),
+                reason: format!("{bad} is not finite"),
             });
         }
         Ok(values)
@@ -78,6 +93,12 @@ pub struct LimitsConfig {
     pub joint_velocity: PerJoint,
     /// |q̈_i| bound, rad/s², one number or one per joint (typical 2–50).
     pub joint_acceleration: PerJoint,
+    /// Lower joint-angle bound q_min, rad, one number or one per joint; unset: none.
+    pub joint_position_min: Option<PerJoint>,
+    /// Upper joint-angle bound q_max, rad, one number or one per joint; unset: none.
+    pub joint_position_max: Option<PerJoint>,
+    /// Margin kept inside the position bounds, rad (typical 0.01–0.1).
+    pub position_margin: f64,
 }
 
 impl Default for LimitsConfig {
@@ -85,6 +106,9 @@ impl Default for LimitsConfig {
         Self {
             joint_velocity: PerJoint::All(3.0),
             joint_acceleration: PerJoint::All(30.0),
+            joint_position_min: None,
+            joint_position_max: None,
+            position_margin: 0.02,
         }
     }
 }
@@ -98,6 +122,11 @@ pub struct SafetyConfig {
     pub feedback_gain: f64,
     /// Weight w of the tip-velocity term ½w‖J q̇ − ẋ_ref‖², 1/m² (typical 1–100).
     pub tip_weight: f64,
+    /// σ_min of J, in m, below which the allowed tip speed shrinks (typical
+    /// 0.02–0.2·l; 0 disables the singularity row).
+    pub singular_sigma: f64,
+    /// Largest tip speed per axis, m/s, away from singularities (typical 1–10).
+    pub max_tip_speed: f64,
 }
 
 impl Default for SafetyConfig {
@@ -105,6 +134,8 @@ impl Default for SafetyConfig {
         Self {
             feedback_gain: 0.5,
             tip_weight: 10.0,
+            singular_sigma: 0.05,
+            max_tip_speed: 10.0,
         }
     }
 }
@@ -282,6 +313,28 @@ impl StackConfig {
             .joint_acceleration
             .resolve("limits.joint_acceleration", self.links)?;
         let g = self.safety.feedback_gain;
+        let (lo, hi) = self.position_limits()?;
+        let margin = self.limits.position_margin;
+        if !(margin.is_finite() && margin >= 0.0) {
+            return bad("limits.position_margin", format!("= {margin} must be >= 0"));
+        }
+        if let Some(i) = (0..self.links).find(|&i| lo[i] + 2.0 * margin >= hi[i]) {
+            return bad(
+                "limits.joint_position_min",
+                format!(
+                    "joint {i}: [{}, {}] leaves no room inside the {margin} rad margin",
+                    lo[i], hi[i]
+                ),
+            );
+        }
+        for (key, v) in [
+            ("safety.singular_sigma", self.safety.singular_sigma),
+            ("safety.max_tip_speed", self.safety.max_tip_speed),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(key, format!("= {v} must be finite and >= 0"));
+            }
+        }
         if !(g.is_finite() && g > 0.0 && g <= 1.0) {
             return bad("safety.feedback_gain", format!("= {g} is outside (0, 1]"));
         }
@@ -319,6 +372,23 @@ impl StackConfig {
             .joint_acceleration
             .resolve("limits.joint_acceleration", self.links)
             .unwrap_or_else(|_| vec![0.0; self.links])
+    }
+
+    /// Per-joint position bounds (−∞/+∞ where unset).
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] on a bad list.
+    pub fn position_limits(&self) -> Result<(Vec<f64>, Vec<f64>), ConfigError> {
+        let n = self.links;
+        let lo = match &self.limits.joint_position_min {
+            Some(p) => p.resolve_signed("limits.joint_position_min", n)?,
+            None => vec![f64::NEG_INFINITY; n],
+        };
+        let hi = match &self.limits.joint_position_max {
+            Some(p) => p.resolve_signed("limits.joint_position_max", n)?,
+            None => vec![f64::INFINITY; n],
+        };
+        Ok((lo, hi))
     }
 
     /// FNV-1a over the canonical TOML of everything that must agree across the

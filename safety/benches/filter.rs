@@ -1,6 +1,6 @@
-//! Filter time per cycle at n = 6, 24, 100: the fast path, and the QP with the
-//! velocity rows binding (acceleration rows present but slack) and with both
-//! the velocity and the acceleration rows binding.
+//! Filter time per cycle at n = 6, 24, 100: the fast path, the QP with only the
+//! velocity rows binding, and the QP with every row (velocity and acceleration
+//! binding, position and singularity rows present).
 
 use std::hint::black_box;
 
@@ -19,11 +19,7 @@ fn bench(c: &mut Criterion) {
             .unwrap();
         let (mut jx, mut jy) = (vec![0.0; n], vec![0.0; n]);
         arm.jacobian_into(&q, &mut jx, &mut jy);
-        let settings = FilterSettings {
-            period: 0.001,
-            tip_weight: 10.0,
-            max_iterations: 50,
-        };
+        let settings = FilterSettings::new(0.001, 10.0);
         let v = vec![1.0; n];
         let mut out = vec![0.0; n];
         // Alternating signs, a third of the joints over the velocity limit.
@@ -34,24 +30,39 @@ fn bench(c: &mut Criterion) {
 
         let mut fast = SafetyFilter::new(&v, &vec![1e6; n], settings).unwrap();
         group.bench_with_input(BenchmarkId::new("fast_path", n), &n, |b, _| {
-            b.iter(|| black_box(fast.filter_into(black_box(&slow), &jx, &jy, &slow, &mut out)))
+            b.iter(|| black_box(fast.filter_into(black_box(&slow), &jx, &jy, &q, &slow, &mut out)))
         });
         let mut velocity_rows = SafetyFilter::new(&v, &vec![1e6; n], settings).unwrap();
         group.bench_with_input(BenchmarkId::new("qp_velocity_rows", n), &n, |b, _| {
             b.iter(|| {
-                black_box(velocity_rows.filter_into(black_box(&nominal), &jx, &jy, &slow, &mut out))
+                black_box(velocity_rows.filter_into(
+                    black_box(&nominal),
+                    &jx,
+                    &jy,
+                    &q,
+                    &slow,
+                    &mut out,
+                ))
             })
         });
-        let mut all_rows = SafetyFilter::new(&v, &vec![300.0; n], settings).unwrap();
-        group.bench_with_input(
-            BenchmarkId::new("qp_velocity_and_acceleration_rows", n),
-            &n,
-            |b, _| {
-                b.iter(|| {
-                    black_box(all_rows.filter_into(black_box(&nominal), &jx, &jy, &slow, &mut out))
-                })
-            },
-        );
+        // Acceleration rows binding, position rows (±1.5 rad about the current
+        // shape) and the singularity row (σ_s = 0.5 m) present.
+        let all = FilterSettings {
+            singular_sigma: 0.5,
+            max_tip_speed: 2.0,
+            ..settings
+        };
+        let qmin: Vec<f64> = q.iter().map(|x| x - 1.5).collect();
+        let qmax: Vec<f64> = q.iter().map(|x| x + 1.5).collect();
+        let mut all_rows = SafetyFilter::new(&v, &vec![300.0; n], all)
+            .unwrap()
+            .with_position_limits(&qmin, &qmax, 0.02)
+            .unwrap();
+        group.bench_with_input(BenchmarkId::new("qp_all_rows", n), &n, |b, _| {
+            b.iter(|| {
+                black_box(all_rows.filter_into(black_box(&nominal), &jx, &jy, &q, &slow, &mut out))
+            })
+        });
     }
     group.finish();
 }

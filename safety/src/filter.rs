@@ -4,13 +4,19 @@
 //! minimise   ½‖q̇ − q̇_nom‖² + ½·w·‖ẋ − ẋ_ref‖²,   ẋ_ref = J·q̇_nom
 //! subject to J·q̇ − ẋ = 0                              (2 equality rows)
 //!            lo_i ≤ q̇_i ≤ hi_i                         (2n box rows)
-//! lo_i = max(−v_i, q̇_prev,i − a_i·dt),  hi_i = min(v_i, q̇_prev,i + a_i·dt)
+//!            |ẋ_x|, |ẋ_y| ≤ s(σ_min(J))                (4 singularity rows)
+//! lo_i = max(−v_i, q̇_prev,i − a_i·dt, (q_min,i + m − q_i)/dt)
+//! hi_i = min( v_i, q̇_prev,i + a_i·dt, (q_max,i − m − q_i)/dt)
+//! s(σ) = s_max·max(0.1, min(1, (σ/σ_s)²))
 //! ```
 //!
-//! ẋ is an auxiliary variable, so P stays diagonal and A has 4n + 2 non-zeros:
+//! ẋ is an auxiliary variable, so P stays diagonal and A has 4n + 6 non-zeros:
 //! no dense JᵀJ, and the cost grows linearly with n. The box merges the velocity
-//! rows (eqs 30–32) with the acceleration rows. One Clarabel solver is built in
-//! `new` and updated each cycle (q, b and the J block of A).
+//! rows (eqs 30–32), the acceleration rows and the joint-position rows. Where the
+//! position rows cannot be met inside the acceleration window (a joint heading
+//! for its bound too fast), the window's nearest edge wins: the velocity and
+//! acceleration rows always hold. One Clarabel solver is built in `new` and
+//! updated each cycle (q, b and the J block of A).
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
@@ -56,7 +62,38 @@ pub struct FilterSettings {
     pub tip_weight: f64,
     /// Clarabel iteration cap (typical 20–100).
     pub max_iterations: u32,
+    /// σ_s: σ_min of J (m) below which the allowed tip speed shrinks; 0 disables.
+    pub singular_sigma: f64,
+    /// s_max: tip speed bound per axis away from singularities, m/s.
+    pub max_tip_speed: f64,
 }
+
+impl FilterSettings {
+    /// The given period and weight, 50 iterations, no singularity row.
+    pub fn new(period: f64, tip_weight: f64) -> Self {
+        Self {
+            period,
+            tip_weight,
+            max_iterations: 50,
+            singular_sigma: 0.0,
+            max_tip_speed: f64::INFINITY,
+        }
+    }
+
+    /// Allowed tip speed per axis at σ_min (∞ when the row is off).
+    pub fn tip_speed_bound(&self, sigma_min: f64) -> f64 {
+        if self.singular_sigma <= 0.0 || !self.max_tip_speed.is_finite() {
+            return f64::INFINITY;
+        }
+        let r = (sigma_min / self.singular_sigma).min(1.0);
+        self.max_tip_speed * (r * r).max(0.1)
+    }
+}
+
+/// Rows of the tip-speed (singularity) block, after the 2 + 2n others.
+const TIP_ROWS: usize = 4;
+/// Placeholder bound in b before the first solve sets real ones.
+const FREE: f64 = 1e3;
 
 /// The QP filter for one arm.
 pub struct SafetyFilter {
@@ -70,6 +107,11 @@ pub struct SafetyFilter {
     b: Vec<f64>,
     lo: Vec<f64>,
     hi: Vec<f64>,
+    position_min: Vec<f64>,
+    position_max: Vec<f64>,
+    position_margin: f64,
+    /// Tip speed bound of the last cycle, m/s per axis.
+    tip_bound: f64,
     /// Active bound per joint in the polish: 1 upper, −1 lower, 0 free.
     active: Vec<i8>,
     polished: bool,
@@ -125,23 +167,28 @@ impl SafetyFilter {
             rowval.extend_from_slice(&[0, 1, 2 + j, 2 + n + j]);
             a_values.extend_from_slice(&[1.0, 1.0, 1.0, -1.0]);
         }
+        // ẋ columns: the equality row, then ±ẋ ≤ s.
+        let tip = 2 + 2 * n;
         colptr.push(rowval.len());
-        rowval.push(0);
-        a_values.push(-1.0);
+        rowval.extend_from_slice(&[0, tip, tip + 1]);
+        a_values.extend_from_slice(&[-1.0, 1.0, -1.0]);
         colptr.push(rowval.len());
-        rowval.push(1);
-        a_values.push(-1.0);
+        rowval.extend_from_slice(&[1, tip + 2, tip + 3]);
+        a_values.extend_from_slice(&[-1.0, 1.0, -1.0]);
         colptr.push(rowval.len());
-        let a = CscMatrix::new(2 + 2 * n, n + 2, colptr, rowval, a_values.clone());
+        let rows = tip + TIP_ROWS;
+        let a = CscMatrix::new(rows, n + 2, colptr, rowval, a_values.clone());
         let q = vec![0.0; n + 2];
-        let mut b = vec![0.0; 2 + 2 * n];
+        let mut b = vec![FREE; rows];
+        b[0] = 0.0;
+        b[1] = 0.0;
         for j in 0..n {
             b[2 + j] = velocity_limits[j];
             b[2 + n + j] = velocity_limits[j];
         }
         let cones = [
             SupportedConeT::ZeroConeT(2),
-            SupportedConeT::NonnegativeConeT(2 * n),
+            SupportedConeT::NonnegativeConeT(2 * n + TIP_ROWS),
         ];
         // Interior-point iterates stop short of an active bound by about the gap
         // tolerance; 1e-10 puts a binding joint within ~1e-9 rad/s of its limit,
@@ -172,6 +219,10 @@ impl SafetyFilter {
             b,
             lo: vec![0.0; n],
             hi: vec![0.0; n],
+            position_min: vec![f64::NEG_INFINITY; n],
+            position_max: vec![f64::INFINITY; n],
+            position_margin: 0.0,
+            tip_bound: f64::INFINITY,
             active: vec![0; n],
             polished: false,
         })
@@ -181,29 +232,94 @@ impl SafetyFilter {
         self.links
     }
 
-    /// Per-joint bounds of this cycle (velocity ∩ acceleration window around `previous`).
-    /// Where the two do not meet (a limit lowered under a moving joint), the
-    /// window's edge nearest zero wins: braking as hard as allowed.
-    fn bounds(&mut self, previous: &[f64]) {
+    /// Adds joint-position rows `q_min + margin ≤ q + q̇·dt ≤ q_max − margin`
+    /// (±∞ entries: no bound).
+    ///
+    /// # Errors
+    /// [`FilterError`] for wrong lengths, NaN, or a range without room for the margin.
+    pub fn with_position_limits(
+        mut self,
+        min: &[f64],
+        max: &[f64],
+        margin: f64,
+    ) -> Result<Self, FilterError> {
+        if min.len() != self.links || max.len() != self.links {
+            return Err(FilterError::WrongLength {
+                got: min.len().min(max.len()),
+                links: self.links,
+            });
+        }
+        if !(margin.is_finite() && margin >= 0.0) {
+            return Err(FilterError::BadLimit {
+                what: "position margin",
+                joint: 0,
+                value: margin,
+            });
+        }
+        for j in 0..self.links {
+            if min[j].is_nan() || max[j].is_nan() || min[j] + 2.0 * margin >= max[j] {
+                return Err(FilterError::BadLimit {
+                    what: "position",
+                    joint: j,
+                    value: max[j] - min[j],
+                });
+            }
+        }
+        self.position_min = min.to_vec();
+        self.position_max = max.to_vec();
+        self.position_margin = margin;
+        Ok(self)
+    }
+
+    /// Per-joint bounds of this cycle: velocity ∩ acceleration window around
+    /// `previous` ∩ position rows at `joints`. Where velocity and acceleration do
+    /// not meet (a limit lowered under a moving joint), the window's edge nearest
+    /// zero wins: braking as hard as allowed. Where the position rows cannot be
+    /// met inside that, the nearest point of it wins.
+    fn bounds(&mut self, previous: &[f64], joints: &[f64]) {
         let dt = self.settings.period;
+        let m = self.position_margin;
         for i in 0..self.links {
             let v = self.velocity_limits[i];
             let da = self.acceleration_limits[i] * dt;
-            let lo = (-v).max(previous[i] - da);
-            let hi = v.min(previous[i] + da);
-            if lo <= hi {
-                self.lo[i] = lo;
-                self.hi[i] = hi;
-            } else {
+            let (mut lo, mut hi) = ((-v).max(previous[i] - da), v.min(previous[i] + da));
+            if lo > hi {
                 let brake = previous[i] - da * previous[i].signum();
-                self.lo[i] = brake;
-                self.hi[i] = brake;
+                (lo, hi) = (brake, brake);
             }
+            let plo = (self.position_min[i] + m - joints[i]) / dt;
+            let phi = (self.position_max[i] - m - joints[i]) / dt;
+            if phi < lo {
+                hi = lo;
+            } else if plo > hi {
+                lo = hi;
+            } else {
+                lo = lo.max(plo);
+                hi = hi.min(phi);
+            }
+            self.lo[i] = lo;
+            self.hi[i] = hi;
         }
     }
 
-    /// Brake toward zero inside the acceleration window around `previous`.
-    pub fn brake_into(&self, previous: &[f64], out: &mut [f64]) {
+    /// Brake toward zero: the point nearest zero inside every box row (velocity,
+    /// acceleration, position) at `joints` and `previous`. With non-finite
+    /// `joints`, inside the acceleration window alone (a NaN velocity counts as 0).
+    pub fn brake_into(&mut self, joints: &[f64], previous: &[f64], out: &mut [f64]) {
+        let n = self.links;
+        let finite = |v: &[f64]| v.len() == n && v.iter().all(|x| x.is_finite());
+        if finite(joints) && finite(previous) && out.len() == n {
+            self.bounds(previous, joints);
+            for i in 0..n {
+                out[i] = 0.0f64.clamp(self.lo[i], self.hi[i]);
+            }
+            return;
+        }
+        self.brake_in_window(previous, out);
+    }
+
+    /// Toward zero by at most a_i·dt per joint.
+    fn brake_in_window(&self, previous: &[f64], out: &mut [f64]) {
         let dt = self.settings.period;
         for i in 0..self.links.min(out.len()).min(previous.len()) {
             let p = if previous[i].is_finite() {
@@ -216,13 +332,16 @@ impl SafetyFilter {
         }
     }
 
-    /// Filters `nominal` at Jacobian rows `jac_x`, `jac_y`, given the joint velocity
-    /// `previous` the arm has now. `out` is always finite and inside the box rows.
+    /// Filters `nominal` at Jacobian rows `jac_x`, `jac_y`, given the joint angles
+    /// `joints` and velocity `previous` the arm has now. `out` is always finite and
+    /// inside the velocity and acceleration rows, and inside the position rows
+    /// wherever those can be met within the acceleration window.
     pub fn filter_into(
         &mut self,
         nominal: &[f64],
         jac_x: &[f64],
         jac_y: &[f64],
+        joints: &[f64],
         previous: &[f64],
         out: &mut [f64],
     ) -> Outcome {
@@ -231,6 +350,7 @@ impl SafetyFilter {
             nominal.len(),
             jac_x.len(),
             jac_y.len(),
+            joints.len(),
             previous.len(),
             out.len(),
         ]
@@ -238,27 +358,44 @@ impl SafetyFilter {
         .all(|&l| l == n);
         if !sizes_ok {
             if out.len() == n && previous.len() == n {
-                self.brake_into(previous, out);
+                self.brake_in_window(previous, out);
             } else {
                 out.fill(0.0);
             }
             return Outcome::BadInput;
         }
         let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
-        if !(finite(nominal) && finite(jac_x) && finite(jac_y) && finite(previous)) {
-            self.brake_into(previous, out);
+        if !(finite(nominal)
+            && finite(jac_x)
+            && finite(jac_y)
+            && finite(joints)
+            && finite(previous))
+        {
+            self.brake_into(joints, previous, out);
             return Outcome::BadInput;
         }
-        self.bounds(previous);
-        if (0..n).all(|i| nominal[i] >= self.lo[i] && nominal[i] <= self.hi[i]) {
+        self.bounds(previous, joints);
+        let (mut tx, mut ty) = (0.0, 0.0);
+        let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
+        for j in 0..n {
+            tx += jac_x[j] * nominal[j];
+            ty += jac_y[j] * nominal[j];
+            a += jac_x[j] * jac_x[j];
+            b += jac_x[j] * jac_y[j];
+            c += jac_y[j] * jac_y[j];
+        }
+        // σ_min² is the smaller eigenvalue of J·Jᵀ = [[a, b], [b, c]].
+        let sigma_min = (0.5 * (a + c) - (0.25 * (a - c) * (a - c) + b * b).sqrt())
+            .max(0.0)
+            .sqrt();
+        self.tip_bound = self.settings.tip_speed_bound(sigma_min);
+        let tip_ok = tx.abs() <= self.tip_bound && ty.abs() <= self.tip_bound;
+        if tip_ok && (0..n).all(|i| nominal[i] >= self.lo[i] && nominal[i] <= self.hi[i]) {
             out.copy_from_slice(nominal);
             return Outcome::FastPath;
         }
         let w = self.settings.tip_weight.max(0.0);
-        let (mut tx, mut ty) = (0.0, 0.0);
         for j in 0..n {
-            tx += jac_x[j] * nominal[j];
-            ty += jac_y[j] * nominal[j];
             self.a_values[4 * j] = jac_x[j];
             self.a_values[4 * j + 1] = jac_y[j];
             self.q[j] = -nominal[j];
@@ -267,13 +404,21 @@ impl SafetyFilter {
         }
         self.q[n] = -w * tx;
         self.q[n + 1] = -w * ty;
+        // A bound the box cannot reach keeps the rows slack without huge data.
+        let reachable: f64 = (0..n)
+            .map(|j| (jac_x[j].abs() + jac_y[j].abs()) * self.lo[j].abs().max(self.hi[j].abs()))
+            .sum();
+        let bound = self.tip_bound.min(reachable + 1.0);
+        for r in 0..TIP_ROWS {
+            self.b[2 + 2 * n + r] = bound;
+        }
         let updated = self
             .solver
             .update_A(&self.a_values)
             .and_then(|_| self.solver.update_q(&self.q))
             .and_then(|_| self.solver.update_b(&self.b));
         if updated.is_err() {
-            self.brake_into(previous, out);
+            self.brake_into(joints, previous, out);
             return Outcome::Fallback(SolverStatus::Unsolved);
         }
         self.polished = false;
@@ -283,7 +428,7 @@ impl SafetyFilter {
         let usable = matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved)
             && x[..n].iter().all(|v| v.is_finite());
         if !usable {
-            self.brake_into(previous, out);
+            self.brake_into(joints, previous, out);
             return Outcome::Fallback(status);
         }
         // Exactness: solver tolerance must never leave a box row violated.
@@ -309,7 +454,11 @@ impl SafetyFilter {
         {
             let z = &self.solver.solution.z;
             let s = &self.solver.solution.s;
-            if z.len() != 2 + 2 * n || s.len() != 2 + 2 * n {
+            if z.len() != 2 + 2 * n + TIP_ROWS || s.len() != z.len() {
+                return;
+            }
+            // The closed form knows only the joint box: skip it when a tip row binds.
+            if (0..TIP_ROWS).any(|r| z[2 + 2 * n + r] > s[2 + 2 * n + r]) {
                 return;
             }
             for j in 0..n {

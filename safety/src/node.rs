@@ -63,15 +63,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let vmax = config.velocity_limits();
     let amax = config.acceleration_limits();
     let gain = config.safety.feedback_gain;
+    let (qmin, qmax) = config.position_limits()?;
     let mut filter = SafetyFilter::new(
         &vmax,
         &amax,
         FilterSettings {
-            period: dt,
-            tip_weight: config.safety.tip_weight,
-            max_iterations: 50,
+            singular_sigma: config.safety.singular_sigma,
+            max_tip_speed: config.safety.max_tip_speed,
+            ..FilterSettings::new(dt, config.safety.tip_weight)
         },
-    )?;
+    )?
+    .with_position_limits(&qmin, &qmax, config.limits.position_margin)?;
 
     let node = topics::create_node("safety", &ns)?;
     let references = topics::reference_inlet(&node, &ns)?;
@@ -160,7 +162,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     report.stale_stops += 1;
                 }
                 stale = last_ref_cycle.is_some() || stale;
-                filter.brake_into(&qd_arm, &mut out);
+                filter.brake_into(&q, &qd_arm, &mut out);
                 report.stale_cycles += u64::from(last_ref_cycle.is_some());
                 let stamps = Stamps {
                     state_ns: state_stamp,
@@ -217,7 +219,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 nominal[i] = (1.0 - gain) * mean + gain * (q_ref[i] - q[i]) / dt;
             }
             arm.jacobian_into(&q, &mut jx, &mut jy);
-            let outcome = filter.filter_into(&nominal, &jx, &jy, &qd_arm, &mut out);
+            let outcome = filter.filter_into(&nominal, &jx, &jy, &q, &qd_arm, &mut out);
             let mut cmd_flags = h.flags & flags::DONE;
             match outcome {
                 Outcome::FastPath => {

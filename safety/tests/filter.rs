@@ -6,11 +6,7 @@ use safety::{FilterSettings, Outcome, SafetyFilter};
 const DT: f64 = 0.001;
 
 fn settings(w: f64) -> FilterSettings {
-    FilterSettings {
-        period: DT,
-        tip_weight: w,
-        max_iterations: 50,
-    }
+    FilterSettings::new(DT, w)
 }
 
 fn wild() -> impl Strategy<Value = f64> {
@@ -62,7 +58,7 @@ proptest! {
         let jy: Vec<f64> = seed[..n].iter().map(|s| s.3).collect();
         let mut f = SafetyFilter::new(&v, &a, settings(w)).unwrap();
         let mut out = vec![0.0; n];
-        let outcome = f.filter_into(&nominal, &jx, &jy, &prev, &mut out);
+        let outcome = f.filter_into(&nominal, &jx, &jy, &vec![0.0; n], &prev, &mut out);
         inside(&out, &prev, &v, &a).map_err(TestCaseError::fail)?;
         let feasible = nominal.iter().enumerate().all(|(i, &u)| {
             u.is_finite() && u.abs() <= v[i] && (u - prev[i]).abs() <= a[i] * DT
@@ -87,7 +83,7 @@ proptest! {
         let jy: Vec<f64> = seed[..n].iter().map(|s| s.3).collect();
         let mut f = SafetyFilter::new(&v, &a, settings(0.0)).unwrap();
         let mut out = vec![0.0; n];
-        f.filter_into(&nominal, &jx, &jy, &vec![0.0; n], &mut out);
+        f.filter_into(&nominal, &jx, &jy, &vec![0.0; n], &vec![0.0; n], &mut out);
         for i in 0..n {
             let clamp = nominal[i].clamp(-v[i], v[i]);
             prop_assert!((out[i] - clamp).abs() < 1e-12, "joint {}: {} vs clamp {}", i, out[i], clamp);
@@ -105,7 +101,7 @@ proptest! {
         let jy: Vec<f64> = seed[..n].iter().map(|s| s.3).collect();
         let mut f = SafetyFilter::new(&v, &vec![1e9; n], settings(w)).unwrap();
         let mut out = vec![0.0; n];
-        if f.filter_into(&u, &jx, &jy, &vec![0.0; n], &mut out) != Outcome::Qp {
+        if f.filter_into(&u, &jx, &jy, &vec![0.0; n], &vec![0.0; n], &mut out) != Outcome::Qp {
             return Ok(());
         }
         let tx: f64 = jx.iter().zip(&u).map(|(a, b)| a * b).sum();
@@ -124,6 +120,73 @@ proptest! {
             }
         }
     }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(3000))]
+
+    /// With position rows and the singularity row: velocity and acceleration rows
+    /// always hold; the position rows hold to 1e-9 wherever they can be met within
+    /// the acceleration window; the tip-speed rows hold to solver tolerance.
+    #[test]
+    fn position_and_singularity_rows_hold(
+        n in 2usize..16,
+        seed in prop::collection::vec((wild(), -2.0f64..2.0, -1.0f64..1.0, -1.0f64..1.0, -1.2f64..1.2), 16),
+        sigma_s in 0.0f64..0.5,
+    ) {
+        let v = vec![2.0; n];
+        let a = vec![50.0; n];
+        let (qmin, qmax, margin) = (vec![-1.0; n], vec![1.0; n], 0.05);
+        let nominal: Vec<f64> = seed[..n].iter().map(|s| s.0).collect();
+        let prev: Vec<f64> = seed[..n].iter().map(|s| s.1).collect();
+        let jx: Vec<f64> = seed[..n].iter().map(|s| s.2).collect();
+        let jy: Vec<f64> = seed[..n].iter().map(|s| s.3).collect();
+        let q: Vec<f64> = seed[..n].iter().map(|s| s.4).collect();
+        let settings = FilterSettings { singular_sigma: sigma_s, max_tip_speed: 1.0, ..settings(10.0) };
+        let mut f = SafetyFilter::new(&v, &a, settings).unwrap().with_position_limits(&qmin, &qmax, margin).unwrap();
+        let mut out = vec![0.0; n];
+        let outcome = f.filter_into(&nominal, &jx, &jy, &q, &prev, &mut out);
+        inside(&out, &prev, &v, &a).map_err(TestCaseError::fail)?;
+        for i in 0..n {
+            let window = ((-v[i]).max(prev[i] - a[i] * DT), v[i].min(prev[i] + a[i] * DT));
+            let (plo, phi) = ((qmin[i] + margin - q[i]) / DT, (qmax[i] - margin - q[i]) / DT);
+            if plo <= window.1 && phi >= window.0 {
+                let next = q[i] + out[i] * DT;
+                prop_assert!(next >= qmin[i] + margin - 1e-9 && next <= qmax[i] - margin + 1e-9, "joint {} to {}", i, next);
+            }
+        }
+        if outcome == Outcome::Qp || outcome == Outcome::FastPath {
+            let tx: f64 = jx.iter().zip(&out).map(|(a, b)| a * b).sum();
+            let ty: f64 = jy.iter().zip(&out).map(|(a, b)| a * b).sum();
+            let (mut aa, mut bb, mut cc) = (0.0, 0.0, 0.0);
+            for j in 0..n { aa += jx[j] * jx[j]; bb += jx[j] * jy[j]; cc += jy[j] * jy[j]; }
+            let sigma = (0.5 * (aa + cc) - (0.25 * (aa - cc) * (aa - cc) + bb * bb).sqrt()).max(0.0).sqrt();
+            let bound = settings.tip_speed_bound(sigma);
+            // Box projection after the solve may move the tip by the joints' share of solver tolerance.
+            prop_assert!(tx.abs() <= bound + 1e-6 && ty.abs() <= bound + 1e-6, "tip ({}, {}) vs bound {}", tx, ty, bound);
+        }
+    }
+}
+
+/// Near full extension the allowed tip speed shrinks smoothly with σ_min.
+#[test]
+fn tip_speed_bound_shrinks_with_sigma() {
+    let s = FilterSettings {
+        singular_sigma: 0.1,
+        max_tip_speed: 2.0,
+        ..FilterSettings::new(DT, 1.0)
+    };
+    assert_eq!(s.tip_speed_bound(0.5), 2.0);
+    assert_eq!(s.tip_speed_bound(0.1), 2.0);
+    assert!((s.tip_speed_bound(0.05) - 0.5).abs() < 1e-12);
+    assert!(
+        (s.tip_speed_bound(0.0) - 0.2).abs() < 1e-12,
+        "a floor lets the arm leave the singularity"
+    );
+    assert_eq!(
+        FilterSettings::new(DT, 1.0).tip_speed_bound(0.0),
+        f64::INFINITY
+    );
 }
 
 /// When limits bind, the tip-velocity term keeps the tip on course better than
@@ -151,7 +214,7 @@ fn tip_term_beats_clamping_when_limits_bind() {
     let mut f = SafetyFilter::new(&v, &a, settings(100.0)).unwrap();
     let mut out = vec![0.0; n];
     assert_eq!(
-        f.filter_into(&nominal, &jx, &jy, &[0.0; 6], &mut out),
+        f.filter_into(&nominal, &jx, &jy, &q, &[0.0; 6], &mut out),
         Outcome::Qp
     );
     let (qx, qy) = tip(&out);
@@ -169,24 +232,16 @@ fn bad_limits_are_refused() {
     assert!(SafetyFilter::new(&[1.0, 0.0], &[1.0, 1.0], settings(1.0)).is_err());
     assert!(SafetyFilter::new(&[1.0, 1.0], &[1.0], settings(1.0)).is_err());
     assert!(SafetyFilter::new(&[1.0, f64::NAN], &[1.0, 1.0], settings(1.0)).is_err());
-    assert!(SafetyFilter::new(
-        &[1.0],
-        &[1.0],
-        FilterSettings {
-            period: 0.0,
-            ..settings(1.0)
-        }
-    )
-    .is_err());
+    assert!(SafetyFilter::new(&[1.0], &[1.0], FilterSettings::new(0.0, 1.0)).is_err());
 }
 
 #[test]
 fn brake_reaches_zero_within_the_acceleration_limit() {
-    let f = SafetyFilter::new(&[2.0; 3], &[10.0; 3], settings(1.0)).unwrap();
+    let mut f = SafetyFilter::new(&[2.0; 3], &[10.0; 3], settings(1.0)).unwrap();
     let mut v = vec![1.5, -0.004, f64::NAN];
     let mut out = vec![0.0; 3];
     for _ in 0..200 {
-        f.brake_into(&v, &mut out);
+        f.brake_into(&[f64::NAN; 3], &v, &mut out);
         for i in 0..3 {
             let prev = if v[i].is_finite() { v[i] } else { 0.0 };
             assert!((out[i] - prev).abs() <= 10.0 * DT + 1e-12);
