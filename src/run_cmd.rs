@@ -216,6 +216,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
                     .arg("--launch-ns")
                     .arg(launch_ns.to_string());
             }
+            "safety" => {
+                cmd.arg("--task").arg(&task_path);
+            }
             "planner" => {
                 cmd.arg("--task").arg(&task_path);
                 if let Some(p) = args.profile {

@@ -46,6 +46,12 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
             lost.map_or("unknown".into(), |l| l.to_string())
         ));
     }
+    if a["contact"].as_bool() == Some(true) {
+        problems.push(format!(
+            "a link touched an obstacle (min clearance {} m)",
+            a["min_clearance_m"]
+        ));
+    }
     if ratio.is_none_or(|r| r > 1.0 + RATIO_SLACK) {
         problems.push(format!(
             "max_joint_speed_ratio {}",
@@ -83,7 +89,7 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "ramp_limited_steps": num(a, "ramp_limited_steps"),
         "filter_time_ns": num(s, "filter_time_ns"),
         "ik_max_compute_ns": num(info.ik_report, "max_compute_ns"),
-        "min_clearance_m": Value::Null,
+        "min_clearance_m": num(a, "min_clearance_m"),
         "startup_ms": num(a, "startup_ms"),
         "stages": num(p, "stages"),
         "final_joints": num(a, "final_joints"),

@@ -362,3 +362,54 @@ fn binding_limits_keep_the_tip_on_course_better_than_clamping() {
         "rms tip error: QP {qp:e} m vs clamping {clamp:e} m"
     );
 }
+
+/// The circle under a wall it passes 0.034 m below (inside d_safe = 0.05 m):
+/// with barrier rows the arm keeps about d_safe off the wall; without them it
+/// follows the plan and comes within 0.034 m. Contact would fail the run.
+#[test]
+fn barrier_rows_keep_the_arm_off_a_wall() {
+    let _guard = serial();
+    let circle = planner::task::BUILTIN
+        .iter()
+        .find(|(n, _)| *n == "circle")
+        .unwrap()
+        .1;
+    let walled = format!("{circle}\n[[obstacle]]\npoints = [[-1.0, 1.72], [0.6, 1.72]]\n");
+    let mut clearance = Vec::new();
+    for (tag, rows) in [
+        ("wall", "safety.barrier_rows=8"),
+        ("nowall", "safety.barrier_rows=0"),
+    ] {
+        let ns = namespace(tag);
+        let dir = scratch(&format!("{ns}-task"));
+        let task = dir.join("walled.toml");
+        std::fs::write(&task, &walled).unwrap();
+        let (code, s, _) = run_stack(
+            &ns,
+            &[
+                "--task",
+                task.to_str().unwrap(),
+                "--set",
+                TEST_DEADLINE,
+                "--set",
+                rows,
+            ],
+        );
+        assert_eq!(code, 0, "{tag}: {:?}", s["problems"]);
+        assert!(s["max_joint_speed_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
+        clearance.push(s["min_clearance_m"].as_f64().unwrap());
+        if tag == "wall" {
+            assert!(
+                s["qp_active_cycles"].as_u64().unwrap() > 10,
+                "the barrier must act"
+            );
+        }
+        assert_no_leftovers(&ns);
+    }
+    assert!(
+        clearance[0] >= 0.045,
+        "with barrier rows: {} m",
+        clearance[0]
+    );
+    assert!(clearance[1] < 0.04, "without: {} m", clearance[1]);
+}

@@ -64,6 +64,10 @@ struct Report {
     missed_ticks: u64,
     /// Steps in which the drive's ramp limiter cut a commanded speed change.
     ramp_limited_steps: u64,
+    /// Smallest distance between a link and an obstacle over the run, m (null without obstacles).
+    min_clearance_m: Option<f64>,
+    /// A link touched an obstacle (clearance ≤ 0): the run fails.
+    contact: bool,
     /// Cycles whose state was flagged as disturbed (a late, missing or stale
     /// command within the last `SETTLE_CYCLES`).
     disturbed_cycles: u64,
@@ -139,6 +143,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         launch_ns: args.launch_ns,
         since_disturbance: u32::MAX,
         done_cycle: None,
+        arm,
+        obstacles: plan.obstacles.clone(),
+        points: Vec::with_capacity(n + 1),
     };
     let mut failure: Option<anyhow::Error> = None;
     if let Err(e) = clock.publish(&state, &sim) {
@@ -248,6 +255,9 @@ struct Clock {
     since_disturbance: u32,
     /// The cycle whose command carried `done`: the run ends there.
     done_cycle: Option<u64>,
+    arm: Arm,
+    obstacles: Vec<Vec<nalgebra::Vector2<f64>>>,
+    points: Vec<nalgebra::Vector2<f64>>,
 }
 
 impl Clock {
@@ -342,6 +352,14 @@ impl Clock {
                     sim.command(&self.brake);
                 }
                 sim.step(self.dt);
+                if !self.obstacles.is_empty() {
+                    self.arm
+                        .joint_positions_into(sim.joints(), &mut self.points);
+                    let c = kinematics::collision::clearance(&self.points, &self.obstacles);
+                    let r = &mut self.report;
+                    r.min_clearance_m = Some(r.min_clearance_m.map_or(c, |m| m.min(c)));
+                    r.contact |= c <= 0.0;
+                }
                 if self.since_disturbance < SETTLE_CYCLES {
                     self.report.disturbed_cycles += 1;
                 }

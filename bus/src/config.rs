@@ -127,6 +127,15 @@ pub struct SafetyConfig {
     pub singular_sigma: f64,
     /// Largest tip speed per axis, m/s, away from singularities (typical 1–10).
     pub max_tip_speed: f64,
+    /// Obstacle (barrier) rows in the QP: the joint points nearest to an
+    /// obstacle get one each (0–64; typical 4–16).
+    pub barrier_rows: usize,
+    /// γ of the barrier `nᵀJ_j q̇ ≥ −γ(d − d_safe)`, 1/s (typical 5–50).
+    pub barrier_rate: f64,
+    /// d_safe, the clearance the barrier keeps, m (typical 0.02–0.1·l).
+    pub clearance_m: f64,
+    /// Joint points farther than this from every obstacle get no row, m.
+    pub activation_m: f64,
 }
 
 impl Default for SafetyConfig {
@@ -136,6 +145,10 @@ impl Default for SafetyConfig {
             tip_weight: 10.0,
             singular_sigma: 0.05,
             max_tip_speed: 10.0,
+            barrier_rows: 8,
+            barrier_rate: 20.0,
+            clearance_m: 0.05,
+            activation_m: 0.5,
         }
     }
 }
@@ -313,6 +326,12 @@ impl StackConfig {
             .joint_acceleration
             .resolve("limits.joint_acceleration", self.links)?;
         let g = self.safety.feedback_gain;
+        if self.safety.barrier_rows > 64 {
+            return bad(
+                "safety.barrier_rows",
+                format!("= {} is outside 0..=64", self.safety.barrier_rows),
+            );
+        }
         let (lo, hi) = self.position_limits()?;
         let margin = self.limits.position_margin;
         if !(margin.is_finite() && margin >= 0.0) {
@@ -330,6 +349,9 @@ impl StackConfig {
         for (key, v) in [
             ("safety.singular_sigma", self.safety.singular_sigma),
             ("safety.max_tip_speed", self.safety.max_tip_speed),
+            ("safety.barrier_rate", self.safety.barrier_rate),
+            ("safety.clearance_m", self.safety.clearance_m),
+            ("safety.activation_m", self.safety.activation_m),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(key, format!("= {v} must be finite and >= 0"));

@@ -25,6 +25,7 @@
 
 pub mod arm;
 pub mod change;
+pub mod collision;
 pub mod pinv;
 pub mod polygon;
 pub mod profile;

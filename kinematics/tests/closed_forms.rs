@@ -133,9 +133,12 @@ proptest! {
 
     /// inverse_rates: the joint velocities they imply move the FK tip at the asked velocity,
     /// and their accelerations match a difference of velocities along the path.
+    /// (α ≥ −0.8: near the closed polygon the chord is tiny and a finite
+    /// difference of θ_rm is ill-conditioned; `tip_motion_inverts_inverse_rates`
+    /// covers the whole range exactly.)
     #[test]
     fn inverse_rates_reproduce_tip_motion(
-        s in any_structure(), alpha in -0.95f64..0.9, rot in -PI..PI, line in -PI..PI,
+        s in any_structure(), alpha in -0.8f64..0.9, rot in -PI..PI, line in -PI..PI,
         vx in -1.0f64..1.0, vy in -1.0f64..1.0, ax in -1.0f64..1.0, ay in -1.0f64..1.0,
         wl in -0.5f64..0.5, al in -0.5f64..0.5,
     ) {
@@ -308,4 +311,38 @@ fn enumerate_counts_and_names() {
     for bad in ["", "P", "Q3", "P3L", "P3L2P", "L2", "P-3"] {
         assert!(bad.parse::<Structure>().is_err(), "{bad}");
     }
+}
+
+#[test]
+fn segment_distances() {
+    use kinematics::collision::*;
+    let v = |x: f64, y: f64| Vector2::new(x, y);
+    assert_eq!(
+        segment_distance(v(0.0, 0.0), v(1.0, 0.0), v(0.5, -1.0), v(0.5, 1.0)),
+        0.0,
+        "crossing"
+    );
+    assert!(
+        (segment_distance(v(0.0, 0.0), v(1.0, 0.0), v(0.0, 2.0), v(1.0, 2.0)) - 2.0).abs() < 1e-15
+    );
+    assert!(
+        (segment_distance(v(0.0, 0.0), v(1.0, 0.0), v(2.0, 1.0), v(3.0, 5.0)) - 2f64.sqrt()).abs()
+            < 1e-15
+    );
+    let wall = vec![vec![v(-1.0, 1.5), v(5.0, 1.5)]];
+    let pts = [v(0.0, 0.0), v(1.0, 0.0), v(1.0, 1.0)];
+    assert!((clearance(&pts, &wall) - 0.5).abs() < 1e-15);
+    assert_eq!(clearance(&pts, &[]), f64::INFINITY);
+    let (d, n) = nearest_obstacle(v(1.0, 1.0), &wall).unwrap();
+    assert!((d - 0.5).abs() < 1e-15 && (n - v(0.0, -1.0)).norm() < 1e-15);
+    // A closed square arm (P4 at α = −1) touches itself only at shared joints.
+    let sq = [
+        v(0.0, 0.0),
+        v(1.0, 0.0),
+        v(1.0, 1.0),
+        v(0.0, 1.0),
+        v(0.0, 0.0),
+    ];
+    assert_eq!(self_clearance(&sq[..4]), 1.0);
+    assert_eq!(self_clearance(&sq), 0.0, "link 4 ends on the base");
 }

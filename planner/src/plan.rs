@@ -31,6 +31,16 @@ pub enum PlanError {
     Start { reason: String },
     #[error("task repeats, but its last stage ends {gap:.3e} rad away from its start")]
     NotPeriodic { gap: f64 },
+    #[error("obstacle {index}: {reason}")]
+    Obstacle { index: usize, reason: String },
+    #[error(
+        "the plan hits an obstacle at t = {t:.3} s (stage {stage}): clearance {clearance:.4} m"
+    )]
+    Collision {
+        t: f64,
+        stage: usize,
+        clearance: f64,
+    },
 }
 
 /// One planned instant: what the planner publishes.
@@ -119,6 +129,8 @@ pub struct Plan {
     pub motion_s: f64,
     pub settle_s: f64,
     pub repeat: bool,
+    /// Obstacle polylines in metres.
+    pub obstacles: Vec<Vec<Vector2<f64>>>,
 }
 
 fn stage_err(stage: usize, kind: &'static str, reason: impl ToString) -> PlanError {
@@ -380,7 +392,18 @@ impl Plan {
                 return Err(PlanError::NotPeriodic { gap });
             }
         }
+        let mut obstacles = Vec::new();
+        for (i, o) in task.obstacles.iter().enumerate() {
+            if o.points.len() < 2 || o.points.iter().flatten().any(|v| !v.is_finite()) {
+                return Err(PlanError::Obstacle {
+                    index: i,
+                    reason: "needs at least 2 finite points".into(),
+                });
+            }
+            obstacles.push(o.points.iter().map(|&q| point(q)).collect());
+        }
         Ok(Self {
+            obstacles,
             task: task.name.clone(),
             arm,
             start_structure,
@@ -458,16 +481,32 @@ impl Plan {
     }
 
     /// Samples the whole plan every `step_s` and returns the largest planned
-    /// |q̇_i| / v_max,i, checking that every sample is solvable.
+    /// |q̇_i| / v_max,i, checking that every sample is solvable and clear of
+    /// every obstacle.
     ///
     /// # Errors
     /// The first [`PlanError`] met.
     pub fn verify(&self, speed_limits: &[f64], step_s: f64) -> Result<f64, PlanError> {
         let mut worst: f64 = 0.0;
         let mut qd = vec![0.0; self.arm.links()];
+        let mut q = vec![0.0; self.arm.links()];
+        let mut points = Vec::with_capacity(self.arm.links() + 1);
         let steps = (self.motion_s / step_s).ceil() as usize;
         for i in 0..=steps {
-            let s = self.sample(i as f64 * step_s)?;
+            let t = i as f64 * step_s;
+            let s = self.sample(t)?;
+            if !self.obstacles.is_empty() {
+                Self::joints_into(&s, &mut q).map_err(|e| stage_err(s.stage, "verify", e))?;
+                self.arm.joint_positions_into(&q, &mut points);
+                let clearance = kinematics::collision::clearance(&points, &self.obstacles);
+                if clearance <= 0.0 {
+                    return Err(PlanError::Collision {
+                        t,
+                        stage: s.stage,
+                        clearance,
+                    });
+                }
+            }
             s.structure
                 .joint_rates_into(&s.rates, &mut qd)
                 .map_err(|e| stage_err(s.stage, "verify", e))?;

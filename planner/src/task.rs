@@ -161,6 +161,16 @@ pub struct TaskSpec {
     pub start: StartSpec,
     #[serde(rename = "stage")]
     pub stages: Vec<StageSpec>,
+    /// Obstacles, each an open or closed polyline in the task's units.
+    #[serde(rename = "obstacle", default)]
+    pub obstacles: Vec<ObstacleSpec>,
+}
+
+/// One obstacle: a polyline (repeat the first point to close it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleSpec {
+    pub points: Vec<[f64; 2]>,
 }
 
 fn default_settle() -> f64 {

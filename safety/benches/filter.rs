@@ -1,6 +1,6 @@
 //! Filter time per cycle at n = 6, 24, 100: the fast path, the QP with only the
 //! velocity rows binding, and the QP with every row (velocity and acceleration
-//! binding, position and singularity rows present).
+//! binding, position, singularity and 8 barrier rows present, 4 of them in use).
 
 use std::hint::black_box;
 
@@ -50,6 +50,7 @@ fn bench(c: &mut Criterion) {
         let all = FilterSettings {
             singular_sigma: 0.5,
             max_tip_speed: 2.0,
+            barrier_rows: 8,
             ..settings
         };
         let qmin: Vec<f64> = q.iter().map(|x| x - 1.5).collect();
@@ -58,6 +59,13 @@ fn bench(c: &mut Criterion) {
             .unwrap()
             .with_position_limits(&qmin, &qmax, 0.02)
             .unwrap();
+        // Four of the eight barrier rows in use, as near a wall.
+        for r in 0..4 {
+            let row: Vec<f64> = (0..n)
+                .map(|i| if i <= r + 1 { jy[i] } else { 0.0 })
+                .collect();
+            all_rows.set_barrier(r, &row, -0.05);
+        }
         group.bench_with_input(BenchmarkId::new("qp_all_rows", n), &n, |b, _| {
             b.iter(|| {
                 black_box(all_rows.filter_into(black_box(&nominal), &jx, &jy, &q, &slow, &mut out))

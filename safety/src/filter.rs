@@ -5,13 +5,17 @@
 //! subject to J·q̇ − ẋ = 0                              (2 equality rows)
 //!            lo_i ≤ q̇_i ≤ hi_i                         (2n box rows)
 //!            |ẋ_x|, |ẋ_y| ≤ s(σ_min(J))                (4 singularity rows)
+//!            c_r·q̇ ≥ −γ·(d_r − d_safe)                 (K barrier rows)
 //! lo_i = max(−v_i, q̇_prev,i − a_i·dt, (q_min,i + m − q_i)/dt)
 //! hi_i = min( v_i, q̇_prev,i + a_i·dt, (q_max,i − m − q_i)/dt)
 //! s(σ) = s_max·max(0.1, min(1, (σ/σ_s)²))
 //! ```
 //!
-//! ẋ is an auxiliary variable, so P stays diagonal and A has 4n + 6 non-zeros:
-//! no dense JᵀJ, and the cost grows linearly with n. The box merges the velocity
+//! ẋ is an auxiliary variable, so P stays diagonal and A has (4 + K)n + 6
+//! non-zeros: no dense JᵀJ, and the cost grows linearly with n. A barrier row
+//! (a control-barrier function) is `nᵀ·J_j·q̇ ≥ −γ·(d − d_safe)` for a joint point
+//! p_j at distance d from an obstacle, n the outward normal; the caller fills it
+//! each cycle ([`SafetyFilter::set_barrier`]), unused rows stay slack. The box merges the velocity
 //! rows (eqs 30–32), the acceleration rows and the joint-position rows. Where the
 //! position rows cannot be met inside the acceleration window (a joint heading
 //! for its bound too fast), the window's nearest edge wins: the velocity and
@@ -66,6 +70,8 @@ pub struct FilterSettings {
     pub singular_sigma: f64,
     /// s_max: tip speed bound per axis away from singularities, m/s.
     pub max_tip_speed: f64,
+    /// K: barrier (obstacle) rows the QP holds, fixed at `new` (typical 0–16).
+    pub barrier_rows: usize,
 }
 
 impl FilterSettings {
@@ -77,6 +83,7 @@ impl FilterSettings {
             max_iterations: 50,
             singular_sigma: 0.0,
             max_tip_speed: f64::INFINITY,
+            barrier_rows: 0,
         }
     }
 
@@ -112,6 +119,9 @@ pub struct SafetyFilter {
     position_margin: f64,
     /// Tip speed bound of the last cycle, m/s per axis.
     tip_bound: f64,
+    /// K×n barrier coefficients (row-major) and lower bounds; −∞: row unused.
+    barrier_coeffs: Vec<f64>,
+    barrier_lower: Vec<f64>,
     /// Active bound per joint in the polish: 1 upper, −1 lower, 0 free.
     active: Vec<i8>,
     polished: bool,
@@ -158,14 +168,21 @@ impl SafetyFilter {
             (0..n + 2).collect(),
             (0..n + 2).map(|i| if i < n { 1.0 } else { w }).collect(),
         );
-        // A, column-major: joint column j holds [Jx_j, Jy_j, +1 (row 2+j), −1 (row 2+n+j)].
+        // A, column-major: joint column j holds [Jx_j, Jy_j, +1 (row 2+j),
+        // −1 (row 2+n+j), then its coefficient in each of the K barrier rows].
+        let k = settings.barrier_rows;
+        let barrier = 2 + 2 * n + TIP_ROWS;
         let mut colptr = Vec::with_capacity(n + 3);
-        let mut rowval = Vec::with_capacity(4 * n + 2);
-        let mut a_values = Vec::with_capacity(4 * n + 2);
+        let mut rowval = Vec::with_capacity((4 + k) * n + 6);
+        let mut a_values = Vec::with_capacity((4 + k) * n + 6);
         for j in 0..n {
             colptr.push(rowval.len());
             rowval.extend_from_slice(&[0, 1, 2 + j, 2 + n + j]);
             a_values.extend_from_slice(&[1.0, 1.0, 1.0, -1.0]);
+            for r in 0..k {
+                rowval.push(barrier + r);
+                a_values.push(0.0);
+            }
         }
         // ẋ columns: the equality row, then ±ẋ ≤ s.
         let tip = 2 + 2 * n;
@@ -176,7 +193,7 @@ impl SafetyFilter {
         rowval.extend_from_slice(&[1, tip + 2, tip + 3]);
         a_values.extend_from_slice(&[-1.0, 1.0, -1.0]);
         colptr.push(rowval.len());
-        let rows = tip + TIP_ROWS;
+        let rows = tip + TIP_ROWS + k;
         let a = CscMatrix::new(rows, n + 2, colptr, rowval, a_values.clone());
         let q = vec![0.0; n + 2];
         let mut b = vec![FREE; rows];
@@ -188,7 +205,7 @@ impl SafetyFilter {
         }
         let cones = [
             SupportedConeT::ZeroConeT(2),
-            SupportedConeT::NonnegativeConeT(2 * n + TIP_ROWS),
+            SupportedConeT::NonnegativeConeT(2 * n + TIP_ROWS + k),
         ];
         // Interior-point iterates stop short of an active bound by about the gap
         // tolerance; 1e-10 puts a binding joint within ~1e-9 rad/s of its limit,
@@ -223,6 +240,8 @@ impl SafetyFilter {
             position_max: vec![f64::INFINITY; n],
             position_margin: 0.0,
             tip_bound: f64::INFINITY,
+            barrier_coeffs: vec![0.0; k * n],
+            barrier_lower: vec![f64::NEG_INFINITY; k],
             active: vec![0; n],
             polished: false,
         })
@@ -230,6 +249,26 @@ impl SafetyFilter {
 
     pub fn links(&self) -> usize {
         self.links
+    }
+
+    /// Sets barrier row `row` to `coeffs·q̇ ≥ lower` for the next `filter_into`.
+    /// Out-of-range rows or wrong lengths are ignored (the row stays as it was).
+    pub fn set_barrier(&mut self, row: usize, coeffs: &[f64], lower: f64) {
+        let n = self.links;
+        if row < self.barrier_lower.len() && coeffs.len() == n {
+            self.barrier_coeffs[row * n..(row + 1) * n].copy_from_slice(coeffs);
+            self.barrier_lower[row] = lower;
+        }
+    }
+
+    /// Marks every barrier row unused.
+    pub fn clear_barriers(&mut self) {
+        self.barrier_lower.fill(f64::NEG_INFINITY);
+    }
+
+    /// Barrier rows the filter holds (K).
+    pub fn barrier_capacity(&self) -> usize {
+        self.barrier_lower.len()
     }
 
     /// Adds joint-position rows `q_min + margin ≤ q + q̇·dt ≤ q_max − margin`
@@ -374,6 +413,16 @@ impl SafetyFilter {
             self.brake_into(joints, previous, out);
             return Outcome::BadInput;
         }
+        let k = self.barrier_lower.len();
+        let barriers_ok = (0..k).all(|r| {
+            let l = self.barrier_lower[r];
+            l == f64::NEG_INFINITY
+                || (l.is_finite() && finite(&self.barrier_coeffs[r * n..(r + 1) * n]))
+        });
+        if !barriers_ok {
+            self.brake_into(joints, previous, out);
+            return Outcome::BadInput;
+        }
         self.bounds(previous, joints);
         let (mut tx, mut ty) = (0.0, 0.0);
         let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
@@ -390,17 +439,43 @@ impl SafetyFilter {
             .sqrt();
         self.tip_bound = self.settings.tip_speed_bound(sigma_min);
         let tip_ok = tx.abs() <= self.tip_bound && ty.abs() <= self.tip_bound;
-        if tip_ok && (0..n).all(|i| nominal[i] >= self.lo[i] && nominal[i] <= self.hi[i]) {
+        let barrier_ok = (0..k).all(|r| {
+            let row = &self.barrier_coeffs[r * n..(r + 1) * n];
+            row.iter().zip(nominal).map(|(c, u)| c * u).sum::<f64>() >= self.barrier_lower[r]
+        });
+        if tip_ok
+            && barrier_ok
+            && (0..n).all(|i| nominal[i] >= self.lo[i] && nominal[i] <= self.hi[i])
+        {
             out.copy_from_slice(nominal);
             return Outcome::FastPath;
         }
         let w = self.settings.tip_weight.max(0.0);
+        let stride = 4 + k;
+        let barrier = 2 + 2 * n + TIP_ROWS;
         for j in 0..n {
-            self.a_values[4 * j] = jac_x[j];
-            self.a_values[4 * j + 1] = jac_y[j];
+            self.a_values[stride * j] = jac_x[j];
+            self.a_values[stride * j + 1] = jac_y[j];
+            for r in 0..k {
+                // c·q̇ ≥ lower as −c·q̇ + s = −lower, s ≥ 0; unused rows are all zero.
+                let used = self.barrier_lower[r] > f64::NEG_INFINITY;
+                self.a_values[stride * j + 4 + r] = if used {
+                    -self.barrier_coeffs[r * n + j]
+                } else {
+                    0.0
+                };
+            }
             self.q[j] = -nominal[j];
             self.b[2 + j] = self.hi[j];
             self.b[2 + n + j] = -self.lo[j];
+        }
+        for r in 0..k {
+            let lower = self.barrier_lower[r];
+            self.b[barrier + r] = if lower > f64::NEG_INFINITY {
+                -lower
+            } else {
+                FREE
+            };
         }
         self.q[n] = -w * tx;
         self.q[n + 1] = -w * ty;
@@ -454,11 +529,13 @@ impl SafetyFilter {
         {
             let z = &self.solver.solution.z;
             let s = &self.solver.solution.s;
-            if z.len() != 2 + 2 * n + TIP_ROWS || s.len() != z.len() {
+            let k = self.barrier_lower.len();
+            if z.len() != 2 + 2 * n + TIP_ROWS + k || s.len() != z.len() {
                 return;
             }
-            // The closed form knows only the joint box: skip it when a tip row binds.
-            if (0..TIP_ROWS).any(|r| z[2 + 2 * n + r] > s[2 + 2 * n + r]) {
+            // The closed form knows only the joint box: skip it when a tip or a
+            // barrier row binds.
+            if (0..TIP_ROWS + k).any(|r| z[2 + 2 * n + r] > s[2 + 2 * n + r]) {
                 return;
             }
             for j in 0..n {
@@ -544,6 +621,24 @@ impl SafetyFilter {
                 }
             }
             if !changed {
+                // The closed form ignored the tip and barrier rows: keep it only if
+                // it meets them.
+                let k = self.barrier_lower.len();
+                let meets_barriers = (0..k).all(|r| {
+                    let row = &self.barrier_coeffs[r * n..(r + 1) * n];
+                    self.barrier_lower[r] == f64::NEG_INFINITY
+                        || row
+                            .iter()
+                            .zip(&self.q[..n])
+                            .map(|(c, v)| c * v)
+                            .sum::<f64>()
+                            >= self.barrier_lower[r] - tol
+                });
+                let meets_tip = (vx + target.0).abs() <= self.tip_bound + tol
+                    && (vy + target.1).abs() <= self.tip_bound + tol;
+                if !(meets_barriers && meets_tip) {
+                    return;
+                }
                 for j in 0..n {
                     out[j] = self.q[j].clamp(self.lo[j], self.hi[j]);
                 }

@@ -7,6 +7,7 @@
 //! limit. [`filter`] is the algorithm and never touches transport; [`node`] is the
 //! only module that talks to the bus.
 
+pub mod barrier;
 pub mod filter;
 pub mod node;
 

@@ -22,6 +22,9 @@ use crate::filter::{FilterSettings, Outcome, SafetyFilter};
 pub struct Args {
     #[command(flatten)]
     pub common: CommonArgs,
+    /// Task whose obstacles get barrier rows (the one `arm_sim` runs; checked).
+    #[arg(long)]
+    pub task: Option<String>,
 }
 
 #[derive(Debug, Default, Serialize)]
@@ -63,6 +66,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let vmax = config.velocity_limits();
     let amax = config.acceleration_limits();
     let gain = config.safety.feedback_gain;
+    let (obstacles, task_hash) = match &args.task {
+        Some(t) => {
+            let task = planner::TaskSpec::load(t)?;
+            let plan = planner::Plan::new(&task, arm, &vmax, None)?;
+            (plan.obstacles, Some(task.hash()))
+        }
+        None => (Vec::new(), None),
+    };
+    if task_hash.is_none() {
+        tracing::warn!("no --task given: no obstacle rows");
+    }
     let (qmin, qmax) = config.position_limits()?;
     let mut filter = SafetyFilter::new(
         &vmax,
@@ -70,10 +84,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         FilterSettings {
             singular_sigma: config.safety.singular_sigma,
             max_tip_speed: config.safety.max_tip_speed,
+            // Without obstacles the QP carries no barrier rows at all.
+            barrier_rows: if obstacles.is_empty() {
+                0
+            } else {
+                config.safety.barrier_rows
+            },
             ..FilterSettings::new(dt, config.safety.tip_weight)
         },
     )?
     .with_position_limits(&qmin, &qmax, config.limits.position_margin)?;
+
+    let mut barriers = crate::barrier::Barriers::new(&arm, &config.safety);
 
     let node = topics::create_node("safety", &ns)?;
     let references = topics::reference_inlet(&node, &ns)?;
@@ -149,6 +171,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 ));
                 return CallbackProgression::Stop;
             }
+            if task_hash.is_some_and(|t| t != h.task_hash) {
+                failure = Some(anyhow::anyhow!(
+                    "task mismatch: safety has the obstacles of another task than arm_sim's"
+                ));
+                return CallbackProgression::Stop;
+            }
             if h.phase == bus::messages::phase::DONE {
                 return CallbackProgression::Stop;
             }
@@ -219,6 +247,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 nominal[i] = (1.0 - gain) * mean + gain * (q_ref[i] - q[i]) / dt;
             }
             arm.jacobian_into(&q, &mut jx, &mut jy);
+            barriers.fill(&q, &obstacles, &mut filter);
             let outcome = filter.filter_into(&nominal, &jx, &jy, &q, &qd_arm, &mut out);
             let mut cmd_flags = h.flags & flags::DONE;
             match outcome {

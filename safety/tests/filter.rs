@@ -168,6 +168,49 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(2000))]
+
+    /// Barrier (obstacle) rows: where a row allows q̇ = 0 (the arm outside the
+    /// safety distance), the output meets every row to solver tolerance, and
+    /// the box rows exactly.
+    #[test]
+    fn barrier_rows_hold(
+        n in 2usize..12,
+        seed in prop::collection::vec((-4.0f64..4.0, -1.0f64..1.0, -1.0f64..1.0), 12),
+        rows in prop::collection::vec((prop::collection::vec(-1.0f64..1.0, 12), 0.0f64..2.0), 0..4),
+    ) {
+        let v = vec![2.0; n];
+        let a = vec![1e6; n];
+        let nominal: Vec<f64> = seed[..n].iter().map(|s| s.0).collect();
+        let jx: Vec<f64> = seed[..n].iter().map(|s| s.1).collect();
+        let jy: Vec<f64> = seed[..n].iter().map(|s| s.2).collect();
+        let settings = FilterSettings { barrier_rows: 4, ..settings(10.0) };
+        let mut f = SafetyFilter::new(&v, &a, settings).unwrap();
+        for (r, (c, slack)) in rows.iter().enumerate() {
+            // lower = −slack ≤ 0: q̇ = 0 satisfies the row, so the QP is feasible.
+            f.set_barrier(r, &c[..n], -slack);
+        }
+        let mut out = vec![0.0; n];
+        let outcome = f.filter_into(&nominal, &jx, &jy, &vec![0.0; n], &vec![0.0; n], &mut out);
+        prop_assert!(outcome == Outcome::Qp || outcome == Outcome::FastPath, "{:?}", outcome);
+        for (c, slack) in &rows {
+            let lhs: f64 = c[..n].iter().zip(&out).map(|(a, b)| a * b).sum();
+            prop_assert!(lhs >= -slack - 1e-6, "barrier {} < {}", lhs, -slack);
+        }
+        prop_assert!(out.iter().all(|u| u.abs() <= 2.0));
+        let nominal_meets_rows = rows
+            .iter()
+            .all(|(c, s)| c[..n].iter().zip(&nominal).map(|(a, b)| a * b).sum::<f64>() >= -s);
+        if nominal_meets_rows && nominal.iter().all(|u| u.abs() <= 2.0) {
+            prop_assert_eq!(outcome, Outcome::FastPath);
+        }
+        f.clear_barriers();
+        f.set_barrier(0, &vec![f64::NAN; n], -1.0);
+        prop_assert_eq!(f.filter_into(&nominal, &jx, &jy, &vec![0.0; n], &vec![0.0; n], &mut out), Outcome::BadInput);
+    }
+}
+
 /// Near full extension the allowed tip speed shrinks smoothly with σ_min.
 #[test]
 fn tip_speed_bound_shrinks_with_sigma() {
