@@ -293,3 +293,73 @@ fn brake_reaches_zero_within_the_acceleration_limit() {
     }
     assert_eq!(v, vec![0.0; 3]);
 }
+
+/// Reusing the solver with `update_*` gives what a fresh solver gives.
+#[test]
+fn updated_solver_matches_a_fresh_one() {
+    let n = 8;
+    let v = vec![1.0; n];
+    let a = vec![1e6; n];
+    let case = |k: f64| {
+        let u: Vec<f64> = (0..n).map(|i| 2.0 * ((i as f64 + k) * 1.7).sin()).collect();
+        let jx: Vec<f64> = (0..n).map(|i| ((i as f64) * 0.9 + k).cos()).collect();
+        let jy: Vec<f64> = (0..n).map(|i| ((i as f64) * 1.3 - k).sin()).collect();
+        (u, jx, jy)
+    };
+    let mut reused = SafetyFilter::new(&v, &a, settings(10.0)).unwrap();
+    let mut out = vec![0.0; n];
+    for k in 0..5 {
+        let (u, jx, jy) = case(k as f64);
+        reused.filter_into(&u, &jx, &jy, &vec![0.0; n], &vec![0.0; n], &mut out);
+    }
+    let (u, jx, jy) = case(7.0);
+    assert_eq!(
+        reused.filter_into(&u, &jx, &jy, &vec![0.0; n], &vec![0.0; n], &mut out),
+        Outcome::Qp
+    );
+    let mut fresh = SafetyFilter::new(&v, &a, settings(10.0)).unwrap();
+    let mut expect = vec![0.0; n];
+    fresh.filter_into(&u, &jx, &jy, &vec![0.0; n], &vec![0.0; n], &mut expect);
+    for i in 0..n {
+        assert!(
+            (out[i] - expect[i]).abs() < 1e-9,
+            "joint {i}: {} vs {}",
+            out[i],
+            expect[i]
+        );
+    }
+}
+
+/// An infeasible QP (a barrier no command in the box can meet) falls back to a
+/// brake inside the box rows, and says so.
+#[test]
+fn infeasible_qp_falls_back_to_braking_inside_the_rows() {
+    let n = 4;
+    let v = vec![1.0; n];
+    let a = vec![100.0; n];
+    let settings = FilterSettings {
+        barrier_rows: 1,
+        ..settings(1.0)
+    };
+    let mut f = SafetyFilter::new(&v, &a, settings).unwrap();
+    f.set_barrier(0, &[1.0; 4], 100.0); // needs Σq̇ ≥ 100 with |q̇_i| ≤ 1
+    let prev = [0.5, -0.5, 0.05, 0.0];
+    let mut out = vec![0.0; n];
+    let outcome = f.filter_into(
+        &[2.0, 2.0, 2.0, 2.0],
+        &[1.0; 4],
+        &[0.0; 4],
+        &[0.0; 4],
+        &prev,
+        &mut out,
+    );
+    assert!(matches!(outcome, Outcome::Fallback(_)), "{outcome:?}");
+    for i in 0..n {
+        assert!(
+            (out[i] - prev[i]).abs() <= a[i] * DT + 1e-12,
+            "within the acceleration row"
+        );
+        assert!(out[i].abs() <= prev[i].abs() + 1e-12, "braking toward zero");
+    }
+    assert_eq!(out, vec![0.4, -0.4, 0.0, 0.0]);
+}
