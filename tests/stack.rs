@@ -413,3 +413,62 @@ fn barrier_rows_keep_the_arm_off_a_wall() {
     );
     assert!(clearance[1] < 0.04, "without: {} m", clearance[1]);
 }
+
+/// `polyarm run` supervises: when a child dies, it stops the others, reports
+/// which child died and how, fails, and still leaves nothing behind.
+#[test]
+fn launcher_reports_a_dead_child_and_stops_the_rest() {
+    let _guard = serial();
+    let ns = namespace("dead");
+    let dir = scratch(&ns);
+    let mut run = std::process::Command::new(POLYARM)
+        .args([
+            "run",
+            "--task",
+            "point",
+            "--duration",
+            "20",
+            "--set",
+            &format!("namespace=\"{ns}\""),
+        ])
+        .arg("--out")
+        .arg(&dir)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // The launcher writes pids.json once all four children are started.
+    let start = std::time::Instant::now();
+    let pids = loop {
+        let found = std::fs::read_dir(&dir)
+            .ok()
+            .and_then(|mut rd| rd.next())
+            .and_then(|e| e.ok())
+            .map(|e| e.path().join("pids.json"))
+            .filter(|p| p.exists());
+        if let Some(p) = found {
+            std::thread::sleep(Duration::from_millis(50));
+            break serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(p).unwrap())
+                .unwrap();
+        }
+        assert!(start.elapsed() < Duration::from_secs(20), "no pids.json");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    std::thread::sleep(Duration::from_millis(1000));
+    // SAFETY: the IK child of the launcher this test started.
+    unsafe { libc::kill(pids["ik"].as_u64().unwrap() as i32, libc::SIGKILL) };
+    let out = run.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("ik was killed by signal 9 (SIGKILL)"),
+        "{text}"
+    );
+    for (role, pid) in pids.as_object().unwrap() {
+        assert!(
+            !alive(pid.as_u64().unwrap() as u32),
+            "{role} outlived the launcher"
+        );
+    }
+    assert_no_leftovers(&ns);
+}
