@@ -421,7 +421,7 @@ fn launcher_reports_a_dead_child_and_stops_the_rest() {
     let _guard = serial();
     let ns = namespace("dead");
     let dir = scratch(&ns);
-    let mut run = std::process::Command::new(POLYARM)
+    let run = std::process::Command::new(POLYARM)
         .args([
             "run",
             "--task",
