@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
+mod footprint;
 mod ik_cmd;
 mod run_cmd;
 mod summary;

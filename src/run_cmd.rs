@@ -269,7 +269,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let mut statuses: Vec<Option<std::process::ExitStatus>> = vec![None; children.len()];
     let mut failure: Option<String> = None;
     let mut stopping_since: Option<Instant> = None;
+    let mut footprint = crate::footprint::Footprint::default();
+    let roles_pids: Vec<(&str, u32)> = children.iter().map(|(r, c)| (*r, c.id())).collect();
+    let mut last_sample = Instant::now();
     loop {
+        // Every 100 ms: peak RSS and the namespace's shared-memory files.
+        if last_sample.elapsed() >= Duration::from_millis(100) {
+            footprint.sample(&roles_pids, &config.namespace);
+            last_sample = Instant::now();
+        }
         for (i, (role, child)) in children.iter_mut().enumerate() {
             if statuses[i].is_none() {
                 if let Ok(Some(status)) = child.try_wait() {
@@ -325,6 +333,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         profile: args.profile,
         run_dir: &run_dir,
         failure: failure.as_deref(),
+        footprint: &footprint,
         arm_sim: &reports[0],
         safety: &reports[1],
         ik_report: &reports[2],

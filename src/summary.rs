@@ -15,6 +15,7 @@ pub struct RunInfo<'a> {
     pub profile: Option<ProfileName>,
     pub run_dir: &'a Path,
     pub failure: Option<&'a str>,
+    pub footprint: &'a crate::footprint::Footprint,
     pub arm_sim: &'a Value,
     pub safety: &'a Value,
     pub ik_report: &'a Value,
@@ -91,6 +92,7 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "ik_max_compute_ns": num(info.ik_report, "max_compute_ns"),
         "min_clearance_m": num(a, "min_clearance_m"),
         "startup_ms": num(a, "startup_ms"),
+        "memory": serde_json::to_value(info.footprint).unwrap_or(Value::Null),
         "stages": num(p, "stages"),
         "final_joints": num(a, "final_joints"),
         "run_dir": info.run_dir.display().to_string(),
@@ -176,6 +178,20 @@ pub fn human(s: &Value) -> String {
                 us(&h["max"])
             );
         }
+    }
+    let mem = &s["memory"];
+    if let Some(rss) = mem["peak_rss_kib"].as_object() {
+        let parts: Vec<String> = rss
+            .iter()
+            .map(|(k, v)| format!("{k} {:.1}", v.as_f64().unwrap_or(0.0) / 1024.0))
+            .collect();
+        out += &format!(
+            "  peak RSS MiB: {}  shm {:.2} MiB in {} files ({:.2} MiB allocated)\n",
+            parts.join(", "),
+            mem["shm_bytes"].as_f64().unwrap_or(0.0) / 1048576.0,
+            mem["shm_files"],
+            mem["shm_allocated_bytes"].as_f64().unwrap_or(0.0) / 1048576.0
+        );
     }
     out += &format!("  run folder {}\n", s["run_dir"].as_str().unwrap_or("?"));
     out

@@ -125,8 +125,8 @@ pub struct SafetyConfig {
     /// σ_min of J, in m, below which the allowed tip speed shrinks (typical
     /// 0.02–0.2·l; 0 disables the singularity row).
     pub singular_sigma: f64,
-    /// Largest tip speed per axis, m/s, away from singularities (typical 1–10).
-    pub max_tip_speed: f64,
+    /// Optional absolute cap on the tip speed per axis, m/s; unset: none.
+    pub max_tip_speed: Option<f64>,
     /// Obstacle (barrier) rows in the QP: the joint points nearest to an
     /// obstacle get one each (0–64; typical 4–16).
     pub barrier_rows: usize,
@@ -144,7 +144,7 @@ impl Default for SafetyConfig {
             feedback_gain: 0.5,
             tip_weight: 10.0,
             singular_sigma: 0.05,
-            max_tip_speed: 10.0,
+            max_tip_speed: None,
             barrier_rows: 8,
             barrier_rate: 20.0,
             clearance_m: 0.05,
@@ -348,7 +348,10 @@ impl StackConfig {
         }
         for (key, v) in [
             ("safety.singular_sigma", self.safety.singular_sigma),
-            ("safety.max_tip_speed", self.safety.max_tip_speed),
+            (
+                "safety.max_tip_speed",
+                self.safety.max_tip_speed.unwrap_or(0.0),
+            ),
             ("safety.barrier_rate", self.safety.barrier_rate),
             ("safety.clearance_m", self.safety.clearance_m),
             ("safety.activation_m", self.safety.activation_m),

@@ -211,7 +211,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if done && !sent_done {
                 tracing::info!(t = next_s, "task complete, sent done");
                 sent_done = true;
-                report.completed = args.duration.is_none() || plan.duration_s() <= end_s + dt;
+                // The planner reached the end it was given: the task's, or --duration's.
+                report.completed = true;
             }
         });
         progression(stop)

@@ -8,7 +8,8 @@
 //!            c_r·q̇ ≥ −γ·(d_r − d_safe)                 (K barrier rows)
 //! lo_i = max(−v_i, q̇_prev,i − a_i·dt, (q_min,i + m − q_i)/dt)
 //! hi_i = min( v_i, q̇_prev,i + a_i·dt, (q_max,i − m − q_i)/dt)
-//! s(σ) = s_max·max(0.1, min(1, (σ/σ_s)²))
+//! s(σ) = ∞ for σ ≥ σ_s, else S·max(0.1, (σ/σ_s)²), S = Σ_j (|Jx_j| + |Jy_j|)·max(|lo_j|, |hi_j|)
+//! (S: the largest tip speed per axis the joint box allows; an optional absolute cap applies too)
 //! ```
 //!
 //! ẋ is an auxiliary variable, so P stays diagonal and A has (4 + K)n + 6
@@ -68,7 +69,7 @@ pub struct FilterSettings {
     pub max_iterations: u32,
     /// σ_s: σ_min of J (m) below which the allowed tip speed shrinks; 0 disables.
     pub singular_sigma: f64,
-    /// s_max: tip speed bound per axis away from singularities, m/s.
+    /// Optional absolute cap on the tip speed per axis, m/s (∞: none).
     pub max_tip_speed: f64,
     /// K: barrier (obstacle) rows the QP holds, fixed at `new` (typical 0–16).
     pub barrier_rows: usize,
@@ -87,13 +88,17 @@ impl FilterSettings {
         }
     }
 
-    /// Allowed tip speed per axis at σ_min (∞ when the row is off).
-    pub fn tip_speed_bound(&self, sigma_min: f64) -> f64 {
-        if self.singular_sigma <= 0.0 || !self.max_tip_speed.is_finite() {
-            return f64::INFINITY;
-        }
-        let r = (sigma_min / self.singular_sigma).min(1.0);
-        self.max_tip_speed * (r * r).max(0.1)
+    /// Allowed tip speed per axis at σ_min, given the largest tip speed per axis
+    /// the joint box allows (`reachable`): unbounded away from singularities, a
+    /// shrinking share of `reachable` near them, never above the absolute cap.
+    pub fn tip_speed_bound(&self, sigma_min: f64, reachable: f64) -> f64 {
+        let near = if self.singular_sigma > 0.0 && sigma_min < self.singular_sigma {
+            let r = sigma_min / self.singular_sigma;
+            reachable * (r * r).max(0.1)
+        } else {
+            f64::INFINITY
+        };
+        near.min(self.max_tip_speed)
     }
 }
 
@@ -437,7 +442,10 @@ impl SafetyFilter {
         let sigma_min = (0.5 * (a + c) - (0.25 * (a - c) * (a - c) + b * b).sqrt())
             .max(0.0)
             .sqrt();
-        self.tip_bound = self.settings.tip_speed_bound(sigma_min);
+        let reachable: f64 = (0..n)
+            .map(|j| (jac_x[j].abs() + jac_y[j].abs()) * self.lo[j].abs().max(self.hi[j].abs()))
+            .sum();
+        self.tip_bound = self.settings.tip_speed_bound(sigma_min, reachable);
         let tip_ok = tx.abs() <= self.tip_bound && ty.abs() <= self.tip_bound;
         let barrier_ok = (0..k).all(|r| {
             let row = &self.barrier_coeffs[r * n..(r + 1) * n];
@@ -480,9 +488,6 @@ impl SafetyFilter {
         self.q[n] = -w * tx;
         self.q[n + 1] = -w * ty;
         // A bound the box cannot reach keeps the rows slack without huge data.
-        let reachable: f64 = (0..n)
-            .map(|j| (jac_x[j].abs() + jac_y[j].abs()) * self.lo[j].abs().max(self.hi[j].abs()))
-            .sum();
         let bound = self.tip_bound.min(reachable + 1.0);
         for r in 0..TIP_ROWS {
             self.b[2 + 2 * n + r] = bound;

@@ -83,7 +83,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &amax,
         FilterSettings {
             singular_sigma: config.safety.singular_sigma,
-            max_tip_speed: config.safety.max_tip_speed,
+            max_tip_speed: config.safety.max_tip_speed.unwrap_or(f64::INFINITY),
             // Without obstacles the QP carries no barrier rows at all.
             barrier_rows: if obstacles.is_empty() {
                 0
@@ -105,7 +105,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let ref_guard = ws
         .attach_deadline(&references.listener, deadline(&config))
         .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
-    let state_guard = ws
+    // Held, not read: the attachment wakes this process on every state.
+    let _state_guard = ws
         .attach_notification(&state.listener)
         .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
     tracing::info!(namespace = %ns, "safety up");
@@ -151,7 +152,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         })
     };
     let result = ws.wait_and_process(|id| {
-        if id.has_event_from(&state_guard) {
+        // States first, on every wake: the reference of cycle c must meet the
+        // state of cycle c, even when both events arrive in one wake-up.
+        {
             let mut latest = None;
             state.drain(|h, payload| {
                 if payload.len() == 2 * n {
@@ -160,54 +163,52 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 }
                 latest = Some(*h);
             });
-            let Some(h) = latest else {
-                return CallbackProgression::Continue;
-            };
-            if h.config_hash != config_hash {
-                failure = Some(anyhow::anyhow!(
-                    "config mismatch: arm_sim runs stack hash {:016x}, safety {:016x}",
-                    h.config_hash,
-                    config_hash
-                ));
-                return CallbackProgression::Stop;
-            }
-            if task_hash.is_some_and(|t| t != h.task_hash) {
-                failure = Some(anyhow::anyhow!(
-                    "task mismatch: safety has the obstacles of another task than arm_sim's"
-                ));
-                return CallbackProgression::Stop;
-            }
-            if h.phase == bus::messages::phase::DONE {
-                return CallbackProgression::Stop;
-            }
-            state_cycle = Some(h.cycle);
-            state_stamp = h.stamps.state_ns;
-            // Brake in step with the clock when the reference has gone stale.
-            let fresh = last_ref_cycle.is_some_and(|c| c + deadline_cycles >= h.cycle);
-            if !fresh {
-                if !stale && last_ref_cycle.is_some() {
-                    tracing::warn!(cycle = h.cycle, "no fresh joint reference: braking to rest");
-                    report.stale_stops += 1;
-                }
-                stale = last_ref_cycle.is_some() || stale;
-                filter.brake_into(&q, &qd_arm, &mut out);
-                report.stale_cycles += u64::from(last_ref_cycle.is_some());
-                let stamps = Stamps {
-                    state_ns: state_stamp,
-                    safety_ns: now_ns(),
-                    ..Stamps::default()
-                };
-                if let Err(e) = send(&out, h.cycle, h.run_cycle, stamps, flags::STALE, 0) {
-                    failure = Some(e.into());
+            if let Some(h) = latest {
+                if h.config_hash != config_hash {
+                    failure = Some(anyhow::anyhow!(
+                        "config mismatch: arm_sim runs stack hash {:016x}, safety {:016x}",
+                        h.config_hash,
+                        config_hash
+                    ));
                     return CallbackProgression::Stop;
                 }
+                if task_hash.is_some_and(|t| t != h.task_hash) {
+                    failure = Some(anyhow::anyhow!(
+                        "task mismatch: safety has the obstacles of another task than arm_sim's"
+                    ));
+                    return CallbackProgression::Stop;
+                }
+                if h.phase == bus::messages::phase::DONE {
+                    return CallbackProgression::Stop;
+                }
+                state_cycle = Some(h.cycle);
+                state_stamp = h.stamps.state_ns;
+                // Brake in step with the clock when the reference has gone stale.
+                let fresh = last_ref_cycle.is_some_and(|c| c + deadline_cycles >= h.cycle);
+                if !fresh {
+                    if !stale && last_ref_cycle.is_some() {
+                        tracing::warn!(
+                            cycle = h.cycle,
+                            "no fresh joint reference: braking to rest"
+                        );
+                        report.stale_stops += 1;
+                    }
+                    stale = last_ref_cycle.is_some() || stale;
+                    filter.brake_into(&q, &qd_arm, &mut out);
+                    report.stale_cycles += u64::from(last_ref_cycle.is_some());
+                    let stamps = Stamps {
+                        state_ns: state_stamp,
+                        safety_ns: now_ns(),
+                        ..Stamps::default()
+                    };
+                    if let Err(e) = send(&out, h.cycle, h.run_cycle, stamps, flags::STALE, 0) {
+                        failure = Some(e.into());
+                        return CallbackProgression::Stop;
+                    }
+                }
             }
-            return CallbackProgression::Continue;
         }
         if id.has_missed_deadline(&ref_guard) {
-            return CallbackProgression::Continue;
-        }
-        if !id.has_event_from(&ref_guard) {
             return CallbackProgression::Continue;
         }
         let mut stop = false;

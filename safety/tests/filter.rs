@@ -161,7 +161,8 @@ proptest! {
             let (mut aa, mut bb, mut cc) = (0.0, 0.0, 0.0);
             for j in 0..n { aa += jx[j] * jx[j]; bb += jx[j] * jy[j]; cc += jy[j] * jy[j]; }
             let sigma = (0.5 * (aa + cc) - (0.25 * (aa - cc) * (aa - cc) + bb * bb).sqrt()).max(0.0).sqrt();
-            let bound = settings.tip_speed_bound(sigma);
+            let reachable: f64 = (0..n).map(|j| (jx[j].abs() + jy[j].abs()) * 2.0).sum();
+            let bound = settings.tip_speed_bound(sigma, reachable);
             // Box projection after the solve may move the tip by the joints' share of solver tolerance.
             prop_assert!(tx.abs() <= bound + 1e-6 && ty.abs() <= bound + 1e-6, "tip ({}, {}) vs bound {}", tx, ty, bound);
         }
@@ -211,23 +212,28 @@ proptest! {
     }
 }
 
-/// Near full extension the allowed tip speed shrinks smoothly with σ_min.
+/// Near full extension the allowed tip speed shrinks smoothly with σ_min; away
+/// from it the row is off (only an absolute cap, if set, applies).
 #[test]
 fn tip_speed_bound_shrinks_with_sigma() {
     let s = FilterSettings {
         singular_sigma: 0.1,
-        max_tip_speed: 2.0,
         ..FilterSettings::new(DT, 1.0)
     };
-    assert_eq!(s.tip_speed_bound(0.5), 2.0);
-    assert_eq!(s.tip_speed_bound(0.1), 2.0);
-    assert!((s.tip_speed_bound(0.05) - 0.5).abs() < 1e-12);
+    assert_eq!(s.tip_speed_bound(0.5, 4.0), f64::INFINITY);
+    assert_eq!(s.tip_speed_bound(0.1, 4.0), f64::INFINITY);
+    assert!((s.tip_speed_bound(0.05, 4.0) - 1.0).abs() < 1e-12);
     assert!(
-        (s.tip_speed_bound(0.0) - 0.2).abs() < 1e-12,
+        (s.tip_speed_bound(0.0, 4.0) - 0.4).abs() < 1e-12,
         "a floor lets the arm leave the singularity"
     );
+    let capped = FilterSettings {
+        max_tip_speed: 2.0,
+        ..s
+    };
+    assert_eq!(capped.tip_speed_bound(0.5, 4.0), 2.0);
     assert_eq!(
-        FilterSettings::new(DT, 1.0).tip_speed_bound(0.0),
+        FilterSettings::new(DT, 1.0).tip_speed_bound(0.0, 4.0),
         f64::INFINITY
     );
 }
