@@ -82,6 +82,7 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "max_joint_accel_ratio": num(a, "max_joint_accel_ratio"),
         "planned_max_joint_speed_ratio": num(p, "planned_max_joint_speed_ratio"),
         "alpha_rate_max_per_s": num(s, "alpha_rate_max_per_s"),
+        "alpha_rate_bound_by": num(s, "alpha_rate_bound_by"),
         "latency_ns": num(a, "latency_ns"),
         "qp_active_cycles": num(s, "qp_active_cycles"),
         "fallback_cycles": num(s, "fallback_cycles"),
@@ -156,10 +157,11 @@ pub fn human(s: &Value) -> String {
         s["undisturbed_cycles"]
     );
     out += &format!(
-        "  max |q̇|/limit {:.3}  QP active {} cycles  fallbacks {}  stale stops {}  α̇_max {:.3} /s\n",
+        "  max |q̇|/limit {:.3}  QP active {} cycles  fallbacks {}  stale stops {}  α̇_max {:.3} /s (set by {})\n",
         s["max_joint_speed_ratio"].as_f64().unwrap_or(f64::NAN),
         s["qp_active_cycles"], s["fallback_cycles"], s["stale_stops"],
-        s["alpha_rate_max_per_s"].as_f64().unwrap_or(f64::NAN)
+        s["alpha_rate_max_per_s"].as_f64().unwrap_or(f64::NAN),
+        s["alpha_rate_bound_by"].as_str().unwrap_or("-")
     );
     out += &format!(
         "  latency end-to-end µs  p50 {}  p90 {}  p99 {}  p99.9 {}  max {}\n",

@@ -38,8 +38,10 @@ struct Report {
     stale_cycles: u64,
     stale_stops: u64,
     filter_time_ns: Percentiles,
-    /// α̇_max of the arc from the corrected eqs 30–31, per structure size m = n.
+    /// α̇_max of the arc P_n from the corrected eqs 30–31, and which joint sets it:
+    /// "joint 1" (eq 30) or "joints 2..n" (eq 31).
     alpha_rate_max_per_s: f64,
+    alpha_rate_bound_by: &'static str,
 }
 
 /// p50/p99/max of a histogram, ns.
@@ -121,12 +123,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut stale = false;
     let mut fallback_episode = false;
     let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
+    // Eq 30 (corrected) bounds α̇ by joint 1, eq 31 by the slowest of joints 2..n.
+    let inner = vmax[1..].iter().copied().fold(f64::INFINITY, f64::min);
+    let by_first = max_extension_rate(n, vmax[0], f64::INFINITY);
+    let by_inner = max_extension_rate(n, f64::INFINITY, inner);
+    let alpha_bound = if by_first <= by_inner {
+        (by_first, "joint 1")
+    } else {
+        (by_inner, "joints 2..n")
+    };
     let mut report = Report {
-        alpha_rate_max_per_s: max_extension_rate(
-            n,
-            vmax[0],
-            vmax[1..].iter().copied().fold(f64::INFINITY, f64::min),
-        ),
+        alpha_rate_max_per_s: alpha_bound.0,
+        alpha_rate_bound_by: alpha_bound.1,
         ..Default::default()
     };
     let mut failure: Option<anyhow::Error> = None;
