@@ -1,8 +1,9 @@
 //! Cycle accounting of the clock, with no transport: which cycle's command came
 //! back on time, late or never, and the latency of each hop.
 
+use bus::stats::latency_histogram as histogram;
+pub use bus::stats::Percentiles;
 use hdrhistogram::Histogram;
-use serde::Serialize;
 
 /// Names of the hops, in pipeline order, as they appear in the summary.
 pub const HOPS: [&str; 4] = [
@@ -11,33 +12,6 @@ pub const HOPS: [&str; 4] = [
     "ik->safety",
     "safety->arm_sim",
 ];
-
-/// Percentiles of one latency distribution, ns.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
-pub struct Percentiles {
-    pub p50: u64,
-    pub p90: u64,
-    pub p99: u64,
-    pub p999: u64,
-    pub max: u64,
-    pub count: u64,
-}
-
-impl Percentiles {
-    pub fn of(h: &Histogram<u64>) -> Self {
-        if h.is_empty() {
-            return Self::default();
-        }
-        Self {
-            p50: h.value_at_quantile(0.5),
-            p90: h.value_at_quantile(0.9),
-            p99: h.value_at_quantile(0.99),
-            p999: h.value_at_quantile(0.999),
-            max: h.max(),
-            count: h.len(),
-        }
-    }
-}
 
 /// Stamps of one returning command, ns on CLOCK_MONOTONIC.
 #[derive(Debug, Clone, Copy, Default)]
@@ -68,11 +42,6 @@ pub struct CycleBook {
     newest_state: u64,
 }
 
-fn histogram() -> Histogram<u64> {
-    // 1 ns – 60 s at 3 significant digits: fixed size, no growth while recording.
-    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("static bounds are valid")
-}
-
 impl Default for CycleBook {
     fn default() -> Self {
         Self {
@@ -93,10 +62,6 @@ impl CycleBook {
     pub fn start_at(&mut self, cycle: u64) {
         self.first_cycle = Some(cycle);
         self.newest_state = cycle;
-    }
-
-    pub fn is_started(&self) -> bool {
-        self.first_cycle.is_some()
     }
 
     fn slot(cycle: u64) -> usize {

@@ -7,6 +7,7 @@
 pub mod config;
 pub mod messages;
 pub mod node;
+pub mod stats;
 pub mod time;
 pub mod timer;
 pub mod topics;

@@ -118,7 +118,6 @@ proptest! {
         s in any_structure(), alpha in -1.0f64..=1.0, rot in -PI..PI, line in -PI..PI,
         da in -1.0f64..1.0, dr in -1.0f64..1.0, dl in -1.0f64..1.0, db in -1.0f64..1.0,
     ) {
-        let p = ShapeParams::new(alpha, rot, line).with_bend(0.2);
         let rate = ShapeParams::new(da, dr, dl).with_bend(db);
         let h = 1e-6;
         let step = |k: f64| ShapeParams::new(alpha + k * da, rot + k * dr, line + k * dl).with_bend(0.2 + k * db);
@@ -128,7 +127,6 @@ proptest! {
         for i in 0..s.links() {
             prop_assert!((qd[i] - (qp[i] - qm[i]) / (2.0 * h)).abs() < 1e-7);
         }
-        let _ = p;
     }
 
     /// inverse_rates: the joint velocities they imply move the FK tip at the asked velocity,
@@ -143,7 +141,6 @@ proptest! {
         wl in -0.5f64..0.5, al in -0.5f64..0.5,
     ) {
         let l = 1.0;
-        let arm = Arm::new(s.links(), l).unwrap();
         let p = ShapeParams::new(alpha, rot, line);
         let v = Vector2::new(vx, vy);
         let a = Vector2::new(ax, ay);
@@ -170,7 +167,6 @@ proptest! {
             prop_assert!((qd[i] - (qp[i] - qm[i]) / (2.0 * h)).abs() < 1e-5 * scale, "qd[{i}]");
             prop_assert!((qdd[i] - (qp[i] - 2.0 * q0[i] + qm[i]) / (h * h)).abs() < 1e-2 * scale, "qdd[{i}]");
         }
-        let _ = arm;
     }
 }
 

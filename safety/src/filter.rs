@@ -662,9 +662,4 @@ impl SafetyFilter {
     pub fn last_status(&self) -> (SolverStatus, u32) {
         (self.solver.solution.status, self.solver.solution.iterations)
     }
-
-    /// The bounds used in the last `filter_into` call.
-    pub fn last_bounds(&self) -> (&[f64], &[f64]) {
-        (&self.lo, &self.hi)
-    }
 }

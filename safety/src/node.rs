@@ -6,7 +6,6 @@ use bus::messages::{flags, CommandHeader, Stamps};
 use bus::node::{deadline, finish, init_logging, progression, waitset, CommonArgs};
 use bus::time::now_ns;
 use bus::topics;
-use hdrhistogram::Histogram;
 use kinematics::polygon::max_extension_rate;
 use kinematics::Arm;
 use serde::Serialize;
@@ -37,19 +36,11 @@ struct Report {
     /// Cycles braked for lack of a fresh valid reference, and how many episodes.
     stale_cycles: u64,
     stale_stops: u64,
-    filter_time_ns: Percentiles,
+    filter_time_ns: bus::stats::Percentiles,
     /// α̇_max of the arc P_n from the corrected eqs 30–31, and which joint sets it:
     /// "joint 1" (eq 30) or "joints 2..n" (eq 31).
     alpha_rate_max_per_s: f64,
     alpha_rate_bound_by: &'static str,
-}
-
-/// p50/p99/max of a histogram, ns.
-#[derive(Debug, Default, Serialize)]
-struct Percentiles {
-    p50: u64,
-    p99: u64,
-    max: u64,
 }
 
 /// Runs the filter until the task is done or a signal arrives.
@@ -122,7 +113,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut last_ref_cycle: Option<u64> = None;
     let mut stale = false;
     let mut fallback_episode = false;
-    let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
+    let mut hist = bus::stats::latency_histogram();
     // Eq 30 (corrected) bounds α̇ by joint 1, eq 31 by the slowest of joints 2..n.
     let inner = vmax[1..].iter().copied().fold(f64::INFINITY, f64::min);
     let by_first = max_extension_rate(n, vmax[0], f64::INFINITY);
@@ -302,10 +293,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         });
         progression(stop)
     });
-    report.filter_time_ns = Percentiles {
-        p50: hist.value_at_quantile(0.5),
-        p99: hist.value_at_quantile(0.99),
-        max: hist.max(),
-    };
+    report.filter_time_ns = bus::stats::Percentiles::of(&hist);
     finish(args.common.report.as_deref(), &report, failure, result)
 }

@@ -212,15 +212,3 @@ impl Drop for Procs {
             .output();
     }
 }
-
-/// Waits until `path` holds a report-like JSON file or `limit` passes.
-pub fn wait_for_file(path: &Path, limit: Duration) -> bool {
-    let start = Instant::now();
-    while start.elapsed() < limit {
-        if path.exists() {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    false
-}
