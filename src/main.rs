@@ -1,11 +1,15 @@
 //! `polyarm`: launches, supervises and measures the polyarm stack, and starts
 //! itself in any node role so that `cargo run --release` needs nothing else built.
 
+// serde_json's json! macro recurses once per key; the summary has many.
+#![recursion_limit = "256"]
+
 use std::ffi::OsString;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
+mod figures;
 mod footprint;
 mod ik_cmd;
 mod run_cmd;

@@ -12,7 +12,7 @@ use planner::{Plan, ProfileName, TaskSpec};
 use serde_json::Value;
 
 /// Default task of `polyarm run` and of `cargo run --release`.
-pub const DEFAULT_TASK: &str = "circle";
+pub const DEFAULT_TASK: &str = "bottle";
 
 #[derive(Debug, clap::Parser)]
 #[command(name = "polyarm run")]
@@ -20,7 +20,7 @@ pub struct RunArgs {
     /// Stack configuration (TOML); compiled-in defaults otherwise.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Built-in task (point, circle, structure-change) or a task file.
+    /// Built-in task (bottle, point, circle, structure-change) or a task file.
     #[arg(long, default_value = DEFAULT_TASK)]
     pub task: String,
     /// IK process to run (overrides `ik.solver`).
@@ -50,6 +50,9 @@ pub struct RunArgs {
     /// Print the summary as JSON instead of text.
     #[arg(long)]
     pub json: bool,
+    /// Skip the figures (PNG, GIF); `joints.csv` is still written.
+    #[arg(long)]
+    pub no_figures: bool,
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -63,8 +66,12 @@ const ROLES: [&str; 4] = ["arm_sim", "safety", "ik", "planner"];
 /// The merged configuration and task of a run, validated before anything starts.
 pub struct Prepared {
     pub config: StackConfig,
+    /// The task as every process will load it: with the found stages written
+    /// out when the planner searched for them.
     pub task: TaskSpec,
     pub plan: Plan,
+    /// Time the planner took to build (and search) the plan, ms.
+    pub plan_ms: f64,
 }
 
 /// Loads config and task, reconciles the link count, and checks the plan.
@@ -105,15 +112,23 @@ pub fn prepare(args: &RunArgs) -> anyhow::Result<Prepared> {
     let config = StackConfig::load(args.config.as_deref(), &overrides)?;
     let arm = Arm::new(config.links, config.link_length)?;
     let limits = config.velocity_limits();
+    let planning = Instant::now();
     let plan = Plan::new(&task, arm, &limits, args.profile)?;
     plan.verify(&limits, 0.002)?;
+    let plan_ms = planning.elapsed().as_secs_f64() * 1e3;
+    let task = plan.scripted(&task);
     if plan.repeat && args.duration.is_none() {
         bail!(
             "task {} repeats until stopped: give --duration S",
             task.name
         );
     }
-    Ok(Prepared { config, task, plan })
+    Ok(Prepared {
+        config,
+        task,
+        plan,
+        plan_ms,
+    })
 }
 
 fn timestamp() -> String {
@@ -186,7 +201,12 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::from(2));
         }
     };
-    let Prepared { config, task, plan } = prepared;
+    let Prepared {
+        config,
+        task,
+        plan,
+        plan_ms,
+    } = prepared;
     let run_dir = args.out.join(format!("{}-{}", task.name, timestamp()));
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
     let config_path = run_dir.join("stack.toml");
@@ -213,6 +233,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             "arm_sim" => {
                 cmd.arg("--task")
                     .arg(&task_path)
+                    .arg("--record")
+                    .arg(run_dir.join("joints.csv"))
                     .arg("--launch-ns")
                     .arg(launch_ns.to_string());
             }
@@ -252,6 +274,17 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         )?,
     )?;
     if !args.json {
+        if let Some(found) = &plan.search {
+            eprintln!(
+                "polyarm: planner found {} stages for {} in {plan_ms:.0} ms ({} motions checked, {} configurations queued, clearance ≥ {:.3} m); they are in {}",
+                found.stages,
+                task.name,
+                found.checked,
+                found.queued,
+                found.min_clearance_m,
+                task_path.display()
+            );
+        }
         eprintln!(
             "polyarm: {} on {} links at {} Hz with the {} IK, namespace '{}', run folder {}",
             task.name,
@@ -324,7 +357,28 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         .iter()
         .map(|r| read_json(&run_dir.join(format!("{r}.json"))))
         .collect();
+    // Figures from the record and the plan; a figure that fails is a problem
+    // of the report, not of the run, so it is named and the run still counts.
+    let mut files = vec![run_dir.join("summary.json"), task_path.clone()];
+    let mut figure_error = None;
+    let csv = run_dir.join("joints.csv");
+    if csv.exists() {
+        files.push(csv.clone());
+        if !args.no_figures && reports[0]["recorded_rows"].as_u64().unwrap_or(0) > 0 {
+            let drawn = crate::figures::Record::read(&csv, config.links).and_then(|record| {
+                crate::figures::draw_all(&run_dir, &plan, &record, &config.velocity_limits())
+            });
+            match drawn {
+                Ok(paths) => files.extend(paths),
+                Err(e) => figure_error = Some(format!("{e:#}")),
+            }
+        }
+    }
     let summary = crate::summary::merge(&crate::summary::RunInfo {
+        files: &files,
+        figure_error: figure_error.as_deref(),
+        plan_ms,
+        search: plan.search.as_ref(),
         task: &task.name,
         ik: config.ik.solver,
         links: config.links,

@@ -7,6 +7,12 @@ use planner::ProfileName;
 use serde_json::{json, Value};
 
 pub struct RunInfo<'a> {
+    /// Files of the run folder worth opening, in order.
+    pub files: &'a [std::path::PathBuf],
+    pub figure_error: Option<&'a str>,
+    pub plan_ms: f64,
+    /// What the launcher's stage search did (the processes load its result).
+    pub search: Option<&'a planner::SearchReport>,
     pub task: &'a str,
     pub ik: IkSolver,
     pub links: usize,
@@ -24,6 +30,8 @@ pub struct RunInfo<'a> {
 
 /// Tolerance on `max_joint_speed_ratio ≤ 1`: the last bits of a clamp.
 const RATIO_SLACK: f64 = 1e-9;
+/// How near the arm's tip must come to an inspection point for the run to count, m.
+pub const INSPECTION_TOLERANCE_M: f64 = 1e-3;
 
 pub fn merge(info: &RunInfo<'_>) -> Value {
     let a = info.arm_sim;
@@ -51,6 +59,23 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         problems.push(format!(
             "a link touched an obstacle (min clearance {} m)",
             a["min_clearance_m"]
+        ));
+    }
+    if let Some(points) = p["inspection"].as_array() {
+        for (i, point) in points.iter().enumerate() {
+            let nearest = point["nearest_m"].as_f64().unwrap_or(f64::INFINITY);
+            if nearest > INSPECTION_TOLERANCE_M {
+                problems.push(format!(
+                    "the tip stayed {nearest:.3} m from inspection point {} (tolerance {INSPECTION_TOLERANCE_M} m)",
+                    i + 1
+                ));
+            }
+        }
+    }
+    if a["self_contact"].as_bool() == Some(true) {
+        problems.push(format!(
+            "two links touched (min self clearance {} m)",
+            a["min_self_clearance_m"]
         ));
     }
     if ratio.is_none_or(|r| r > 1.0 + RATIO_SLACK) {
@@ -92,6 +117,18 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "filter_time_ns": num(s, "filter_time_ns"),
         "ik_max_compute_ns": num(info.ik_report, "max_compute_ns"),
         "min_clearance_m": num(a, "min_clearance_m"),
+        "min_self_clearance_m": num(a, "min_self_clearance_m"),
+        "inspection": num(p, "inspection"),
+        "search": serde_json::to_value(info.search).unwrap_or(Value::Null),
+        "plan_ms": info.plan_ms,
+        "recorded_rows": num(a, "recorded_rows"),
+        "record_truncated": num(a, "record_truncated"),
+        "files": info
+            .files
+            .iter()
+            .filter_map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .collect::<Vec<_>>(),
+        "figure_error": info.figure_error,
         "startup_ms": num(a, "startup_ms"),
         "memory": serde_json::to_value(info.footprint).unwrap_or(Value::Null),
         "stages": num(p, "stages"),
@@ -195,6 +232,32 @@ pub fn human(s: &Value) -> String {
             mem["shm_allocated_bytes"].as_f64().unwrap_or(0.0) / 1048576.0
         );
     }
+    if let Some(c) = s["min_clearance_m"].as_f64() {
+        out += &format!(
+            "  min clearance {c:.3} m from obstacles, {} m between links\n",
+            s["min_self_clearance_m"]
+                .as_f64()
+                .map_or("-".into(), |v| format!("{v:.3}"))
+        );
+    }
+    if let Some(points) = s["inspection"].as_array() {
+        for (i, p) in points.iter().enumerate() {
+            out += &format!(
+                "  inspection point {} ({}, {}): tip came within {} m\n",
+                i + 1,
+                p["point"][0],
+                p["point"][1],
+                e(&p["nearest_m"])
+            );
+        }
+    }
     out += &format!("  run folder {}\n", s["run_dir"].as_str().unwrap_or("?"));
+    if let Some(files) = s["files"].as_array() {
+        let names: Vec<&str> = files.iter().filter_map(|f| f.as_str()).collect();
+        out += &format!("    {}\n", names.join("  "));
+    }
+    if let Some(f) = s["figure_error"].as_str() {
+        out += &format!("  figures not drawn: {f}\n");
+    }
     out
 }

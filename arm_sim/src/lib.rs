@@ -8,6 +8,7 @@
 
 pub mod clock;
 pub mod node;
+pub mod record;
 pub mod sim;
 
 pub use sim::{ArmDriver, SimArm};

@@ -38,7 +38,16 @@ pub struct Args {
     /// Launch time (CLOCK_MONOTONIC ns) for the start-up measurement; set by `polyarm run`.
     #[arg(long)]
     pub launch_ns: Option<u64>,
+    /// Write one CSV row per cycle here (`joints.csv` in a run folder).
+    #[arg(long)]
+    pub record: Option<std::path::PathBuf>,
+    /// Stop recording once the CSV holds this many MiB.
+    #[arg(long, default_value_t = 64)]
+    pub record_limit_mib: u64,
 }
+
+/// Largest arm whose self-collision arm_sim checks every cycle (the check is O(n²)).
+pub const SELF_CHECK_MAX_LINKS: usize = 64;
 
 #[derive(Debug, Default, Serialize)]
 pub struct LatencyReport {
@@ -68,6 +77,14 @@ struct Report {
     min_clearance_m: Option<f64>,
     /// A link touched an obstacle (clearance ≤ 0): the run fails.
     contact: bool,
+    /// Smallest distance between two non-adjacent links, m (null above
+    /// `SELF_CHECK_MAX_LINKS` links, where it is not checked per cycle).
+    min_self_clearance_m: Option<f64>,
+    /// Two non-adjacent links touched: the run fails.
+    self_contact: bool,
+    /// Rows written to the `--record` CSV, and whether its size limit cut it short.
+    recorded_rows: u64,
+    record_truncated: bool,
     /// Cycles whose state was flagged as disturbed (a late, missing or stale
     /// command within the last `SETTLE_CYCLES`).
     disturbed_cycles: u64,
@@ -146,6 +163,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         arm,
         obstacles: plan.obstacles.clone(),
         points: Vec::with_capacity(n + 1),
+        accelerations: vec![0.0; n],
+        applied: vec![0.0; n],
+        newest_e2e_ns: 0,
+        recorder: match &args.record {
+            Some(path) => Some(
+                crate::record::Recorder::create(path, n, args.record_limit_mib << 20).map_err(
+                    |e| anyhow::anyhow!("cannot write the record {}: {e}", path.display()),
+                )?,
+            ),
+            None => None,
+        },
     };
     let mut failure: Option<anyhow::Error> = None;
     if let Err(e) = clock.publish(&state, &sim) {
@@ -199,8 +227,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         run_start_ns,
         mut report,
         done_cycle,
+        recorder,
         ..
     } = clock;
+    if let Some(r) = recorder {
+        match r.finish() {
+            Ok((rows, truncated)) => {
+                report.recorded_rows = rows;
+                report.record_truncated = truncated;
+            }
+            Err(e) => tracing::warn!("record: {e}"),
+        }
+    }
     if run_start.is_some() {
         book.close(done_cycle.map_or(cycle, |c| c + 1));
         let elapsed = now_ns().saturating_sub(run_start_ns) as f64 * 1e-9;
@@ -258,6 +296,12 @@ struct Clock {
     arm: Arm,
     obstacles: Vec<Vec<nalgebra::Vector2<f64>>>,
     points: Vec<nalgebra::Vector2<f64>>,
+    accelerations: Vec<f64>,
+    /// The command this tick applied (pipeline command or brake).
+    applied: Vec<f64>,
+    /// End-to-end latency of the newest command, ns.
+    newest_e2e_ns: u64,
+    recorder: Option<crate::record::Recorder>,
 }
 
 impl Clock {
@@ -279,6 +323,11 @@ impl Clock {
                 self.newest_cycle = Some(h.cycle);
                 self.newest_pipeline = pipeline;
                 self.newest_flags = h.flags;
+                self.newest_e2e_ns = if pipeline {
+                    arrival.saturating_sub(h.stamps.state_ns)
+                } else {
+                    0
+                };
             }
             if self.run_start.is_some() && pipeline {
                 self.book.returned(
@@ -336,6 +385,7 @@ impl Clock {
             Some(_) => {
                 if fresh {
                     sim.command(&self.newest);
+                    self.applied.copy_from_slice(&self.newest);
                     self.timed_out = false;
                 } else {
                     if !self.timed_out {
@@ -350,15 +400,26 @@ impl Clock {
                         self.brake[i] = v - v.clamp(-da, da);
                     }
                     sim.command(&self.brake);
+                    self.applied.copy_from_slice(&self.brake);
                 }
                 sim.step(self.dt);
+                self.arm
+                    .joint_positions_into(sim.joints(), &mut self.points);
+                let mut clearance = f64::NAN;
                 if !self.obstacles.is_empty() {
-                    self.arm
-                        .joint_positions_into(sim.joints(), &mut self.points);
                     let c = kinematics::collision::clearance(&self.points, &self.obstacles);
                     let r = &mut self.report;
                     r.min_clearance_m = Some(r.min_clearance_m.map_or(c, |m| m.min(c)));
                     r.contact |= c <= 0.0;
+                    clearance = c;
+                }
+                let mut self_clearance = f64::NAN;
+                if (3..=SELF_CHECK_MAX_LINKS).contains(&n) {
+                    let c = kinematics::collision::self_clearance(&self.points);
+                    let r = &mut self.report;
+                    r.min_self_clearance_m = Some(r.min_self_clearance_m.map_or(c, |m| m.min(c)));
+                    r.self_contact |= c <= 0.0;
+                    self_clearance = c;
                 }
                 if self.since_disturbance < SETTLE_CYCLES {
                     self.report.disturbed_cycles += 1;
@@ -370,6 +431,25 @@ impl Clock {
                     let a = (v - self.prev_velocity[i]) / self.dt;
                     r.max_joint_accel_ratio = r.max_joint_accel_ratio.max(a.abs() / self.amax[i]);
                     self.prev_velocity[i] = v;
+                    self.accelerations[i] = a;
+                }
+                if let Some(rec) = &mut self.recorder {
+                    let run_start = self.run_start.unwrap_or(self.cycle);
+                    let tip = self.points.last().copied().unwrap_or_default();
+                    rec.push(&crate::record::Row {
+                        t: (self.cycle + 1 - run_start) as f64 * self.dt,
+                        joints: sim.joints(),
+                        velocities: sim.velocities(),
+                        accelerations: &self.accelerations,
+                        tip: [tip.x, tip.y],
+                        command: &self.applied,
+                        clearance,
+                        self_clearance,
+                        end_to_end_ns: if fresh { self.newest_e2e_ns } else { 0 },
+                        command_age: self
+                            .newest_cycle
+                            .map_or(u64::MAX, |c| self.cycle.saturating_sub(c)),
+                    });
                 }
             }
         }

@@ -70,7 +70,7 @@ pub const COMMAND: Topic = Topic {
 
 pub const ALL: [Topic; 4] = [STATE, SETPOINT, REFERENCE, COMMAND];
 
-const BUFFER: usize = 128;
+pub const BUFFER: usize = 128;
 const MAX_NODES: usize = 8;
 
 /// Why a bus resource could not be set up.

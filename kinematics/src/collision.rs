@@ -44,6 +44,72 @@ pub fn segment_distance(
     .fold(f64::INFINITY, f64::min)
 }
 
+/// Nearest points of segments a0–a1 and b0–b1: (distance, fraction s along a,
+/// point on b). Crossing segments give distance 0 at the crossing.
+pub fn closest_points(
+    a0: Vector2<f64>,
+    a1: Vector2<f64>,
+    b0: Vector2<f64>,
+    b1: Vector2<f64>,
+) -> (f64, f64, Vector2<f64>) {
+    let (r, q) = (a1 - a0, b1 - b0);
+    let denom = cross(r, q);
+    if denom != 0.0 {
+        let t = cross(b0 - a0, q) / denom;
+        let u = cross(b0 - a0, r) / denom;
+        if (0.0..=1.0).contains(&t) && (0.0..=1.0).contains(&u) {
+            return (0.0, t, a0 + r * t);
+        }
+    }
+    let fraction = |p: Vector2<f64>| {
+        let len2 = r.norm_squared();
+        if len2 == 0.0 {
+            0.0
+        } else {
+            ((p - a0).dot(&r) / len2).clamp(0.0, 1.0)
+        }
+    };
+    // Disjoint segments are nearest at an endpoint of one of them.
+    let mut best = (f64::INFINITY, 0.0, b0);
+    for (s, p) in [(0.0, a0), (1.0, a1)] {
+        let c = closest_on_segment(p, b0, b1);
+        let d = (p - c).norm();
+        if d < best.0 {
+            best = (d, s, c);
+        }
+    }
+    for p in [b0, b1] {
+        let s = fraction(p);
+        let d = (a0 + r * s - p).norm();
+        if d < best.0 {
+            best = (d, s, p);
+        }
+    }
+    best
+}
+
+/// The obstacle point nearest to link a0–a1: (distance, fraction s along the
+/// link, unit normal from the obstacle towards the link). `None` without
+/// obstacles or when the link touches one (no normal).
+pub fn nearest_obstacle_to_link(
+    a0: Vector2<f64>,
+    a1: Vector2<f64>,
+    obstacles: &[Vec<Vector2<f64>>],
+) -> Option<(f64, f64, Vector2<f64>)> {
+    let mut best: Option<(f64, f64, Vector2<f64>)> = None;
+    for poly in obstacles {
+        for seg in poly.windows(2) {
+            let (d, s, c) = closest_points(a0, a1, seg[0], seg[1]);
+            if best.is_none_or(|(bd, _, _)| d < bd) {
+                best = Some((d, s, c));
+            }
+        }
+    }
+    let (d, s, c) = best?;
+    let p = a0 + (a1 - a0) * s;
+    (d > 0.0).then(|| (d, s, (p - c) / d))
+}
+
 /// Smallest distance between any link (consecutive `points`) and any segment of
 /// any polyline in `obstacles`; ∞ without obstacles.
 pub fn clearance(points: &[Vector2<f64>], obstacles: &[Vec<Vector2<f64>>]) -> f64 {
@@ -60,16 +126,31 @@ pub fn clearance(points: &[Vector2<f64>], obstacles: &[Vec<Vector2<f64>>]) -> f6
 
 /// Smallest distance between two links that share no joint; ∞ for n < 3.
 pub fn self_clearance(points: &[Vector2<f64>]) -> f64 {
+    closest_link_pair(points).map_or(f64::INFINITY, |(d, _, _)| d)
+}
+
+/// The two links (0-based) that share no joint and are nearest each other, with
+/// their distance; `None` for fewer than 3 links. Pairs whose midpoints are too
+/// far apart to beat the best so far are skipped, so a spread-out arm costs
+/// far less than all O(n²) segment tests.
+pub fn closest_link_pair(points: &[Vector2<f64>]) -> Option<(f64, usize, usize)> {
     let n = points.len().saturating_sub(1);
-    let mut best = f64::INFINITY;
+    let mut best: Option<(f64, usize, usize)> = None;
     for i in 0..n {
+        let (a0, a1) = (points[i], points[i + 1]);
+        let (mid_a, half_a) = ((a0 + a1) * 0.5, (a1 - a0).norm() * 0.5);
         for j in i + 2..n {
-            best = best.min(segment_distance(
-                points[i],
-                points[i + 1],
-                points[j],
-                points[j + 1],
-            ));
+            let (b0, b1) = (points[j], points[j + 1]);
+            if let Some((d, _, _)) = best {
+                let bound = ((b0 + b1) * 0.5 - mid_a).norm() - half_a - (b1 - b0).norm() * 0.5;
+                if bound >= d {
+                    continue;
+                }
+            }
+            let d = segment_distance(a0, a1, b0, b1);
+            if best.is_none_or(|(bd, _, _)| d < bd) {
+                best = Some((d, i, j));
+            }
         }
     }
     best

@@ -8,7 +8,9 @@
 
 pub mod node;
 pub mod plan;
+pub mod search;
 pub mod task;
 
 pub use plan::{Plan, PlanError, PlanSample, Stage};
-pub use task::{ProfileName, StageSpec, TaskError, TaskSpec};
+pub use search::{SearchError, SearchReport};
+pub use task::{ProfileName, SearchSpec, StageSpec, TaskError, TaskSpec};

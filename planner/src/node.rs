@@ -47,7 +47,17 @@ struct Report {
     undisturbed_cycles: u64,
     max_tip_error_undisturbed_m: f64,
     final_tip_error_m: f64,
+    /// Per inspection point: how near the arm's actual tip came, m.
+    inspection: Vec<InspectionReport>,
+    /// What the stage search did, when the task left the stages to it.
+    search: Option<crate::SearchReport>,
     completed: bool,
+}
+
+#[derive(Debug, Serialize)]
+struct InspectionReport {
+    point: [f64; 2],
+    nearest_m: f64,
 }
 
 #[derive(Debug, Serialize)]
@@ -70,6 +80,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let limits = config.velocity_limits();
     let plan = Plan::new(&task, arm, &limits, args.profile)?;
     let planned_ratio = plan.verify(&limits, 0.002)?;
+    if let Some(found) = &plan.search {
+        tracing::info!(
+            stages = found.stages,
+            checked = found.checked,
+            queued = found.queued,
+            "stages found by search"
+        );
+    }
     let end_s = args.duration.unwrap_or(plan.duration_s());
     if !end_s.is_finite() {
         bail!("task {} repeats forever: give --duration", task.name);
@@ -99,11 +117,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         profile: args.profile,
         planned_s: plan.motion_s,
         planned_max_joint_speed_ratio: planned_ratio,
+        search: plan.search.clone(),
+        inspection: plan
+            .inspect
+            .iter()
+            .map(|p| InspectionReport {
+                point: [p.x, p.y],
+                nearest_m: f64::INFINITY,
+            })
+            .collect(),
         stages: plan
             .stages
             .iter()
             .map(|s| StageReport {
-                kind: s.kind(),
+                kind: s.label(),
                 start_s: s.start_s,
                 duration_s: s.duration_s,
                 end_structure: s.end_structure.to_string(),
@@ -160,8 +187,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let started = now_ns();
             let now_s = h.run_cycle as f64 * dt;
             if h.run_cycle >= 0 && !sent_done {
+                let tip = arm.tip(&joints);
+                for i in &mut report.inspection {
+                    let d = (tip - nalgebra::Vector2::new(i.point[0], i.point[1])).norm();
+                    i.nearest_m = i.nearest_m.min(d);
+                }
                 if let Ok(planned) = plan.sample(now_s) {
-                    let err = (arm.tip(&joints) - planned.position).norm();
+                    let err = (tip - planned.position).norm();
                     report.tracked_cycles += 1;
                     report.max_tip_error_m = report.max_tip_error_m.max(err);
                     report.final_tip_error_m = err;

@@ -41,7 +41,28 @@ pub enum PlanError {
         stage: usize,
         clearance: f64,
     },
+    #[error("the plan folds the arm onto itself at t = {t:.3} s (stage {stage}): links {first} and {second} are {clearance:.4} m apart")]
+    SelfCollision {
+        t: f64,
+        stage: usize,
+        first: usize,
+        second: usize,
+        clearance: f64,
+    },
+    #[error("the stages never bring the tip within {tolerance:.0e} m of inspection point {index} ({x:.3}, {y:.3}): nearest {nearest:.4} m")]
+    MissesInspection {
+        index: usize,
+        x: f64,
+        y: f64,
+        nearest: f64,
+        tolerance: f64,
+    },
+    #[error(transparent)]
+    Search(#[from] crate::search::SearchError),
 }
+
+/// How close the planned tip must pass each inspection point, m.
+pub const INSPECT_TOLERANCE_M: f64 = 1e-4;
 
 /// One planned instant: what the planner publishes.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -114,6 +135,33 @@ impl Stage {
     pub fn kind(&self) -> &'static str {
         self.motion.kind()
     }
+
+    /// What the stage does, in the paper's words: rotate, extend, shape, grow,
+    /// shrink, line, circle or hold.
+    pub fn label(&self) -> &'static str {
+        match &self.motion {
+            Motion::Shape { delta, .. } => {
+                let moves = |x: f64| x.abs() > 1e-12;
+                match (
+                    moves(delta.extension),
+                    moves(delta.rotation),
+                    moves(delta.line_angle),
+                ) {
+                    (false, true, false) => "rotate",
+                    (true, false, false) => "extend",
+                    _ => "shape",
+                }
+            }
+            Motion::Change { change } => {
+                if change.to_structure().arc_links() > change.from_structure().arc_links() {
+                    "grow"
+                } else {
+                    "shrink"
+                }
+            }
+            other => other.kind(),
+        }
+    }
 }
 
 /// The whole plan.
@@ -131,6 +179,15 @@ pub struct Plan {
     pub repeat: bool,
     /// Obstacle polylines in metres.
     pub obstacles: Vec<Vec<Vector2<f64>>>,
+    /// Inspection points in metres.
+    pub inspect: Vec<Vector2<f64>>,
+    /// Structure and shape at the end of the last stage.
+    pub end_structure: Structure,
+    pub end_params: ShapeParams,
+    /// The stages as scripted (found by the search, or the task's own).
+    pub stage_specs: Vec<StageSpec>,
+    /// What the search did, when the stages were found by it.
+    pub search: Option<crate::search::SearchReport>,
 }
 
 fn stage_err(stage: usize, kind: &'static str, reason: impl ToString) -> PlanError {
@@ -163,6 +220,26 @@ impl Plan {
         arm: Arm,
         speed_limits: &[f64],
         profile: Option<ProfileName>,
+    ) -> Result<Self, PlanError> {
+        if task.stages.is_empty() && !task.inspect.is_empty() {
+            let found = crate::search::find(task, arm, speed_limits, profile)?;
+            let mut plan = Self::with_stages(task, arm, speed_limits, profile, &found.stages)?;
+            plan.search = Some(found.report);
+            return Ok(plan);
+        }
+        Self::with_stages(task, arm, speed_limits, profile, &task.stages)
+    }
+
+    /// [`Plan::new`] with `stages` in place of the task's own (no search).
+    ///
+    /// # Errors
+    /// As [`Plan::new`].
+    pub fn with_stages(
+        task: &TaskSpec,
+        arm: Arm,
+        speed_limits: &[f64],
+        profile: Option<ProfileName>,
+        stage_specs: &[StageSpec],
     ) -> Result<Self, PlanError> {
         let n = arm.links();
         let l = arm.link_length();
@@ -215,7 +292,7 @@ impl Plan {
         let mut params = start_params;
         let mut t = 0.0;
         let mut scratch = vec![0.0; n];
-        for (i, spec) in task.stages.iter().enumerate() {
+        for (i, spec) in stage_specs.iter().enumerate() {
             let pick = |p: &Option<ProfileName>| profile.or(*p).unwrap_or(task.profile).profile();
             let line_to = |target: Vector2<f64>| {
                 let from = structure.tip(l, &params);
@@ -268,12 +345,28 @@ impl Plan {
                 | StageSpec::Shrink {
                     duration,
                     profile: p,
+                    ..
                 } => {
                     let grow = matches!(spec, StageSpec::Grow { .. });
+                    let mut from = params;
+                    if let StageSpec::Shrink {
+                        line_angle: Some(a),
+                        ..
+                    } = spec
+                    {
+                        if structure.line_links() > 0 || !a.is_finite() {
+                            return Err(stage_err(
+                                i,
+                                "shrink",
+                                format!("line_angle is only for shrinking a pure arc, and finite; {structure} has its own"),
+                            ));
+                        }
+                        from.line_angle = *a;
+                    }
                     let change = if grow {
-                        StructureChange::grow(l, structure, params)
+                        StructureChange::grow(l, structure, from)
                     } else {
-                        StructureChange::shrink(l, structure, params)
+                        StructureChange::shrink(l, structure, from)
                     }
                     .map_err(|e| stage_err(i, if grow { "grow" } else { "shrink" }, e))?;
                     let (s, p_end) = (change.to_structure(), change.to_params());
@@ -402,8 +495,26 @@ impl Plan {
             }
             obstacles.push(o.points.iter().map(|&q| point(q)).collect());
         }
+        let mut inspect = Vec::new();
+        for (i, q) in task.inspect.iter().enumerate() {
+            if !q[0].is_finite() || !q[1].is_finite() {
+                return Err(PlanError::MissesInspection {
+                    index: i + 1,
+                    x: q[0],
+                    y: q[1],
+                    nearest: f64::NAN,
+                    tolerance: INSPECT_TOLERANCE_M,
+                });
+            }
+            inspect.push(point(*q));
+        }
         Ok(Self {
             obstacles,
+            inspect,
+            end_structure: structure,
+            end_params: params,
+            stage_specs: stage_specs.to_vec(),
+            search: None,
             task: task.name.clone(),
             arm,
             start_structure,
@@ -481,23 +592,28 @@ impl Plan {
     }
 
     /// Samples the whole plan every `step_s` and returns the largest planned
-    /// |q̇_i| / v_max,i, checking that every sample is solvable and clear of
-    /// every obstacle.
+    /// |q̇_i| / v_max,i, checking that every sample is solvable, clear of every
+    /// obstacle and of the arm itself, and that the tip passes every inspection point.
     ///
     /// # Errors
     /// The first [`PlanError`] met.
     pub fn verify(&self, speed_limits: &[f64], step_s: f64) -> Result<f64, PlanError> {
+        let n = self.arm.links();
         let mut worst: f64 = 0.0;
-        let mut qd = vec![0.0; self.arm.links()];
-        let mut q = vec![0.0; self.arm.links()];
-        let mut points = Vec::with_capacity(self.arm.links() + 1);
+        let mut qd = vec![0.0; n];
+        let mut q = vec![0.0; n];
+        let mut points = Vec::with_capacity(n + 1);
+        let mut nearest = vec![f64::INFINITY; self.inspect.len()];
+        let mut last_tip: Option<Vector2<f64>> = None;
+        // All-pairs self-collision is O(n²): every sample up to 64 links, then sparser.
+        let self_every = (n / 64).max(1);
         let steps = (self.motion_s / step_s).ceil() as usize;
         for i in 0..=steps {
-            let t = i as f64 * step_s;
+            let t = (i as f64 * step_s).min(self.motion_s);
             let s = self.sample(t)?;
+            Self::joints_into(&s, &mut q).map_err(|e| stage_err(s.stage, "verify", e))?;
+            self.arm.joint_positions_into(&q, &mut points);
             if !self.obstacles.is_empty() {
-                Self::joints_into(&s, &mut q).map_err(|e| stage_err(s.stage, "verify", e))?;
-                self.arm.joint_positions_into(&q, &mut points);
                 let clearance = kinematics::collision::clearance(&points, &self.obstacles);
                 if clearance <= 0.0 {
                     return Err(PlanError::Collision {
@@ -507,6 +623,28 @@ impl Plan {
                     });
                 }
             }
+            if i % self_every == 0 || i == steps {
+                if let Some((clearance, first, second)) =
+                    kinematics::collision::closest_link_pair(&points)
+                {
+                    if clearance <= 0.0 {
+                        return Err(PlanError::SelfCollision {
+                            t,
+                            stage: s.stage,
+                            first: first + 1,
+                            second: second + 1,
+                            clearance,
+                        });
+                    }
+                }
+            }
+            let tip = points.last().copied().unwrap_or_default();
+            for (d, p) in nearest.iter_mut().zip(&self.inspect) {
+                let from = last_tip.unwrap_or(tip);
+                let c = kinematics::collision::closest_on_segment(*p, from, tip);
+                *d = d.min((c - p).norm());
+            }
+            last_tip = Some(tip);
             s.structure
                 .joint_rates_into(&s.rates, &mut qd)
                 .map_err(|e| stage_err(s.stage, "verify", e))?;
@@ -514,7 +652,26 @@ impl Plan {
                 worst = worst.max(v.abs() / lim);
             }
         }
+        for (i, (d, p)) in nearest.iter().zip(&self.inspect).enumerate() {
+            if *d > INSPECT_TOLERANCE_M {
+                return Err(PlanError::MissesInspection {
+                    index: i + 1,
+                    x: p.x,
+                    y: p.y,
+                    nearest: *d,
+                    tolerance: INSPECT_TOLERANCE_M,
+                });
+            }
+        }
         Ok(worst)
+    }
+
+    /// The task with the plan's stages written out, so a found sequence can be
+    /// rerun (or edited) as a script and every process loads the same stages.
+    pub fn scripted(&self, task: &TaskSpec) -> TaskSpec {
+        let mut t = task.clone();
+        t.stages = self.stage_specs.clone();
+        t
     }
 }
 

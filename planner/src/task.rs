@@ -14,6 +14,7 @@ pub const BUILTIN: &[(&str, &str)] = &[
         "structure-change",
         include_str!("../../tasks/structure-change.toml"),
     ),
+    ("bottle", include_str!("../../tasks/bottle.toml")),
 ];
 
 /// Profile names in task files and on the command line.
@@ -93,6 +94,10 @@ pub enum StageSpec {
     },
     /// P_{m+1} L_{k−1} → P_m L_k.
     Shrink {
+        /// Direction θ_rk (rad) of the new line when shrinking a pure arc P_n;
+        /// a structure that has a line keeps its own.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        line_angle: Option<f64>,
         #[serde(default)]
         duration: Option<f64>,
         #[serde(default)]
@@ -159,11 +164,53 @@ pub struct TaskSpec {
     #[serde(default = "default_settle")]
     pub settle_s: f64,
     pub start: StartSpec,
-    #[serde(rename = "stage")]
+    /// Stages in order; may be empty when `inspect` points are given.
+    #[serde(rename = "stage", default)]
     pub stages: Vec<StageSpec>,
     /// Obstacles, each an open or closed polyline in the task's units.
     #[serde(rename = "obstacle", default)]
     pub obstacles: Vec<ObstacleSpec>,
+    /// Points the tip must visit, in order, in the task's units. With no
+    /// `[[stage]]`, the planner searches for the stages that reach them.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub inspect: Vec<[f64; 2]>,
+    /// Settings of that search.
+    #[serde(default)]
+    pub search: SearchSpec,
+}
+
+/// How the planner searches for stages (see [`crate::search`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SearchSpec {
+    /// Smallest distance every link keeps from every obstacle and every
+    /// non-adjacent link throughout the found stages, in the task's units.
+    #[serde(default = "default_search_clearance")]
+    pub clearance: f64,
+    /// Duration of every found stage, s; derived from the velocity limits (eq 32) if absent.
+    #[serde(default)]
+    pub stage_duration: Option<f64>,
+    /// Stage motions the search may check before it gives up.
+    #[serde(default = "default_max_checks")]
+    pub max_checks: usize,
+}
+
+impl Default for SearchSpec {
+    fn default() -> Self {
+        Self {
+            clearance: default_search_clearance(),
+            stage_duration: None,
+            max_checks: default_max_checks(),
+        }
+    }
+}
+
+fn default_search_clearance() -> f64 {
+    0.1
+}
+
+fn default_max_checks() -> usize {
+    4000
 }
 
 /// One obstacle: a polyline (repeat the first point to close it).

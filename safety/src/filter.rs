@@ -102,6 +102,18 @@ impl FilterSettings {
     }
 }
 
+/// Cycles in which each group of rows turned the fast path down (a cycle may
+/// count in several): which constraint shaped the commands.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct FastPathMisses {
+    /// Velocity, acceleration or position limits (eqs 30–32).
+    pub joint_box: u64,
+    /// Singularity rows: σ_min(J) below `singular_sigma`, or the tip-speed cap.
+    pub tip_speed: u64,
+    /// Obstacle barrier rows.
+    pub barrier: u64,
+}
+
 /// Rows of the tip-speed (singularity) block, after the 2 + 2n others.
 const TIP_ROWS: usize = 4;
 /// Placeholder bound in b before the first solve sets real ones.
@@ -124,6 +136,7 @@ pub struct SafetyFilter {
     position_margin: f64,
     /// Tip speed bound of the last cycle, m/s per axis.
     tip_bound: f64,
+    misses: FastPathMisses,
     /// K×n barrier coefficients (row-major) and lower bounds; −∞: row unused.
     barrier_coeffs: Vec<f64>,
     barrier_lower: Vec<f64>,
@@ -245,6 +258,7 @@ impl SafetyFilter {
             position_max: vec![f64::INFINITY; n],
             position_margin: 0.0,
             tip_bound: f64::INFINITY,
+            misses: FastPathMisses::default(),
             barrier_coeffs: vec![0.0; k * n],
             barrier_lower: vec![f64::NEG_INFINITY; k],
             active: vec![0; n],
@@ -264,6 +278,11 @@ impl SafetyFilter {
             self.barrier_coeffs[row * n..(row + 1) * n].copy_from_slice(coeffs);
             self.barrier_lower[row] = lower;
         }
+    }
+
+    /// Why the fast path was refused, counted since `new`.
+    pub fn fast_path_misses(&self) -> FastPathMisses {
+        self.misses
     }
 
     /// Marks every barrier row unused.
@@ -451,13 +470,14 @@ impl SafetyFilter {
             let row = &self.barrier_coeffs[r * n..(r + 1) * n];
             row.iter().zip(nominal).map(|(c, u)| c * u).sum::<f64>() >= self.barrier_lower[r]
         });
-        if tip_ok
-            && barrier_ok
-            && (0..n).all(|i| nominal[i] >= self.lo[i] && nominal[i] <= self.hi[i])
-        {
+        let box_ok = (0..n).all(|i| nominal[i] >= self.lo[i] && nominal[i] <= self.hi[i]);
+        if tip_ok && barrier_ok && box_ok {
             out.copy_from_slice(nominal);
             return Outcome::FastPath;
         }
+        self.misses.joint_box += u64::from(!box_ok);
+        self.misses.tip_speed += u64::from(!tip_ok);
+        self.misses.barrier += u64::from(!barrier_ok);
         let w = self.settings.tip_weight.max(0.0);
         let stride = 4 + k;
         let barrier = 2 + 2 * n + TIP_ROWS;

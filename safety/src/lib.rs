@@ -9,6 +9,7 @@
 
 pub mod barrier;
 pub mod filter;
+pub mod history;
 pub mod node;
 
 pub use filter::{FilterError, FilterSettings, Outcome, SafetyFilter};

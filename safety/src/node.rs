@@ -41,6 +41,8 @@ struct Report {
     /// "joint 1" (eq 30) or "joints 2..n" (eq 31).
     alpha_rate_max_per_s: f64,
     alpha_rate_bound_by: &'static str,
+    /// Which rows turned the fast path down, in cycles.
+    fast_path_misses: crate::filter::FastPathMisses,
 }
 
 /// Runs the filter until the task is done or a signal arrives.
@@ -105,6 +107,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     tracing::info!(namespace = %ns, "safety up");
 
     let (mut q, mut qd_arm) = (vec![0.0; n], vec![0.0; n]);
+    let mut history = crate::history::StateHistory::new(n, topics::BUFFER);
     let (mut q_ref, mut qd_ref, mut qdd_ref) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     let (mut jx, mut jy) = (vec![0.0; n], vec![0.0; n]);
     let (mut nominal, mut out) = (vec![0.0; n], vec![0.0; n]);
@@ -159,6 +162,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 if payload.len() == 2 * n {
                     q.copy_from_slice(&payload[..n]);
                     qd_arm.copy_from_slice(&payload[n..]);
+                    history.push(h.cycle, &payload[..n], &payload[n..]);
                 }
                 latest = Some(*h);
             });
@@ -240,15 +244,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
             last_ref_cycle = Some(h.cycle);
             let started = now_ns();
+            // The state this reference was computed from; the newest if it is gone.
+            let (q, qd_arm) = history.get(h.cycle).unwrap_or((&q, &qd_arm));
             // Mean velocity over the coming cycle, plus a fraction `gain` of the error
             // that will be left at its end: u = (1 − g)·q̄̇ + g·(q_ref − q)/dt.
             for i in 0..n {
                 let mean = qd_ref[i] - 0.5 * qdd_ref[i] * dt;
                 nominal[i] = (1.0 - gain) * mean + gain * (q_ref[i] - q[i]) / dt;
             }
-            arm.jacobian_into(&q, &mut jx, &mut jy);
-            barriers.fill(&q, &obstacles, &mut filter);
-            let outcome = filter.filter_into(&nominal, &jx, &jy, &q, &qd_arm, &mut out);
+            arm.jacobian_into(q, &mut jx, &mut jy);
+            barriers.fill(q, &obstacles, &mut filter);
+            let outcome = filter.filter_into(&nominal, &jx, &jy, q, qd_arm, &mut out);
             let mut cmd_flags = h.flags & flags::DONE;
             match outcome {
                 Outcome::FastPath => {
@@ -294,5 +300,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         progression(stop)
     });
     report.filter_time_ns = bus::stats::Percentiles::of(&hist);
+    report.fast_path_misses = filter.fast_path_misses();
     finish(args.common.report.as_deref(), &report, failure, result)
 }

@@ -1,0 +1,204 @@
+//! The default demo, the paper's Fig. 8, through the four real processes: the
+//! arm crawls into the bottle with the paper's and the cycloid profile, and
+//! with the pseudo-inverse IK following the planned tip path; the run folder
+//! holds the record and valid figures; a bottle too narrow fails before start.
+
+mod common;
+
+use std::path::Path;
+
+use common::*;
+use serde_json::Value;
+
+const TEST_DEADLINE: &str = "deadline_cycles=50";
+/// How near the tip must come to the inspection point, m (the summary's own bound).
+const REACH_M: f64 = 1e-3;
+
+fn check_bottle(s: &Value) {
+    assert_eq!(s["task"], "bottle");
+    assert_eq!(s["ok"], true, "{:?}", s["problems"]);
+    assert_eq!(s["lost_cycles"], 0);
+    let clearance = s["min_clearance_m"].as_f64().unwrap();
+    assert!(clearance > 0.0, "min clearance {clearance}");
+    let own = s["min_self_clearance_m"].as_f64().unwrap();
+    assert!(own > 0.0, "min self clearance {own}");
+    let ratio = s["max_joint_speed_ratio"].as_f64().unwrap();
+    assert!(ratio <= 1.0 + 1e-9, "max_joint_speed_ratio {ratio}");
+    let inspection = s["inspection"].as_array().unwrap();
+    assert_eq!(inspection.len(), 1);
+    let nearest = inspection[0]["nearest_m"].as_f64().unwrap();
+    assert!(nearest <= REACH_M, "tip stayed {nearest} m from the point");
+    // 6 stages of 3 s: the whole plan ran.
+    assert!(s["cycles"].as_u64().unwrap() >= 18_000, "{}", s["cycles"]);
+}
+
+/// A PNG: signature, an IHDR with a non-zero size, and the IEND chunk last.
+fn png_size(path: &Path) -> (u32, u32) {
+    let b = std::fs::read(path).unwrap();
+    assert!(
+        b.starts_with(b"\x89PNG\r\n\x1a\n"),
+        "{} is no PNG",
+        path.display()
+    );
+    assert_eq!(&b[12..16], b"IHDR");
+    let w = u32::from_be_bytes(b[16..20].try_into().unwrap());
+    let h = u32::from_be_bytes(b[20..24].try_into().unwrap());
+    assert_eq!(
+        &b[b.len() - 8..b.len() - 4],
+        b"IEND",
+        "{} is cut short",
+        path.display()
+    );
+    (w, h)
+}
+
+/// A GIF: header, size, more than one image block, and the trailer.
+fn gif_frames(path: &Path) -> usize {
+    let b = std::fs::read(path).unwrap();
+    assert!(b.starts_with(b"GIF89a"), "{} is no GIF", path.display());
+    assert!(u16::from_le_bytes([b[6], b[7]]) > 0 && u16::from_le_bytes([b[8], b[9]]) > 0);
+    assert_eq!(*b.last().unwrap(), 0x3B, "no GIF trailer");
+    // Graphic control extensions, one per frame.
+    b.windows(3).filter(|w| w == &[0x21, 0xF9, 0x04]).count()
+}
+
+/// `polyarm run` with no task is the bottle: ok, clear, on the point, and a
+/// run folder with a full record and the figures the summary names.
+#[test]
+fn default_run_is_the_bottle_with_figures() {
+    let _guard = serial();
+    let ns = namespace("bottle");
+    let (code, s, dir) = run_stack(&ns, &["--set", TEST_DEADLINE]);
+    assert_eq!(code, 0, "{s:#}");
+    check_bottle(&s);
+    assert_eq!(
+        s["search"]["stages"].as_u64().unwrap(),
+        s["stages"].as_array().unwrap().len() as u64
+    );
+    let files: Vec<&str> = s["files"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f.as_str().unwrap())
+        .collect();
+    for f in [
+        "summary.json",
+        "task.toml",
+        "joints.csv",
+        "snapshots.png",
+        "joints.png",
+        "tip.png",
+        "motion.gif",
+    ] {
+        assert!(files.contains(&f), "{f} missing from {files:?}");
+        assert!(
+            std::fs::metadata(dir.join(f)).unwrap().len() > 0,
+            "{f} is empty"
+        );
+    }
+    for png in ["snapshots.png", "joints.png", "tip.png"] {
+        let (w, h) = png_size(&dir.join(png));
+        assert!(w >= 400 && h >= 300, "{png}: {w}×{h}");
+    }
+    let frames = gif_frames(&dir.join("motion.gif"));
+    assert!(frames >= 50, "{frames} frames");
+    // joints.csv: one row per cycle, every row as wide as the header.
+    let csv = std::fs::read_to_string(dir.join("joints.csv")).unwrap();
+    let mut lines = csv.lines();
+    let width = lines.next().unwrap().split(',').count();
+    assert_eq!(width, 1 + 3 * 6 + 2 + 6 + 4);
+    let rows = lines
+        .inspect(|l| assert_eq!(l.split(',').count(), width))
+        .count() as u64;
+    assert_eq!(rows, s["recorded_rows"].as_u64().unwrap());
+    assert!(
+        rows + 2 >= s["cycles"].as_u64().unwrap(),
+        "{rows} rows for {} cycles",
+        s["cycles"]
+    );
+    // The written task replays the found stages: it has them.
+    let task = std::fs::read_to_string(dir.join("task.toml")).unwrap();
+    assert!(task.contains("kind = \"shrink\""), "{task}");
+    assert_no_leftovers(&ns);
+}
+
+#[test]
+fn bottle_with_the_cycloid_profile() {
+    let _guard = serial();
+    let ns = namespace("bottlecyc");
+    let (code, s, _) = run_stack(
+        &ns,
+        &[
+            "--task",
+            "bottle",
+            "--profile",
+            "cycloid",
+            "--no-figures",
+            "--set",
+            TEST_DEADLINE,
+        ],
+    );
+    assert_eq!(code, 0, "{s:#}");
+    check_bottle(&s);
+    assert_eq!(s["profile"], "cycloid");
+    assert_no_leftovers(&ns);
+}
+
+/// The pseudo-inverse follows the planned tip path but not the planned shape,
+/// so it leans on the safety filter's barrier rows to stay off the neck.
+#[test]
+fn bottle_with_the_pinv_ik_from_the_planned_path() {
+    let _guard = serial();
+    let ns = namespace("bottlepinv");
+    let (code, s, _) = run_stack(
+        &ns,
+        &[
+            "--task",
+            "bottle",
+            "--ik",
+            "pinv",
+            "--no-figures",
+            "--set",
+            TEST_DEADLINE,
+        ],
+    );
+    assert_eq!(code, 0, "{s:#}");
+    check_bottle(&s);
+    assert_eq!(s["ik"], "pinv");
+    assert_no_leftovers(&ns);
+}
+
+#[test]
+fn too_narrow_a_neck_is_refused_before_any_process_starts() {
+    let ns = namespace("narrow");
+    let dir = scratch(&ns);
+    let fixture = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/narrow-bottle.toml"
+    );
+    let out = std::process::Command::new(POLYARM)
+        .args([
+            "run",
+            "--task",
+            fixture,
+            "--set",
+            &format!("namespace=\"{ns}\""),
+        ])
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("no structure from P6 to P2L4 holds the tip there"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_dir(&dir).unwrap().count(),
+        0,
+        "a run folder was made"
+    );
+    assert!(leftovers(&ns).is_empty());
+}
