@@ -33,7 +33,7 @@ pub struct Args {
     #[command(flatten)]
     pub common: CommonArgs,
     /// Task whose start shape the arm begins in (same as the planner's).
-    #[arg(long, default_value = "circle")]
+    #[arg(long, default_value = "bottle")]
     pub task: String,
     /// Launch time (CLOCK_MONOTONIC ns) for the start-up measurement; set by `polyarm run`.
     #[arg(long)]

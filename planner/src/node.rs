@@ -21,7 +21,7 @@ pub struct Args {
     #[command(flatten)]
     pub common: CommonArgs,
     /// Built-in task name or task file.
-    #[arg(long, default_value = "circle")]
+    #[arg(long, default_value = "bottle")]
     pub task: String,
     /// Override every stage's time profile.
     #[arg(long, value_enum)]

@@ -67,7 +67,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let plan = planner::Plan::new(&task, arm, &vmax, None)?;
             (plan.obstacles, Some(task.hash()))
         }
-        None => (Vec::new(), None),
+        None => {
+            tracing::warn!("no --task: no obstacle barrier rows (give the task arm_sim runs)");
+            (Vec::new(), None)
+        }
     };
     if task_hash.is_none() {
         tracing::warn!("no --task given: no obstacle rows");
