@@ -19,6 +19,56 @@ pub struct Footprint {
     pub tmp_bytes: u64,
     /// Files of the namespace in /dev/shm, at the largest sample.
     pub shm_files: usize,
+    /// Endurance: resident set (VmRSS) per process at each periodic sample, KiB;
+    /// the first is taken one sample period after launch, once the loop runs.
+    pub rss_samples_kib: BTreeMap<String, Vec<u64>>,
+    /// Seconds since launch of those samples.
+    pub sample_times_s: Vec<f64>,
+    /// Largest VmRSS above the first sample, per process, KiB.
+    pub rss_growth_kib: BTreeMap<String, u64>,
+    /// Files of the namespace that appeared in /dev/shm after the first sample.
+    pub shm_files_added: Vec<String>,
+    /// CPU time (user + system) per process at its last sample, s.
+    pub cpu_s: BTreeMap<String, f64>,
+    #[serde(skip)]
+    baseline: Option<std::collections::BTreeSet<String>>,
+}
+
+/// utime + stime of `pid`, s (fields 14 and 15 of /proc/<pid>/stat).
+fn cpu_seconds(pid: u32) -> Option<f64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // The command name may hold spaces; the fields after it are fixed.
+    let rest = &text[text.rfind(')')? + 2..];
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: u64 = fields.get(11)?.parse::<u64>().ok()? + fields.get(12)?.parse::<u64>().ok()?;
+    // SAFETY: sysconf only reads a constant.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    (hz > 0).then(|| ticks as f64 / hz as f64)
+}
+
+/// How much a process's VmRSS may grow past its first periodic sample, KiB.
+/// Shared-memory pages count in VmRSS once touched, and a ring's samples are
+/// first touched as it wraps: up to the namespace's whole segment bound
+/// (1.5 MiB at n = 6). Add 1 MiB of allocator and page-cache slack.
+pub fn rss_growth_bound_kib(links: usize) -> u64 {
+    bus::topics::shm_bound_bytes(links) / 1024 + 1024
+}
+
+fn vm_rss_kib(pid: u32) -> Option<u64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = text.lines().find(|l| l.starts_with("VmRSS:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+fn shm_names(prefix: &str) -> std::collections::BTreeSet<String> {
+    std::fs::read_dir("/dev/shm")
+        .map(|rd| {
+            rd.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(prefix))
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 fn vm_hwm_kib(pid: u32) -> Option<u64> {
@@ -53,6 +103,9 @@ impl Footprint {
                 let slot = self.peak_rss_kib.entry(role.to_string()).or_default();
                 *slot = (*slot).max(kib);
             }
+            if let Some(cpu) = cpu_seconds(*pid) {
+                self.cpu_s.insert(role.to_string(), cpu);
+            }
         }
         let prefix = bus::topics::file_prefix(namespace);
         let mut shm = (0, 0, 0);
@@ -66,4 +119,77 @@ impl Footprint {
         self.shm_allocated_bytes = self.shm_allocated_bytes.max(shm.1);
         self.tmp_bytes = self.tmp_bytes.max(tmp.0);
     }
+
+    /// One endurance sample: every child's VmRSS and the namespace's file names.
+    pub fn sample_endurance(
+        &mut self,
+        children: &[(&str, u32)],
+        namespace: &str,
+        since_launch_s: f64,
+    ) {
+        self.sample_times_s.push(since_launch_s);
+        for (role, pid) in children {
+            let Some(kib) = vm_rss_kib(*pid) else {
+                continue;
+            };
+            let samples = self.rss_samples_kib.entry(role.to_string()).or_default();
+            samples.push(kib);
+            let growth = kib.saturating_sub(samples[0]);
+            let slot = self.rss_growth_kib.entry(role.to_string()).or_default();
+            *slot = (*slot).max(growth);
+        }
+        let names = shm_names(&bus::topics::file_prefix(namespace));
+        match &self.baseline {
+            None => self.baseline = Some(names),
+            Some(base) => {
+                for n in names.difference(base) {
+                    if !self.shm_files_added.contains(n) {
+                        self.shm_files_added.push(n.clone());
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Free bytes of the file system holding `path` (for /dev/shm: what segments can still take).
+pub fn free_bytes(path: &str) -> Option<u64> {
+    let c = std::ffi::CString::new(path).ok()?;
+    // SAFETY: statvfs writes only into the zeroed struct we pass.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    let rc = unsafe { libc::statvfs(c.as_ptr(), &mut st) };
+    (rc == 0).then(|| st.f_bavail as u64 * st.f_frsize as u64)
+}
+
+/// Refuses a stack whose shared memory would not fit, before any process starts:
+/// iceoryx2 sizes its segments up front, and a segment that does not fit in
+/// /dev/shm fails as a SIGBUS on first touch, not as an error.
+///
+/// # Errors
+/// Names the bytes needed and the bytes available.
+pub fn check_shm_fits(config: &bus::StackConfig) -> anyhow::Result<u64> {
+    let need = bus::topics::shm_bound_bytes(config.links);
+    let free = free_bytes("/dev/shm");
+    let limit = config.shm_limit_mib.map(|m| (m * 1048576.0) as u64);
+    let (avail, what) = match (free, limit) {
+        (Some(f), Some(l)) if l < f => (
+            l,
+            format!("shm_limit_mib = {}", config.shm_limit_mib.unwrap_or(0.0)),
+        ),
+        (Some(f), _) => (f, "free in /dev/shm".to_string()),
+        (None, Some(l)) => (
+            l,
+            format!("shm_limit_mib = {}", config.shm_limit_mib.unwrap_or(0.0)),
+        ),
+        (None, None) => return Ok(need),
+    };
+    if need > avail {
+        anyhow::bail!(
+            "the stack needs up to {:.1} MiB of shared memory at {} links, but only {:.1} MiB is available ({what}): give /dev/shm more room (docker run --shm-size=…) or use fewer links",
+            need as f64 / 1048576.0,
+            config.links,
+            avail as f64 / 1048576.0
+        );
+    }
+    Ok(need)
 }

@@ -9,6 +9,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
+mod bench_cmd;
 mod figures;
 mod footprint;
 mod ik_cmd;
@@ -33,6 +34,8 @@ struct Cli {
 enum Command {
     /// Run the four-process stack on a task (the default command).
     Run(run_cmd::RunArgs),
+    /// Latency of the stack against a copy-forward floor pipeline, per rate, n, IK and wait strategy.
+    Bench(bench_cmd::BenchArgs),
     /// Solve one target with the polygon or pseudo-inverse IK.
     Ik(ik_cmd::IkArgs),
     /// Remove what a finished (or killed) stack left in /dev/shm and /tmp/iceoryx2.
@@ -78,6 +81,7 @@ fn main() -> anyhow::Result<ExitCode> {
     }
     match cli.command {
         Some(Command::Ik(args)) => ik_cmd::run(args),
+        Some(Command::Bench(args)) => bench_cmd::run(args),
         Some(Command::Node { role, args }) => Ok(node(role, args)),
         Some(Command::Run(args)) => run_cmd::run(args),
         Some(Command::Clean { namespace }) => {

@@ -53,6 +53,17 @@ pub struct RunArgs {
     /// Skip the figures (PNG, GIF); `joints.csv` is still written.
     #[arg(long)]
     pub no_figures: bool,
+    /// Seconds between endurance samples (VmRSS per process, /dev/shm files).
+    #[arg(long, default_value_t = 60.0)]
+    pub sample_every: f64,
+    /// Print nothing (for `polyarm bench`, which reads `--summary`).
+    #[arg(skip)]
+    pub quiet: bool,
+}
+
+/// True once Ctrl-C (or SIGTERM) reached the launcher.
+pub fn interrupted() -> bool {
+    STOP.load(Ordering::SeqCst)
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -110,6 +121,7 @@ pub fn prepare(args: &RunArgs) -> anyhow::Result<Prepared> {
         overrides.push(format!("link_length={l}"));
     }
     let config = StackConfig::load(args.config.as_deref(), &overrides)?;
+    crate::footprint::check_shm_fits(&config)?;
     let arm = Arm::new(config.links, config.link_length)?;
     let limits = config.velocity_limits();
     let planning = Instant::now();
@@ -131,7 +143,11 @@ pub fn prepare(args: &RunArgs) -> anyhow::Result<Prepared> {
     })
 }
 
-fn timestamp() -> String {
+fn statuses_all_running(statuses: &[Option<std::process::ExitStatus>]) -> bool {
+    statuses.iter().all(Option::is_none)
+}
+
+pub fn timestamp() -> String {
     let secs = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_secs())
@@ -198,6 +214,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         Err(e) => {
             let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
             eprintln!("error: {}", chain.join(": "));
+            if let Some(path) = &args.summary {
+                // The bench reads why a combination could not run.
+                let _ = std::fs::write(
+                    path,
+                    serde_json::json!({"ok": false, "problems": [chain.join(": ")]}).to_string(),
+                );
+            }
             return Ok(ExitCode::from(2));
         }
     };
@@ -235,6 +258,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
                     .arg(&task_path)
                     .arg("--record")
                     .arg(run_dir.join("joints.csv"))
+                    .arg("--hgrm-dir")
+                    .arg(&run_dir)
                     .arg("--launch-ns")
                     .arg(launch_ns.to_string());
             }
@@ -273,7 +298,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
                 .collect::<std::collections::BTreeMap<_, _>>(),
         )?,
     )?;
-    if !args.json {
+    if !args.json && !args.quiet {
         if let Some(found) = &plan.search {
             eprintln!(
                 "polyarm: planner found {} stages for {} in {plan_ms:.0} ms ({} motions checked, {} configurations queued, clearance ≥ {:.3} m); they are in {}",
@@ -298,14 +323,26 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
 
     // Supervise: any child ending badly stops the others; Ctrl-C stops all.
     let planned = args.duration.unwrap_or(plan.duration_s());
-    let limit = Duration::from_secs_f64(planned + config.startup_timeout_s + 30.0);
+    // Task time runs slower than wall time when the machine stalls arm_sim (its
+    // missed ticks are not simulated: 9 % on the 2-core VM), so allow 1.5×.
+    let limit = Duration::from_secs_f64(1.5 * planned + config.startup_timeout_s + 30.0);
     let mut statuses: Vec<Option<std::process::ExitStatus>> = vec![None; children.len()];
     let mut failure: Option<String> = None;
     let mut stopping_since: Option<Instant> = None;
     let mut footprint = crate::footprint::Footprint::default();
     let roles_pids: Vec<(&str, u32)> = children.iter().map(|(r, c)| (*r, c.id())).collect();
     let mut last_sample = Instant::now();
+    let every = Duration::from_secs_f64(args.sample_every.max(0.1));
+    let mut next_endurance = started + every;
     loop {
+        if Instant::now() >= next_endurance && statuses_all_running(&statuses) {
+            footprint.sample_endurance(
+                &roles_pids,
+                &config.namespace,
+                started.elapsed().as_secs_f64(),
+            );
+            next_endurance += every;
+        }
         // Every 100 ms: peak RSS and the namespace's shared-memory files.
         if last_sample.elapsed() >= Duration::from_millis(100) {
             footprint.sample(&roles_pids, &config.namespace);
@@ -349,6 +386,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         std::thread::sleep(Duration::from_millis(10));
     }
 
+    let wall_s = started.elapsed().as_secs_f64();
     // Every child is gone: remove what the namespace holds in /dev/shm and /tmp/iceoryx2.
     if let Err(e) = bus::topics::clean_namespace(&config.namespace) {
         eprintln!("warning: cleaning namespace '{}': {e}", config.namespace);
@@ -378,6 +416,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         files: &files,
         figure_error: figure_error.as_deref(),
         plan_ms,
+        wall_s,
+        wait: config.node.wait.name(),
+        floor: config.node.floor,
         search: plan.search.as_ref(),
         task: &task.name,
         ik: config.ik.solver,
@@ -403,7 +444,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
-    } else {
+    } else if !args.quiet {
         print!("{}", crate::summary::human(&summary));
     }
     let ok = summary["ok"].as_bool().unwrap_or(false);

@@ -11,6 +11,10 @@ pub struct RunInfo<'a> {
     pub files: &'a [std::path::PathBuf],
     pub figure_error: Option<&'a str>,
     pub plan_ms: f64,
+    /// Launch to the last child's exit, s.
+    pub wall_s: f64,
+    pub wait: &'a str,
+    pub floor: bool,
     /// What the launcher's stage search did (the processes load its result).
     pub search: Option<&'a planner::SearchReport>,
     pub task: &'a str,
@@ -72,6 +76,20 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
             }
         }
     }
+    let bound = crate::footprint::rss_growth_bound_kib(info.links);
+    for (role, growth) in &info.footprint.rss_growth_kib {
+        if *growth > bound {
+            problems.push(format!(
+                "{role}'s RSS grew {growth} KiB after start-up (bound {bound} KiB)"
+            ));
+        }
+    }
+    if !info.footprint.shm_files_added.is_empty() {
+        problems.push(format!(
+            "files appeared in /dev/shm after start-up: {}",
+            info.footprint.shm_files_added.join(", ")
+        ));
+    }
     if a["self_contact"].as_bool() == Some(true) {
         problems.push(format!(
             "two links touched (min self clearance {} m)",
@@ -131,6 +149,30 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "figure_error": info.figure_error,
         "startup_ms": num(a, "startup_ms"),
         "memory": serde_json::to_value(info.footprint).unwrap_or(Value::Null),
+        "shm_bound_bytes": bus::topics::shm_bound_bytes(info.links),
+        "rss_growth_bound_kib": crate::footprint::rss_growth_bound_kib(info.links),
+        "cpu_share": info
+            .footprint
+            .cpu_s
+            .iter()
+            .map(|(k, v)| (k.clone(), json!(v / info.wall_s.max(1e-9))))
+            .collect::<serde_json::Map<String, Value>>(),
+        "wall_s": info.wall_s,
+        "wait": info.wait,
+        "floor": info.floor,
+        "latency_ns_corrected": num(a, "latency_ns_corrected"),
+        "compute_ns": json!({
+            "planner": num(p, "compute_ns"),
+            "ik": num(info.ik_report, "compute_ns"),
+            "safety": num(s, "filter_time_ns"),
+        }),
+        "on_time_cycles": num(a, "on_time_cycles"),
+        "realtime": json!({
+            "arm_sim": num(a, "realtime"),
+            "planner": num(p, "realtime"),
+            "ik": num(info.ik_report, "realtime"),
+            "safety": num(s, "realtime"),
+        }),
         "stages": num(p, "stages"),
         "final_joints": num(a, "final_joints"),
         "run_dir": info.run_dir.display().to_string(),
@@ -230,6 +272,19 @@ pub fn human(s: &Value) -> String {
             mem["shm_bytes"].as_f64().unwrap_or(0.0) / 1048576.0,
             mem["shm_files"],
             mem["shm_allocated_bytes"].as_f64().unwrap_or(0.0) / 1048576.0
+        );
+    }
+    let samples = mem["sample_times_s"].as_array().map_or(0, Vec::len);
+    if samples > 1 {
+        let growth: Vec<String> = mem["rss_growth_kib"]
+            .as_object()
+            .map(|g| g.iter().map(|(k, v)| format!("{k} {v}")).collect())
+            .unwrap_or_default();
+        out += &format!(
+            "  endurance: {samples} samples, RSS growth after the first KiB: {} (bound {}), /dev/shm files added: {}\n",
+            growth.join(", "),
+            s["rss_growth_bound_kib"],
+            mem["shm_files_added"].as_array().map_or(0, Vec::len)
         );
     }
     if let Some(c) = s["min_clearance_m"].as_f64() {

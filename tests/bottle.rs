@@ -102,6 +102,12 @@ fn default_run_is_the_bottle_with_figures() {
     }
     let frames = gif_frames(&dir.join("motion.gif"));
     assert!(frames >= 50, "{frames} frames");
+    // The shared memory the launcher budgets for holds what the stack took.
+    let shm = s["memory"]["shm_bytes"].as_u64().unwrap();
+    assert!(
+        shm > 0 && shm <= s["shm_bound_bytes"].as_u64().unwrap(),
+        "{shm} B in /dev/shm"
+    );
     // joints.csv: one row per cycle, every row as wide as the header.
     let csv = std::fs::read_to_string(dir.join("joints.csv")).unwrap();
     let mut lines = csv.lines();

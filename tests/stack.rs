@@ -304,6 +304,11 @@ fn bad_config_and_task_are_refused_before_start() {
         (&["run", "--task", "no-such-task"], "no-such-task"),
         (&["run", "--task", "circle", "--links", "6"], "3 links"),
         (&["run", "--rate", "0"], "rate_hz"),
+        // A /dev/shm smaller than the stack's segments: refused, never a SIGBUS.
+        (
+            &["run", "--set", "shm_limit_mib=1"],
+            "only 1.0 MiB is available",
+        ),
     ] {
         let out = std::process::Command::new(POLYARM)
             .args(args)

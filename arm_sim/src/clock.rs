@@ -33,6 +33,12 @@ pub const WINDOW: u64 = 1024;
 pub struct CycleBook {
     pub end_to_end: Histogram<u64>,
     pub hops: [Histogram<u64>; 4],
+    /// The same, corrected for coordinated omission at the cycle period: a
+    /// sample k periods long also stands for the k − 1 cycles it held up.
+    pub end_to_end_corrected: Histogram<u64>,
+    pub hops_corrected: [Histogram<u64>; 4],
+    /// Cycle period for the correction, ns (0: none).
+    pub period_ns: u64,
     pub on_time: u64,
     pub late: u64,
     pub lost: u64,
@@ -47,6 +53,9 @@ impl Default for CycleBook {
         Self {
             end_to_end: histogram(),
             hops: [histogram(), histogram(), histogram(), histogram()],
+            end_to_end_corrected: histogram(),
+            hops_corrected: [histogram(), histogram(), histogram(), histogram()],
+            period_ns: 0,
             on_time: 0,
             late: 0,
             lost: 0,
@@ -102,16 +111,33 @@ impl CycleBook {
         } else {
             self.on_time += 1;
         }
-        let rec = |h: &mut Histogram<u64>, later: u64, earlier: u64| {
+        let period = self.period_ns;
+        let rec = |h: &mut Histogram<u64>, c: &mut Histogram<u64>, later: u64, earlier: u64| {
             if later >= earlier && earlier > 0 {
-                let _ = h.record((later - earlier).max(1));
+                let v = (later - earlier).max(1);
+                let _ = h.record(v);
+                let _ = if period > 0 {
+                    c.record_correct(v, period)
+                } else {
+                    c.record(v)
+                };
             }
         };
-        rec(&mut self.end_to_end, r.arrival_ns, r.state_ns);
-        rec(&mut self.hops[0], r.planner_ns, r.state_ns);
-        rec(&mut self.hops[1], r.ik_ns, r.planner_ns);
-        rec(&mut self.hops[2], r.safety_ns, r.ik_ns);
-        rec(&mut self.hops[3], r.arrival_ns, r.safety_ns);
+        rec(
+            &mut self.end_to_end,
+            &mut self.end_to_end_corrected,
+            r.arrival_ns,
+            r.state_ns,
+        );
+        let stamps = [r.state_ns, r.planner_ns, r.ik_ns, r.safety_ns, r.arrival_ns];
+        for (i, (h, c)) in self
+            .hops
+            .iter_mut()
+            .zip(&mut self.hops_corrected)
+            .enumerate()
+        {
+            rec(h, c, stamps[i + 1], stamps[i]);
+        }
     }
 
     /// At the end: every cycle before `end` (the newest state, whose command may

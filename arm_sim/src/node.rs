@@ -44,6 +44,10 @@ pub struct Args {
     /// Stop recording once the CSV holds this many MiB.
     #[arg(long, default_value_t = 64)]
     pub record_limit_mib: u64,
+    /// Write the latency histograms (corrected for coordinated omission) here
+    /// as `.hgrm` files: `end_to_end.hgrm` and one per hop.
+    #[arg(long)]
+    pub hgrm_dir: Option<std::path::PathBuf>,
 }
 
 /// Largest arm whose self-collision arm_sim checks every cycle (the check is O(n²)).
@@ -90,7 +94,10 @@ struct Report {
     disturbed_cycles: u64,
     stale_command_cycles: u64,
     latency_ns: LatencyReport,
+    /// The same, corrected for coordinated omission at the cycle period.
+    latency_ns_corrected: LatencyReport,
     startup_ms: Option<f64>,
+    realtime: bus::node::Realtime,
     final_joints: Vec<f64>,
     final_velocities: Vec<f64>,
     completed: bool,
@@ -180,7 +187,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         failure = Some(e.into());
     }
 
-    let result = ws.wait_and_process(|id| {
+    clock.book.period_ns = (dt * 1e9).round() as u64;
+    clock.report.realtime = bus::node::apply_realtime(&config, 0, 90);
+    let mut waiter = bus::wait::Waiter::new(&config);
+    let result = waiter.run(&ws, |id| {
         if failure.is_some() {
             return CallbackProgression::Stop;
         }
@@ -252,11 +262,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             0.0
         };
         report.latency_ns.end_to_end = Percentiles::of(&book.end_to_end);
-        for (name, h) in HOPS.iter().zip(&book.hops) {
+        report.latency_ns_corrected.end_to_end = Percentiles::of(&book.end_to_end_corrected);
+        for ((name, h), c) in HOPS.iter().zip(&book.hops).zip(&book.hops_corrected) {
             report
                 .latency_ns
                 .hops
                 .insert(name.to_string(), Percentiles::of(h));
+            report
+                .latency_ns_corrected
+                .hops
+                .insert(name.to_string(), Percentiles::of(c));
+        }
+        if let Some(dir) = &args.hgrm_dir {
+            let files = std::iter::once(("end_to_end".to_string(), &book.end_to_end_corrected))
+                .chain(
+                    HOPS.iter()
+                        .map(|h| h.replace("->", "-"))
+                        .zip(&book.hops_corrected),
+                );
+            for (name, h) in files {
+                let path = dir.join(format!("{name}.hgrm"));
+                if let Err(e) = bus::stats::write_hgrm(h, &path) {
+                    tracing::warn!("writing {}: {e}", path.display());
+                }
+            }
         }
     }
     report.ramp_limited_steps = sim.ramp_limited_steps();

@@ -161,6 +161,39 @@ pub struct ArmConfig {
     pub actuator_lag_s: f64,
 }
 
+/// `[node]`: how every process waits, and the bench's floor mode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NodeConfig {
+    /// `event` (block), `spin` (poll with yield) or `hybrid` (block until the
+    /// input is nearly due, then poll); see `bus::wait`.
+    pub wait: crate::wait::WaitStrategy,
+    /// hybrid: wake this long before the input is due, µs (typical 50–300;
+    /// at most 40 % of the period is used).
+    pub wake_early_us: u64,
+    /// hybrid: poll this long before blocking again, µs (typical 100–500; at
+    /// most 40 % of the period is used).
+    pub spin_budget_us: u64,
+    /// Each stage copies its input forward instead of computing: the
+    /// transport-and-wake-up floor that `polyarm bench` measures the stack against.
+    pub floor: bool,
+    /// Best effort: pin each process to a CPU and ask for SCHED_FIFO; a refusal
+    /// is logged and reported, and the process carries on.
+    pub realtime: bool,
+}
+
+impl Default for NodeConfig {
+    fn default() -> Self {
+        Self {
+            wait: crate::wait::WaitStrategy::Event,
+            wake_early_us: 200,
+            spin_budget_us: 400,
+            floor: false,
+            realtime: false,
+        }
+    }
+}
+
 /// The whole stack's configuration. Every process loads the same file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -178,10 +211,15 @@ pub struct StackConfig {
     pub deadline_cycles: u32,
     /// How long `arm_sim` waits for the loop to close before giving up, seconds.
     pub startup_timeout_s: f64,
+    /// Shared memory the stack may take in /dev/shm, MiB; absent: what /dev/shm
+    /// has free. `polyarm run` refuses to start a stack that would not fit.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub shm_limit_mib: Option<f64>,
     pub ik: IkConfig,
     pub limits: LimitsConfig,
     pub safety: SafetyConfig,
     pub arm: ArmConfig,
+    pub node: NodeConfig,
 }
 
 impl Default for StackConfig {
@@ -193,10 +231,12 @@ impl Default for StackConfig {
             namespace: "main".to_string(),
             deadline_cycles: 3,
             startup_timeout_s: 20.0,
+            shm_limit_mib: None,
             ik: IkConfig::default(),
             limits: LimitsConfig::default(),
             safety: SafetyConfig::default(),
             arm: ArmConfig::default(),
+            node: NodeConfig::default(),
         }
     }
 }
@@ -312,6 +352,19 @@ impl StackConfig {
                 "deadline_cycles",
                 format!("= {} is outside 1..=100", self.deadline_cycles),
             );
+        }
+        for (key, us) in [
+            ("node.wake_early_us", self.node.wake_early_us),
+            ("node.spin_budget_us", self.node.spin_budget_us),
+        ] {
+            if us > 1_000_000 {
+                return bad(key, format!("= {us} is above 1 s"));
+            }
+        }
+        if let Some(m) = self.shm_limit_mib {
+            if !(m.is_finite() && m >= 0.0) {
+                return bad("shm_limit_mib", format!("= {m} must be ≥ 0"));
+            }
         }
         if !(self.startup_timeout_s.is_finite() && self.startup_timeout_s > 0.0) {
             return bad(

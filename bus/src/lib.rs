@@ -4,6 +4,7 @@
 //! This is the only crate that touches iceoryx2. It holds no control logic and
 //! must never decide what the arm does; it only carries what others decided.
 
+pub mod alloc_count;
 pub mod config;
 pub mod messages;
 pub mod node;
@@ -11,6 +12,7 @@ pub mod stats;
 pub mod time;
 pub mod timer;
 pub mod topics;
+pub mod wait;
 
 pub use config::{ConfigError, IkSolver, StackConfig};
 pub use iceoryx2;

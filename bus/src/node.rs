@@ -127,3 +127,53 @@ pub fn finish<T: Serialize, R: std::fmt::Debug, E: std::fmt::Debug>(
     waited.map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
     Ok(())
 }
+
+/// What [`apply_realtime`] was granted, for the process's report.
+#[derive(Debug, Clone, Default, Serialize, PartialEq, Eq)]
+pub struct Realtime {
+    /// CPU the process was pinned to.
+    pub cpu: Option<usize>,
+    /// SCHED_FIFO priority granted.
+    pub fifo_priority: Option<i32>,
+    /// Why something was refused (e.g. EPERM without CAP_SYS_NICE).
+    pub refused: Vec<String>,
+}
+
+/// Best effort when `node.realtime` is set: pin to CPU `slot % cpus` and ask
+/// for SCHED_FIFO at `priority`. Refusals are logged and returned, never fatal.
+pub fn apply_realtime(config: &StackConfig, slot: usize, priority: i32) -> Realtime {
+    let mut granted = Realtime::default();
+    if !config.node.realtime {
+        return granted;
+    }
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let cpu = slot % cpus;
+    // SAFETY: cpu_set_t is plain data; the calls only read the set and param.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0 {
+            granted.cpu = Some(cpu);
+        } else {
+            granted.refused.push(format!(
+                "pin to CPU {cpu}: {}",
+                std::io::Error::last_os_error()
+            ));
+        }
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
+        if libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 {
+            granted.fifo_priority = Some(priority);
+        } else {
+            granted.refused.push(format!(
+                "SCHED_FIFO {priority}: {}",
+                std::io::Error::last_os_error()
+            ));
+        }
+    }
+    for r in &granted.refused {
+        tracing::warn!("realtime refused, carrying on: {r}");
+    }
+    granted
+}

@@ -19,6 +19,16 @@ impl PeriodicTimer {
     /// # Errors
     /// The OS error from `timerfd_create` / `timerfd_settime`.
     pub fn new(period: Duration) -> std::io::Result<Self> {
+        let timer = Self::disarmed()?;
+        timer.set(period, period)?;
+        Ok(timer)
+    }
+
+    /// A timer that does not fire until [`PeriodicTimer::fire_in`].
+    ///
+    /// # Errors
+    /// The OS error from `timerfd_create`.
+    pub fn disarmed() -> std::io::Result<Self> {
         // SAFETY: plain syscalls; the fd is owned by `FileDescriptor` and closed on drop.
         let raw = unsafe {
             libc::timerfd_create(
@@ -31,19 +41,32 @@ impl PeriodicTimer {
         }
         let fd = FileDescriptor::new(raw)
             .ok_or_else(|| std::io::Error::other("timerfd is not a valid descriptor"))?;
+        Ok(Self { fd })
+    }
+
+    /// Fires once, `after` from now (at least 1 ns: zero would disarm it).
+    ///
+    /// # Errors
+    /// The OS error from `timerfd_settime`.
+    pub fn fire_in(&self, after: Duration) -> std::io::Result<()> {
+        self.set(after.max(Duration::from_nanos(1)), Duration::ZERO)
+    }
+
+    fn set(&self, first: Duration, period: Duration) -> std::io::Result<()> {
         let spec = |d: Duration| libc::timespec {
             tv_sec: d.as_secs() as libc::time_t,
             tv_nsec: d.subsec_nanos() as libc::c_long,
         };
         let value = libc::itimerspec {
             it_interval: spec(period),
-            it_value: spec(period),
+            it_value: spec(first),
         };
         // SAFETY: `value` outlives the call; no old value is requested.
-        if unsafe { libc::timerfd_settime(raw, 0, &value, std::ptr::null_mut()) } < 0 {
+        let fd = unsafe { self.fd.native_handle() };
+        if unsafe { libc::timerfd_settime(fd, 0, &value, std::ptr::null_mut()) } < 0 {
             return Err(std::io::Error::last_os_error());
         }
-        Ok(Self { fd })
+        Ok(())
     }
 
     /// Periods that have elapsed since the last call (0 if none).

@@ -73,6 +73,37 @@ pub const ALL: [Topic; 4] = [STATE, SETPOINT, REFERENCE, COMMAND];
 pub const BUFFER: usize = 128;
 const MAX_NODES: usize = 8;
 
+/// Per-sample bookkeeping iceoryx2 adds, with alignment, as an upper bound, bytes.
+const SAMPLE_OVERHEAD_BOUND: u64 = 256;
+/// Management segments of the namespace (nodes, services, events, connections),
+/// an upper bound of the ~0.2 MiB measured with 4 nodes, bytes.
+const MANAGEMENT_BOUND: u64 = 1 << 20;
+
+/// Upper bound of the /dev/shm bytes a stack of `links` links holds: each
+/// publisher's data segment holds every sample its subscribers may buffer or
+/// borrow, plus its own loans, each sample a header, the slice and overhead.
+/// Measured apparent sizes (README) stay below it: 0.32 MiB against 1.54 MiB
+/// at n = 6, 16.4 MiB against 17.8 MiB at n = 1024.
+pub fn shm_bound_bytes(links: usize) -> u64 {
+    let header = |t: &Topic| -> usize {
+        match t.path {
+            p if p == STATE.path => std::mem::size_of::<StateHeader>(),
+            p if p == SETPOINT.path => std::mem::size_of::<SetpointMsg>(),
+            p if p == REFERENCE.path => std::mem::size_of::<ReferenceHeader>(),
+            _ => std::mem::size_of::<CommandHeader>(),
+        }
+    };
+    let data: u64 = ALL
+        .iter()
+        .map(|t| {
+            let samples = (t.max_subscribers * (BUFFER + 2) + 2) as u64;
+            let payload = (header(t) + t.values_per_link * links * 8) as u64;
+            samples * (payload + SAMPLE_OVERHEAD_BOUND)
+        })
+        .sum();
+    data + MANAGEMENT_BOUND
+}
+
 /// Why a bus resource could not be set up.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 #[non_exhaustive]

@@ -91,3 +91,18 @@ fn stack_hash_ignores_only_the_ik_choice() {
     b.rate_hz = 999.0;
     assert_ne!(a.stack_hash(), b.stack_hash());
 }
+
+/// The shared-memory bound grows with n through the slices only, and a 64 MiB
+/// /dev/shm holds the bound at n = 1024.
+#[test]
+fn shm_bound_is_linear_in_links_and_fits_64_mib_at_1024() {
+    let b = bus::topics::shm_bound_bytes;
+    let per_link = (b(1024) - b(6)) as f64 / 1018.0;
+    // 4 STATE subscribers × 130 samples × 2 values + 2 × 130 × 3 + 2 × 130 × 1, × 8 bytes.
+    let expected = ((4 * 130 + 2) * 2 + (2 * 130 + 2) * 3 + (2 * 130 + 2)) as f64 * 8.0;
+    assert!(
+        (per_link - expected).abs() < 1e-9,
+        "{per_link} vs {expected}"
+    );
+    assert!(b(1024) < 64 << 20, "{}", b(1024));
+}

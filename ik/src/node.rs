@@ -29,6 +29,9 @@ struct Report {
     failed_cycles: u64,
     resets: u64,
     max_compute_ns: u64,
+    /// Time from a setpoint's arrival to its reference's send, ns.
+    compute_ns: bus::stats::Percentiles,
+    realtime: bus::node::Realtime,
 }
 
 enum Active {
@@ -84,8 +87,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let mut failing = false;
     let mut failure: Option<anyhow::Error> = None;
+    let mut hist = bus::stats::latency_histogram();
+    let mut waiter = bus::wait::Waiter::new(&config);
+    report.realtime = bus::node::apply_realtime(&config, 0, 80);
+    let floor = config.node.floor;
 
-    let result = ws.wait_and_process(|id| {
+    let result = waiter.run(&ws, |id| {
         if id.has_event_from(&state_guard) {
             state.drain(|_, payload| {
                 if payload.len() >= n {
@@ -156,6 +163,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 line_accelerations: ShapeParams::new(0.0, 0.0, m.line[2]).with_bend(m.bend[2]),
             };
             let solved = match &mut active {
+                // The floor copies its input forward: the setpoint into q, no solve.
+                _ if floor => {
+                    q.fill(0.0);
+                    q[0] = sp.position.x;
+                    q[1] = sp.position.y;
+                    Ok(())
+                }
                 Active::Polygon(ik) => ik.solve_into(&sp, &mut q, &mut qd, &mut qdd),
                 Active::Pinv(ik) => ik.solve_into(&sp, dt, &mut q, &mut qd, &mut qdd),
             };
@@ -173,6 +187,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             failing = false;
             let compute_ns = now_ns().saturating_sub(started);
             report.max_compute_ns = report.max_compute_ns.max(compute_ns);
+            let _ = hist.record(compute_ns.max(1));
             let sent = reference.send(3 * n, |payload| {
                 payload[..n].copy_from_slice(&q);
                 payload[n..2 * n].copy_from_slice(&qd);
@@ -203,5 +218,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         });
         progression(stop)
     });
+    report.compute_ns = bus::stats::Percentiles::of(&hist);
     finish(args.common.report.as_deref(), &report, failure, result)
 }

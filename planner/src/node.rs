@@ -51,6 +51,9 @@ struct Report {
     inspection: Vec<InspectionReport>,
     /// What the stage search did, when the task left the stages to it.
     search: Option<crate::SearchReport>,
+    /// Time from a state's arrival to its setpoint's send, ns.
+    compute_ns: bus::stats::Percentiles,
+    realtime: bus::node::Realtime,
     completed: bool,
 }
 
@@ -139,11 +142,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ..Default::default()
     };
     let mut sum_sq = 0.0;
+    let mut hist = bus::stats::latency_histogram();
+    let mut waiter = bus::wait::Waiter::new(&config);
+    report.realtime = bus::node::apply_realtime(&config, 1, 80);
+    let floor = config.node.floor;
+    // The floor copies its input forward: this sample, with the state's first joints.
+    let floor_sample = plan.sample(0.0)?;
     let mut failure: Option<anyhow::Error> = None;
     let mut finished = false;
     let mut sent_done = false;
 
-    let result = ws.wait_and_process(|id| {
+    let result = waiter.run(&ws, |id| {
         if id.has_missed_deadline(&guard) {
             if sent_done {
                 finished = true;
@@ -186,7 +195,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
             let started = now_ns();
             let now_s = h.run_cycle as f64 * dt;
-            if h.run_cycle >= 0 && !sent_done {
+            if h.run_cycle >= 0 && !sent_done && !floor {
                 let tip = arm.tip(&joints);
                 for i in &mut report.inspection {
                     let d = (tip - nalgebra::Vector2::new(i.point[0], i.point[1])).norm();
@@ -206,7 +215,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
             let next_s = if h.run_cycle < 0 { 0.0 } else { now_s + dt };
             let done = next_s > end_s;
-            let sample = match plan.sample(next_s.min(end_s)) {
+            let planned = if floor {
+                Ok(crate::PlanSample {
+                    position: nalgebra::Vector2::new(joints[0], joints[1]),
+                    ..floor_sample
+                })
+            } else {
+                plan.sample(next_s.min(end_s))
+            };
+            let sample = match planned {
                 Ok(s) => s,
                 Err(e) => {
                     failure = Some(anyhow::anyhow!("plan sample at t = {next_s:.3} s: {e}"));
@@ -235,6 +252,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 bend: [sample.params.bend, v(sample.rates.bend), v(sample.accelerations.bend)],
                 compute_ns: now_ns().saturating_sub(started),
             };
+            let _ = hist.record(msg.compute_ns.max(1));
             if let Err(e) = setpoint.send(msg) {
                 failure = Some(e.into());
                 stop = true;
@@ -252,5 +270,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if report.tracked_cycles > 0 {
         report.rms_tip_error_m = (sum_sq / report.tracked_cycles as f64).sqrt();
     }
+    report.compute_ns = bus::stats::Percentiles::of(&hist);
     finish(args.common.report.as_deref(), &report, failure, result)
 }

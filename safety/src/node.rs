@@ -43,6 +43,7 @@ struct Report {
     alpha_rate_bound_by: &'static str,
     /// Which rows turned the fast path down, in cycles.
     fast_path_misses: crate::filter::FastPathMisses,
+    realtime: bus::node::Realtime,
 }
 
 /// Runs the filter until the task is done or a signal arrives.
@@ -67,13 +68,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let plan = planner::Plan::new(&task, arm, &vmax, None)?;
             (plan.obstacles, Some(task.hash()))
         }
-        None => {
-            tracing::warn!("no --task: no obstacle barrier rows (give the task arm_sim runs)");
-            (Vec::new(), None)
-        }
+        None => (Vec::new(), None),
     };
     if task_hash.is_none() {
-        tracing::warn!("no --task given: no obstacle rows");
+        tracing::warn!("no --task given: no obstacle barrier rows (give the task arm_sim runs)");
     }
     let (qmin, qmax) = config.position_limits()?;
     let mut filter = SafetyFilter::new(
@@ -156,7 +154,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
         })
     };
-    let result = ws.wait_and_process(|id| {
+    let mut waiter = bus::wait::Waiter::new(&config);
+    report.realtime = bus::node::apply_realtime(&config, 1, 80);
+    let floor = config.node.floor;
+    let result = waiter.run(&ws, |id| {
         // States first, on every wake: the reference of cycle c must meet the
         // state of cycle c, even when both events arrive in one wake-up.
         {
@@ -255,9 +256,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 let mean = qd_ref[i] - 0.5 * qdd_ref[i] * dt;
                 nominal[i] = (1.0 - gain) * mean + gain * (q_ref[i] - q[i]) / dt;
             }
-            arm.jacobian_into(q, &mut jx, &mut jy);
-            barriers.fill(q, &obstacles, &mut filter);
-            let outcome = filter.filter_into(&nominal, &jx, &jy, q, qd_arm, &mut out);
+            let outcome = if floor {
+                // The floor copies its input forward: q̇_ref, unfiltered.
+                out.copy_from_slice(&qd_ref);
+                Outcome::FastPath
+            } else {
+                arm.jacobian_into(q, &mut jx, &mut jy);
+                barriers.fill(q, &obstacles, &mut filter);
+                filter.filter_into(&nominal, &jx, &jy, q, qd_arm, &mut out)
+            };
             let mut cmd_flags = h.flags & flags::DONE;
             match outcome {
                 Outcome::FastPath => {

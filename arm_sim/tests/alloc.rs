@@ -1,0 +1,78 @@
+//! The clock's cycle (book the returning command, apply it, integrate, check
+//! clearance and self-clearance, record the CSV row, book the next state)
+//! makes no heap allocation after warm-up.
+
+use arm_sim::clock::{CycleBook, Returned};
+use arm_sim::record::{Recorder, Row};
+use arm_sim::{ArmDriver, SimArm};
+use bus::alloc_count::{count, Counting};
+use kinematics::collision::{clearance, self_clearance};
+use kinematics::Arm;
+use nalgebra::Vector2;
+
+#[global_allocator]
+static ALLOC: Counting = Counting;
+
+#[test]
+fn a_clock_cycle_allocates_nothing() {
+    let n = 6;
+    let arm = Arm::new(n, 1.0).unwrap();
+    let mut sim = SimArm::new(&[0.2; 6], 0.0, &[30.0; 6]);
+    let mut book = CycleBook::default();
+    let dir = std::env::temp_dir().join(format!("polyarm-alloc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut recorder = Recorder::create(&dir.join("joints.csv"), n, 64 << 20).unwrap();
+    let obstacles = vec![vec![Vector2::new(3.0, -1.0), Vector2::new(3.0, 4.0)]];
+    let mut points = Vec::with_capacity(n + 1);
+    let (mut command, acc) = (vec![0.0; n], vec![0.0; n]);
+    book.start_at(0);
+    let mut cycle = |c: u64| {
+        book.published(c);
+        let base = 1_000_000 * c;
+        book.returned(
+            &Returned {
+                cycle: c,
+                state_ns: base,
+                planner_ns: base + 100,
+                ik_ns: base + 200,
+                safety_ns: base + 300,
+                arrival_ns: base + 400,
+            },
+            c,
+        );
+        for (i, v) in command.iter_mut().enumerate() {
+            *v = 0.1 * ((c as f64) * 0.01 + i as f64).sin();
+        }
+        sim.command(&command);
+        sim.step(0.001);
+        arm.joint_positions_into(sim.joints(), &mut points);
+        let c_obs = clearance(&points, &obstacles);
+        let c_self = self_clearance(&points);
+        let tip = points[n];
+        recorder.push(&Row {
+            t: c as f64 * 0.001,
+            joints: sim.joints(),
+            velocities: sim.velocities(),
+            accelerations: &acc,
+            tip: [tip.x, tip.y],
+            command: &command,
+            clearance: c_obs,
+            self_clearance: c_self,
+            end_to_end_ns: 400,
+            command_age: 0,
+        });
+    };
+    for c in 0..20 {
+        cycle(c);
+    }
+    // Long enough for the 1 MiB CSV buffer to be written out several times.
+    let (allocations, _) = count(|| {
+        for c in 20..20_020 {
+            cycle(c);
+        }
+    });
+    let (rows, _) = recorder.finish().unwrap();
+    assert_eq!(rows, 20_020);
+    assert_eq!(allocations, 0, "{allocations} allocations in 20 000 cycles");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

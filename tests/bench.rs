@@ -1,0 +1,135 @@
+//! A few seconds of `polyarm bench`: the report is produced and consistent
+//! (floor present, percentiles monotone, cycles = delivered + lost, every
+//! histogram file readable). No timing is asserted.
+
+mod common;
+
+use common::*;
+use serde_json::Value;
+
+fn monotone(p: &Value, what: &str) {
+    let q: Vec<u64> = ["p50", "p90", "p99", "p999", "max"]
+        .iter()
+        .map(|k| {
+            p[k].as_u64()
+                .unwrap_or_else(|| panic!("{what}: no {k} in {p}"))
+        })
+        .collect();
+    assert!(q[0] > 0, "{what}: p50 = 0");
+    assert!(q.windows(2).all(|w| w[0] <= w[1]), "{what}: {q:?}");
+}
+
+#[test]
+fn short_bench_report_is_self_consistent() {
+    let _guard = serial();
+    let ns = namespace("bench");
+    let dir = scratch(&ns);
+    let json = dir.join("report.json");
+    let out = std::process::Command::new(POLYARM)
+        .args([
+            "bench",
+            "--rates",
+            "500",
+            "--links",
+            "6",
+            "--ik",
+            "polygon",
+            "--duration",
+            "2",
+        ])
+        .args([
+            "--set",
+            &format!("namespace=\"{ns}\""),
+            "--set",
+            "deadline_cycles=50",
+        ])
+        .arg("--out")
+        .arg(&dir)
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let runs = report["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 2);
+    let kinds: Vec<&str> = runs.iter().map(|r| r["kind"].as_str().unwrap()).collect();
+    assert_eq!(kinds, ["floor", "stack"]);
+    let bench_dir = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| {
+            p.is_dir()
+                && p.file_name()
+                    .unwrap()
+                    .to_string_lossy()
+                    .starts_with("bench-")
+        })
+        .expect("bench folder");
+    for r in runs {
+        let what = r["kind"].as_str().unwrap();
+        assert_eq!(r["rate_hz"], 500.0);
+        assert_eq!(r["links"], 6);
+        assert_eq!(r["wait"], "event");
+        let cycles = r["cycles"].as_u64().unwrap();
+        assert!(cycles >= 900, "{what}: {cycles} cycles in 2 s at 500 Hz");
+        let delivered = r["delivered_cycles"].as_u64().unwrap();
+        let lost = r["lost_cycles"].as_u64().unwrap();
+        assert_eq!(cycles, delivered + lost, "{what}");
+        assert_eq!(
+            delivered,
+            r["on_time_cycles"].as_u64().unwrap() + r["late_cycles"].as_u64().unwrap()
+        );
+        monotone(
+            &r["latency_ns"]["end_to_end"],
+            &format!("{what} end_to_end"),
+        );
+        let hops = r["latency_ns"]["hops"].as_object().unwrap();
+        assert_eq!(hops.len(), 4);
+        for (name, h) in hops {
+            monotone(h, &format!("{what} {name}"));
+        }
+        // Correction for coordinated omission only adds samples: never lowers a percentile.
+        let (raw, fixed) = (
+            &r["latency_ns_raw"]["end_to_end"],
+            &r["latency_ns"]["end_to_end"],
+        );
+        assert!(
+            fixed["p99"].as_u64() >= raw["p99"].as_u64(),
+            "{raw} vs {fixed}"
+        );
+        let cpu = r["cpu_share"].as_object().unwrap();
+        assert_eq!(cpu.len(), 4, "{cpu:?}");
+        assert!(
+            cpu.values()
+                .all(|v| (0.0..=1.5).contains(&v.as_f64().unwrap())),
+            "{cpu:?}"
+        );
+        let files = r["hgrm"].as_array().unwrap();
+        assert_eq!(files.len(), 5, "{files:?}");
+        for f in files {
+            let text = std::fs::read_to_string(bench_dir.join(f.as_str().unwrap())).unwrap();
+            assert!(text.contains("Percentile") && text.contains("#[Max"), "{f}");
+        }
+    }
+    let stack = &runs[1];
+    assert!(stack["vs_floor"]["p50"].as_f64().unwrap() > 0.0);
+    monotone(&stack["compute_ns"]["ik"], "ik compute");
+    monotone(&stack["compute_ns"]["planner"], "planner compute");
+    assert_eq!(report["max_rate_held"].as_array().unwrap().len(), 2);
+    let md = std::fs::read_to_string(bench_dir.join("report.md")).unwrap();
+    assert!(
+        md.contains("| floor | event | 500 | 6 |")
+            && md.contains("| stack | event | 500 | 6 | polygon |"),
+        "{md}"
+    );
+    let png = std::fs::read(bench_dir.join("percentiles.png")).unwrap();
+    assert!(png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 1000);
+    assert_no_leftovers(&ns);
+}
