@@ -53,6 +53,9 @@ pub struct BenchArgs {
     /// Override a config key in every run (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    /// Run nothing: redraw `report.md` and `percentiles.png` of an earlier bench folder.
+    #[arg(long, value_name = "BENCH_DIR")]
+    pub redraw: Option<PathBuf>,
 }
 
 struct Combo {
@@ -82,6 +85,20 @@ impl Combo {
 
 /// Runs every combination; exit 0 if every run reported (lost cycles are data).
 pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
+    if let Some(dir) = &args.redraw {
+        let path = dir.join("report.json");
+        let report: Value = serde_json::from_str(
+            &std::fs::read_to_string(&path)
+                .with_context(|| format!("reading {}", path.display()))?,
+        )
+        .with_context(|| format!("parsing {}", path.display()))?;
+        let md = markdown(&report);
+        std::fs::write(dir.join("report.md"), &md)?;
+        let runs = report["runs"].as_array().cloned().unwrap_or_default();
+        crate::figures::draw_percentiles(&dir.join("percentiles.png"), &runs, dir)?;
+        print!("{md}");
+        return Ok(ExitCode::SUCCESS);
+    }
     if args.rates.is_empty() || args.links.is_empty() || args.ik.is_empty() || args.wait.is_empty()
     {
         eprintln!("error: --rates, --links, --ik and --wait each need at least one value");

@@ -563,16 +563,22 @@ fn read_hgrm(path: &Path) -> Vec<(f64, f64)> {
 
 /// The end-to-end latency distributions of the bench's runs on one chart:
 /// latency against 1/(1 − percentile), stack solid, floor dashed, one colour
-/// per combination of rate and wait strategy; for the smallest n and the first IK.
+/// per wait strategy; for the first rate, n and IK of the bench.
 pub fn draw_percentiles(path: &Path, runs: &[serde_json::Value], dir: &Path) -> anyhow::Result<()> {
     register_font();
     let Some(first) = runs.iter().find(|r| r["kind"] == "stack") else {
         bail!("no stack run");
     };
-    let (links, ik) = (first["links"].clone(), first["ik"].clone());
+    let (links, ik, rate) = (
+        first["links"].clone(),
+        first["ik"].clone(),
+        first["rate_hz"].as_f64().unwrap_or(0.0),
+    );
     let mut curves = Vec::new();
     for r in runs {
-        let mine = r["links"] == links && (r["kind"] == "floor" || r["ik"] == ik);
+        let mine = r["links"] == links
+            && r["rate_hz"].as_f64() == Some(rate)
+            && (r["kind"] == "floor" || r["ik"] == ik);
         if !mine {
             continue;
         }
@@ -586,17 +592,11 @@ pub fn draw_percentiles(path: &Path, runs: &[serde_json::Value], dir: &Path) -> 
         let points = read_hgrm(&dir.join(file));
         if !points.is_empty() {
             let label = format!(
-                "{} {} {} Hz",
+                "{} {}",
                 r["kind"].as_str().unwrap_or("?"),
                 r["wait"].as_str().unwrap_or("?"),
-                r["rate_hz"]
             );
-            curves.push((
-                r["kind"] == "floor",
-                label,
-                points,
-                format!("{}{}", r["wait"], r["rate_hz"]),
-            ));
+            curves.push((r["kind"] == "floor", label, points, r["wait"].to_string()));
         }
     }
     if curves.is_empty() {
@@ -618,7 +618,7 @@ pub fn draw_percentiles(path: &Path, runs: &[serde_json::Value], dir: &Path) -> 
     let mut chart = ChartBuilder::on(&root)
         .caption(
             format!(
-                "end-to-end latency, n = {links}, {}: stack (solid) and floor (dashed)",
+                "end-to-end latency at {rate} Hz, n = {links}, {} IK: stack (solid), floor (dashed)",
                 ik.as_str().unwrap_or("?")
             ),
             ("sans-serif", 16),
@@ -665,10 +665,10 @@ pub fn draw_percentiles(path: &Path, runs: &[serde_json::Value], dir: &Path) -> 
     }
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
+        .position(SeriesLabelPosition::LowerRight)
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
-        .label_font(("sans-serif", 11))
+        .label_font(("sans-serif", 12))
         .draw()
         .map_err(err)?;
     root.present().map_err(err)?;

@@ -133,3 +133,34 @@ fn short_bench_report_is_self_consistent() {
     assert!(png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 1000);
     assert_no_leftovers(&ns);
 }
+
+/// The other wait strategies run the same stack to the same end: ok, no lost
+/// cycle, every process reporting the CPU it used.
+#[test]
+fn spin_and_hybrid_waits_complete_the_task() {
+    let _guard = serial();
+    for wait in ["spin", "hybrid"] {
+        let ns = namespace(wait);
+        let (code, s, _) = run_stack(
+            &ns,
+            &[
+                "--task",
+                "point",
+                "--duration",
+                "2",
+                "--no-figures",
+                "--set",
+                "deadline_cycles=50",
+                "--set",
+                &format!("node.wait=\"{wait}\""),
+            ],
+        );
+        assert_eq!(code, 0, "{wait}: {s:#}");
+        assert_eq!(s["ok"], true, "{wait}: {:?}", s["problems"]);
+        assert_eq!(s["wait"], wait);
+        assert_eq!(s["lost_cycles"], 0, "{wait}");
+        assert!(s["cycles"].as_u64().unwrap() >= 2000, "{wait}");
+        assert_eq!(s["cpu_share"].as_object().unwrap().len(), 4, "{wait}");
+        assert_no_leftovers(&ns);
+    }
+}
