@@ -57,6 +57,8 @@ pub enum PlanError {
         nearest: f64,
         tolerance: f64,
     },
+    #[error("inspection point {index} is not a finite [x, y]")]
+    BadInspection { index: usize },
     #[error(transparent)]
     Search(#[from] crate::search::SearchError),
 }
@@ -498,13 +500,7 @@ impl Plan {
         let mut inspect = Vec::new();
         for (i, q) in task.inspect.iter().enumerate() {
             if !q[0].is_finite() || !q[1].is_finite() {
-                return Err(PlanError::MissesInspection {
-                    index: i + 1,
-                    x: q[0],
-                    y: q[1],
-                    nearest: f64::NAN,
-                    tolerance: INSPECT_TOLERANCE_M,
-                });
+                return Err(PlanError::BadInspection { index: i + 1 });
             }
             inspect.push(point(*q));
         }

@@ -131,6 +131,10 @@ fn a_scripted_sequence_that_misses_the_point_is_refused() {
 #[test]
 fn bad_search_settings_are_typed_errors() {
     let (mut task, arm) = bottle();
+    task.inspect = vec![[f64::NAN, 1.0]];
+    let err = Plan::new(&task, arm, &LIMITS, None).unwrap_err();
+    assert_eq!(err, PlanError::BadInspection { index: 1 });
+    let (mut task, arm) = bottle();
     task.search.stage_duration = Some(-1.0);
     let err = Plan::new(&task, arm, &LIMITS, None).unwrap_err();
     assert!(err.to_string().contains("stage_duration"), "{err}");
