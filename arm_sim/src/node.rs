@@ -173,6 +173,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         accelerations: vec![0.0; n],
         applied: vec![0.0; n],
         newest_e2e_ns: 0,
+        pending_row: None,
         recorder: match &args.record {
             Some(path) => Some(
                 crate::record::Recorder::create(path, n, args.record_limit_mib << 20).map_err(
@@ -222,6 +223,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 failure = Some(e.into());
                 return CallbackProgression::Stop;
             }
+            clock.record(&sim);
             if clock.done {
                 clock.report.completed = true;
                 return CallbackProgression::Stop;
@@ -331,6 +333,17 @@ struct Clock {
     /// End-to-end latency of the newest command, ns.
     newest_e2e_ns: u64,
     recorder: Option<crate::record::Recorder>,
+    /// The scalars of the last tick's CSV row, written after the state is out.
+    pending_row: Option<PendingRow>,
+}
+
+/// What a CSV row needs from the tick besides the arm's own state.
+struct PendingRow {
+    t: f64,
+    clearance: f64,
+    self_clearance: f64,
+    end_to_end_ns: u64,
+    command_age: u64,
 }
 
 impl Clock {
@@ -462,24 +475,15 @@ impl Clock {
                     self.prev_velocity[i] = v;
                     self.accelerations[i] = a;
                 }
-                if let Some(rec) = &mut self.recorder {
-                    let run_start = self.run_start.unwrap_or(self.cycle);
-                    let tip = self.points.last().copied().unwrap_or_default();
-                    rec.push(&crate::record::Row {
-                        t: (self.cycle + 1 - run_start) as f64 * self.dt,
-                        joints: sim.joints(),
-                        velocities: sim.velocities(),
-                        accelerations: &self.accelerations,
-                        tip: [tip.x, tip.y],
-                        command: &self.applied,
-                        clearance,
-                        self_clearance,
-                        end_to_end_ns: if fresh { self.newest_e2e_ns } else { 0 },
-                        command_age: self
-                            .newest_cycle
-                            .map_or(u64::MAX, |c| self.cycle.saturating_sub(c)),
-                    });
-                }
+                self.pending_row = Some(PendingRow {
+                    t: (self.cycle + 1 - self.run_start.unwrap_or(self.cycle)) as f64 * self.dt,
+                    clearance,
+                    self_clearance,
+                    end_to_end_ns: if fresh { self.newest_e2e_ns } else { 0 },
+                    command_age: self
+                        .newest_cycle
+                        .map_or(u64::MAX, |c| self.cycle.saturating_sub(c)),
+                });
             }
         }
         self.cycle += 1;
@@ -494,6 +498,27 @@ impl Clock {
             }
             tracing::info!(cycle = self.cycle, "loop closed: running");
         }
+    }
+
+    /// Writes the last tick's CSV row: after `publish`, so formatting it
+    /// (≈ 0.5 ms at n = 1024) never delays the state the pipeline waits for.
+    fn record(&mut self, sim: &SimArm) {
+        let (Some(row), Some(rec)) = (self.pending_row.take(), &mut self.recorder) else {
+            return;
+        };
+        let tip = self.points.last().copied().unwrap_or_default();
+        rec.push(&crate::record::Row {
+            t: row.t,
+            joints: sim.joints(),
+            velocities: sim.velocities(),
+            accelerations: &self.accelerations,
+            tip: [tip.x, tip.y],
+            command: &self.applied,
+            clearance: row.clearance,
+            self_clearance: row.self_clearance,
+            end_to_end_ns: row.end_to_end_ns,
+            command_age: row.command_age,
+        });
     }
 
     fn publish(
