@@ -128,6 +128,7 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "alpha_rate_bound_by": num(s, "alpha_rate_bound_by"),
         "latency_ns": num(a, "latency_ns"),
         "qp_active_cycles": num(s, "qp_active_cycles"),
+        "active_set_cycles": num(s, "active_set_cycles"),
         "fallback_cycles": num(s, "fallback_cycles"),
         "stale_stops": num(s, "stale_stops"),
         "command_timeouts": num(a, "command_timeouts"),
@@ -236,9 +237,9 @@ pub fn human(s: &Value) -> String {
         s["undisturbed_cycles"]
     );
     out += &format!(
-        "  max |q̇|/limit {:.3}  QP active {} cycles  fallbacks {}  stale stops {}  α̇_max {:.3} /s (set by {})\n",
+        "  max |q̇|/limit {:.3}  QP active {} cycles ({} by active set)  fallbacks {}  stale stops {}  α̇_max {:.3} /s (set by {})\n",
         s["max_joint_speed_ratio"].as_f64().unwrap_or(f64::NAN),
-        s["qp_active_cycles"], s["fallback_cycles"], s["stale_stops"],
+        s["qp_active_cycles"], s["active_set_cycles"], s["fallback_cycles"], s["stale_stops"],
         s["alpha_rate_max_per_s"].as_f64().unwrap_or(f64::NAN),
         s["alpha_rate_bound_by"].as_str().unwrap_or("-")
     );

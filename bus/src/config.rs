@@ -136,6 +136,9 @@ pub struct SafetyConfig {
     pub clearance_m: f64,
     /// Joint points farther than this from every obstacle get no row, m.
     pub activation_m: f64,
+    /// Solve the QP exactly by the O(n) active-set loop when only box rows
+    /// shape the optimum, before trying Clarabel (false: Clarabel every time).
+    pub active_set: bool,
 }
 
 impl Default for SafetyConfig {
@@ -149,6 +152,7 @@ impl Default for SafetyConfig {
             barrier_rate: 20.0,
             clearance_m: 0.05,
             activation_m: 0.5,
+            active_set: true,
         }
     }
 }

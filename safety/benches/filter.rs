@@ -1,6 +1,9 @@
 //! Filter time per cycle at n = 6, 24, 100: the fast path, the QP with only the
 //! velocity rows binding, and the QP with every row (velocity and acceleration
 //! binding, position, singularity and 8 barrier rows present, 4 of them in use).
+//! Each QP case runs twice: as shipped (the active-set solve first, `…_active_set`)
+//! and with Clarabel on every cycle (`…_clarabel`), which is what a cycle costs
+//! when the active-set answer is refused.
 
 use std::hint::black_box;
 
@@ -32,19 +35,31 @@ fn bench(c: &mut Criterion) {
         group.bench_with_input(BenchmarkId::new("fast_path", n), &n, |b, _| {
             b.iter(|| black_box(fast.filter_into(black_box(&slow), &jx, &jy, &q, &slow, &mut out)))
         });
-        let mut velocity_rows = SafetyFilter::new(&v, &vec![1e6; n], settings).unwrap();
-        group.bench_with_input(BenchmarkId::new("qp_velocity_rows", n), &n, |b, _| {
-            b.iter(|| {
-                black_box(velocity_rows.filter_into(
-                    black_box(&nominal),
-                    &jx,
-                    &jy,
-                    &q,
-                    &slow,
-                    &mut out,
-                ))
-            })
-        });
+        let mut probe = SafetyFilter::new(&v, &vec![1e6; n], settings).unwrap();
+        let outcome = probe.filter_into(&nominal, &jx, &jy, &q, &slow, &mut out);
+        eprintln!("n = {n}, velocity rows: {outcome:?}");
+        for (name, active_set) in [
+            ("velocity_rows_active_set", true),
+            ("velocity_rows_clarabel", false),
+        ] {
+            let s = FilterSettings {
+                active_set,
+                ..settings
+            };
+            let mut velocity_rows = SafetyFilter::new(&v, &vec![1e6; n], s).unwrap();
+            group.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
+                b.iter(|| {
+                    black_box(velocity_rows.filter_into(
+                        black_box(&nominal),
+                        &jx,
+                        &jy,
+                        &q,
+                        &slow,
+                        &mut out,
+                    ))
+                })
+            });
+        }
         // Acceleration rows binding, position rows (±1.5 rad about the current
         // shape) and the singularity row (σ_s = 0.5 m) present.
         let all = FilterSettings {
@@ -55,22 +70,34 @@ fn bench(c: &mut Criterion) {
         };
         let qmin: Vec<f64> = q.iter().map(|x| x - 1.5).collect();
         let qmax: Vec<f64> = q.iter().map(|x| x + 1.5).collect();
-        let mut all_rows = SafetyFilter::new(&v, &vec![300.0; n], all)
-            .unwrap()
-            .with_position_limits(&qmin, &qmax, 0.02)
-            .unwrap();
-        // Four of the eight barrier rows in use, as near a wall.
-        for r in 0..4 {
-            let row: Vec<f64> = (0..n)
-                .map(|i| if i <= r + 1 { jy[i] } else { 0.0 })
-                .collect();
-            all_rows.set_barrier(r, &row, -0.05);
+        for (name, active_set) in [("all_rows_active_set", true), ("all_rows_clarabel", false)] {
+            let s = FilterSettings { active_set, ..all };
+            let mut all_rows = SafetyFilter::new(&v, &vec![300.0; n], s)
+                .unwrap()
+                .with_position_limits(&qmin, &qmax, 0.02)
+                .unwrap();
+            // Four of the eight barrier rows in use, as near a wall.
+            for r in 0..4 {
+                let row: Vec<f64> = (0..n)
+                    .map(|i| if i <= r + 1 { jy[i] } else { 0.0 })
+                    .collect();
+                all_rows.set_barrier(r, &row, -0.05);
+            }
+            let outcome = all_rows.filter_into(&nominal, &jx, &jy, &q, &slow, &mut out);
+            eprintln!("n = {n}, {name}: {outcome:?}");
+            group.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
+                b.iter(|| {
+                    black_box(all_rows.filter_into(
+                        black_box(&nominal),
+                        &jx,
+                        &jy,
+                        &q,
+                        &slow,
+                        &mut out,
+                    ))
+                })
+            });
         }
-        group.bench_with_input(BenchmarkId::new("qp_all_rows", n), &n, |b, _| {
-            b.iter(|| {
-                black_box(all_rows.filter_into(black_box(&nominal), &jx, &jy, &q, &slow, &mut out))
-            })
-        });
     }
     group.finish();
 }

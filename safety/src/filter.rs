@@ -22,6 +22,13 @@
 //! for its bound too fast), the window's nearest edge wins: the velocity and
 //! acceleration rows always hold. One Clarabel solver is built in `new` and
 //! updated each cycle (q, b and the J block of A).
+//!
+//! Clarabel runs only when it must. When the nominal command leaves the box, the
+//! box-only QP is first solved exactly by the active-set loop of the polish
+//! (closed form per active set, O(n) per iteration); if that optimum also meets
+//! the tip and barrier rows, it is the full QP's optimum too, since the full
+//! feasible set lies inside the box. Clarabel then does not run: at n = 100 an
+//! interior-point solve costs about a millisecond, the cycle period at 1 kHz.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
@@ -50,8 +57,11 @@ pub enum FilterError {
 pub enum Outcome {
     /// The nominal command met every row and was sent unchanged.
     FastPath,
-    /// The QP ran and its (box-projected) solution was sent.
+    /// The QP ran in Clarabel and its (box-projected) solution was sent.
     Qp,
+    /// Only box rows shaped the optimum: the QP was solved exactly by the O(n)
+    /// active-set method, without Clarabel, and its solution was sent.
+    ActiveSet,
     /// The QP failed with this status; a braking command inside the rows was sent.
     Fallback(SolverStatus),
     /// The input was not finite or had the wrong size; braking was sent.
@@ -73,6 +83,10 @@ pub struct FilterSettings {
     pub max_tip_speed: f64,
     /// K: barrier (obstacle) rows the QP holds, fixed at `new` (typical 0–16).
     pub barrier_rows: usize,
+    /// Try the exact active-set solve of the box-only QP before Clarabel, and
+    /// keep it when it meets every other row (default true; false sends every
+    /// active cycle through Clarabel, for comparison).
+    pub active_set: bool,
 }
 
 impl FilterSettings {
@@ -85,6 +99,7 @@ impl FilterSettings {
             singular_sigma: 0.0,
             max_tip_speed: f64::INFINITY,
             barrier_rows: 0,
+            active_set: true,
         }
     }
 
@@ -143,6 +158,8 @@ pub struct SafetyFilter {
     /// Active bound per joint in the polish: 1 upper, −1 lower, 0 free.
     active: Vec<i8>,
     polished: bool,
+    /// λ of the last active-set solve: the next cycle's warm start.
+    lambda: [f64; 2],
 }
 
 impl SafetyFilter {
@@ -263,6 +280,7 @@ impl SafetyFilter {
             barrier_lower: vec![f64::NEG_INFINITY; k],
             active: vec![0; n],
             polished: false,
+            lambda: [0.0; 2],
         })
     }
 
@@ -478,6 +496,13 @@ impl SafetyFilter {
         self.misses.joint_box += u64::from(!box_ok);
         self.misses.tip_speed += u64::from(!tip_ok);
         self.misses.barrier += u64::from(!barrier_ok);
+        self.polished = false;
+        if self.settings.active_set {
+            self.guess_active_set(nominal, jac_x, jac_y, (tx, ty));
+            if self.solve_active_set(nominal, jac_x, jac_y, (tx, ty), out) {
+                return Outcome::ActiveSet;
+            }
+        }
         let w = self.settings.tip_weight.max(0.0);
         let stride = 4 + k;
         let barrier = 2 + 2 * n + TIP_ROWS;
@@ -521,7 +546,6 @@ impl SafetyFilter {
             self.brake_into(joints, previous, out);
             return Outcome::Fallback(SolverStatus::Unsolved);
         }
-        self.polished = false;
         self.solver.solve();
         let status = self.solver.solution.status;
         let x = &self.solver.solution.x;
@@ -550,7 +574,6 @@ impl SafetyFilter {
     /// hold. `out` is replaced only then.
     fn polish(&mut self, u: &[f64], jx: &[f64], jy: &[f64], target: (f64, f64), out: &mut [f64]) {
         let n = self.links;
-        let w = self.settings.tip_weight.max(0.0);
         {
             let z = &self.solver.solution.z;
             let s = &self.solver.solution.s;
@@ -573,6 +596,117 @@ impl SafetyFilter {
                 };
             }
         }
+        self.polished = self.solve_active_set(u, jx, jy, target, out);
+    }
+
+    /// Active set of the box-only QP, from its two-dimensional dual. With
+    /// λ = w·(J·q̇ − ẋ_ref), the optimum is q̇(λ) = clamp(u − Jᵀλ, lo, hi), and λ
+    /// maximises the concave, piecewise-quadratic
+    /// `g(λ) = Σ_j [½(q̇_j − u_j)² + λᵀJ_j q̇_j] − λᵀẋ_ref − ‖λ‖²/(2w)`,
+    /// whose gradient is `J·q̇(λ) − ẋ_ref − λ/w` and whose Hessian is
+    /// `−(J_F·J_Fᵀ + I/w)` on the free joints F. Newton steps with backtracking
+    /// converge from any start (warm: last cycle's λ) and stop on the exact
+    /// active set, which the closed form then confirms. w = 0 gives λ = 0: the clamp.
+    fn guess_active_set(&mut self, u: &[f64], jx: &[f64], jy: &[f64], target: (f64, f64)) {
+        let n = self.links;
+        let w = self.settings.tip_weight.max(0.0);
+        let mut lambda = if w > 0.0 && self.lambda.iter().all(|l| l.is_finite()) {
+            self.lambda
+        } else {
+            [0.0; 2]
+        };
+        // One pass: g(λ), its gradient, and the Hessian's free-joint part.
+        let eval = |this: &Self, l: [f64; 2]| {
+            let (mut g, mut gx, mut gy) = (0.0, -target.0, -target.1);
+            let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
+            for j in 0..n {
+                let free = u[j] - (jx[j] * l[0] + jy[j] * l[1]);
+                let v = free.clamp(this.lo[j], this.hi[j]);
+                g += 0.5 * (v - u[j]) * (v - u[j]) + (jx[j] * l[0] + jy[j] * l[1]) * v;
+                gx += jx[j] * v;
+                gy += jy[j] * v;
+                if free > this.lo[j] && free < this.hi[j] {
+                    a += jx[j] * jx[j];
+                    b += jx[j] * jy[j];
+                    c += jy[j] * jy[j];
+                }
+            }
+            if w > 0.0 {
+                g -= l[0] * target.0 + l[1] * target.1 + 0.5 * (l[0] * l[0] + l[1] * l[1]) / w;
+                gx -= l[0] / w;
+                gy -= l[1] / w;
+            }
+            (g, [gx, gy], [a, b, c])
+        };
+        if w > 0.0 {
+            let scale: f64 = 1.0
+                + target.0.abs()
+                + target.1.abs()
+                + (0..n)
+                    .map(|j| (jx[j].abs() + jy[j].abs()) * self.lo[j].abs().max(self.hi[j].abs()))
+                    .sum::<f64>();
+            let (mut g, mut grad, mut h) = eval(self, lambda);
+            for _ in 0..60 {
+                if grad[0].abs() + grad[1].abs() <= 1e-14 * scale {
+                    break;
+                }
+                // d = (J_F·J_Fᵀ + I/w)⁻¹·∇g, an ascent direction.
+                let (m11, m12, m22) = (h[0] + 1.0 / w, h[1], h[2] + 1.0 / w);
+                let det = m11 * m22 - m12 * m12;
+                if !(det.is_finite() && det > 0.0) {
+                    break;
+                }
+                let d = [
+                    (m22 * grad[0] - m12 * grad[1]) / det,
+                    (m11 * grad[1] - m12 * grad[0]) / det,
+                ];
+                let slope = grad[0] * d[0] + grad[1] * d[1];
+                let mut step = 1.0;
+                let accepted = loop {
+                    let trial = [lambda[0] + step * d[0], lambda[1] + step * d[1]];
+                    let next = eval(self, trial);
+                    if next.0 >= g + 1e-4 * step * slope {
+                        break Some((trial, next));
+                    }
+                    step *= 0.5;
+                    if step < 1e-10 {
+                        break None;
+                    }
+                };
+                let Some((trial, next)) = accepted else {
+                    break;
+                };
+                lambda = trial;
+                (g, grad, h) = next;
+            }
+        }
+        self.lambda = lambda;
+        for j in 0..n {
+            let free = u[j] - (jx[j] * lambda[0] + jy[j] * lambda[1]);
+            self.active[j] = if free >= self.hi[j] {
+                1
+            } else if free <= self.lo[j] {
+                -1
+            } else {
+                0
+            };
+        }
+    }
+
+    /// The primal-dual active-set loop of [`Self::polish`], from the active set
+    /// in `self.active`: on convergence to the box-only optimum that also meets
+    /// the tip and barrier rows (so it is the full QP's optimum), writes it to
+    /// `out` and returns true; otherwise leaves `out` alone.
+    fn solve_active_set(
+        &mut self,
+        u: &[f64],
+        jx: &[f64],
+        jy: &[f64],
+        target: (f64, f64),
+        out: &mut [f64],
+    ) -> bool {
+        let n = self.links;
+        let w = self.settings.tip_weight.max(0.0);
         let tol = 1e-12;
         let grad_tol = 1e-10 * (1.0 + w);
         for _ in 0..(8 + n) {
@@ -603,7 +737,7 @@ impl SafetyFilter {
             let (m11, m12, m22) = (1.0 + w * a, w * b, 1.0 + w * c);
             let det = m11 * m22 - m12 * m12;
             if !(det.is_finite() && det > 0.0) {
-                return;
+                return false;
             }
             let (ex, ey) = (jux - rx, juy - ry);
             let mx = (m22 * ex - m12 * ey) / det;
@@ -616,7 +750,7 @@ impl SafetyFilter {
                     _ => u[j] - w * (jx[j] * mx + jy[j] * my),
                 };
                 if !self.q[j].is_finite() {
-                    return;
+                    return false;
                 }
                 if self.active[j] == 0 {
                     if self.q[j] > self.hi[j] + tol {
@@ -662,20 +796,30 @@ impl SafetyFilter {
                 let meets_tip = (vx + target.0).abs() <= self.tip_bound + tol
                     && (vy + target.1).abs() <= self.tip_bound + tol;
                 if !(meets_barriers && meets_tip) {
-                    return;
+                    return false;
                 }
                 for j in 0..n {
                     out[j] = self.q[j].clamp(self.lo[j], self.hi[j]);
                 }
-                self.polished = true;
-                return;
+                return true;
             }
         }
+        false
     }
 
     /// Whether the last QP solution was replaced by its exact active-set polish.
     pub fn polished(&self) -> bool {
         self.polished
+    }
+
+    /// The joint box lo of the last cycle (velocity ∩ acceleration ∩ position rows).
+    pub fn bounds_lo(&self) -> &[f64] {
+        &self.lo
+    }
+
+    /// The joint box hi of the last cycle.
+    pub fn bounds_hi(&self) -> &[f64] {
+        &self.hi
     }
 
     /// Status and iteration count of the last QP solve.

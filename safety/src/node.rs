@@ -30,7 +30,10 @@ pub struct Args {
 struct Report {
     cycles: u64,
     fast_path_cycles: u64,
+    /// Cycles the filter changed the command (a row bound), and of those, the
+    /// ones solved exactly by the active-set loop without Clarabel.
     qp_active_cycles: u64,
+    active_set_cycles: u64,
     fallback_cycles: u64,
     bad_input_cycles: u64,
     /// Cycles braked for lack of a fresh valid reference, and how many episodes.
@@ -86,6 +89,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             } else {
                 config.safety.barrier_rows
             },
+            active_set: config.safety.active_set,
             ..FilterSettings::new(dt, config.safety.tip_weight)
         },
     )?
@@ -271,8 +275,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     report.fast_path_cycles += 1;
                     fallback_episode = false;
                 }
-                Outcome::Qp => {
+                Outcome::Qp | Outcome::ActiveSet => {
                     report.qp_active_cycles += 1;
+                    report.active_set_cycles += u64::from(outcome == Outcome::ActiveSet);
                     cmd_flags |= flags::QP_ACTIVE;
                     fallback_episode = false;
                 }

@@ -1,6 +1,7 @@
 //! The safety cycle (state history, barrier rows from geometry, the filter on
-//! its fast path and through the QP, the latency histogram) makes no heap
-//! allocation after warm-up, except one inside each Clarabel solve: 0.11's
+//! its fast path, its active-set solve and through Clarabel, the latency
+//! histogram) makes no heap allocation after warm-up, except one inside each
+//! Clarabel solve: 0.11's
 //! `solve` resets its "solve" timer, dropping the nested sub-timer maps, and
 //! the first key put back into the "IP iteration" map allocates its table
 //! (`timers/timers.rs`). That one is counted exactly, so any other shows.
@@ -23,18 +24,23 @@ fn a_safety_cycle_allocates_nothing() {
     let arm = Arm::new(n, 1.0).unwrap();
     let (vmax, amax) = (config.velocity_limits(), config.acceleration_limits());
     let (qmin, qmax) = config.position_limits().unwrap();
-    let mut filter = SafetyFilter::new(
-        &vmax,
-        &amax,
-        FilterSettings {
-            singular_sigma: config.safety.singular_sigma,
-            barrier_rows: config.safety.barrier_rows,
-            ..FilterSettings::new(0.001, config.safety.tip_weight)
-        },
-    )
-    .unwrap()
-    .with_position_limits(&qmin, &qmax, config.limits.position_margin)
-    .unwrap();
+    // As shipped, and with Clarabel on every active cycle, so that both solves
+    // are counted.
+    let [mut filter, mut clarabel] = [true, false].map(|active_set| {
+        SafetyFilter::new(
+            &vmax,
+            &amax,
+            FilterSettings {
+                singular_sigma: config.safety.singular_sigma,
+                barrier_rows: config.safety.barrier_rows,
+                active_set,
+                ..FilterSettings::new(0.001, config.safety.tip_weight)
+            },
+        )
+        .unwrap()
+        .with_position_limits(&qmin, &qmax, config.limits.position_margin)
+        .unwrap()
+    });
     let mut barriers = Barriers::new(&arm, &config.safety);
     let mut history = StateHistory::new(n, bus::topics::BUFFER);
     let mut hist = bus::stats::latency_histogram();
@@ -43,24 +49,30 @@ fn a_safety_cycle_allocates_nothing() {
     let (mut nominal, mut out) = (vec![0.0; n], vec![0.0; n]);
     let mut q = vec![0.3, -0.4, 0.5, -0.2, 0.6, -0.3];
     let mut qd = vec![0.0; n];
-    let mut outcomes = [0u64; 3];
-    let mut cycle = |c: u64, outcomes: &mut [u64; 3]| -> u64 {
+    let mut outcomes = [0u64; 4];
+    let mut cycle = |c: u64, outcomes: &mut [u64; 4]| -> u64 {
         let before = bus::alloc_count::allocations();
         history.push(c, &q, &qd);
         let (qh, qdh) = history.get(c).unwrap();
         // Alternate gentle references (fast path) with ones beyond the
-        // velocity limits and into the wall (QP).
+        // velocity limits and into the wall (QP), and the two filters.
         let push = if c.is_multiple_of(3) { 5.0 } else { 0.2 };
+        let filter = if (c / 3).is_multiple_of(2) {
+            &mut filter
+        } else {
+            &mut clarabel
+        };
         for i in 0..n {
             nominal[i] = push * ((c as f64 * 0.01 + i as f64).sin());
         }
         arm.jacobian_into(qh, &mut jx, &mut jy);
-        barriers.fill(qh, &wall, &mut filter);
+        barriers.fill(qh, &wall, filter);
         let outcome = filter.filter_into(&nominal, &jx, &jy, qh, qdh, &mut out);
         outcomes[match outcome {
             Outcome::FastPath => 0,
             Outcome::Qp => 1,
-            _ => 2,
+            Outcome::ActiveSet => 2,
+            _ => 3,
         }] += 1;
         let _ = hist.record(1000 + c);
         qd.copy_from_slice(&out);
@@ -74,21 +86,22 @@ fn a_safety_cycle_allocates_nothing() {
     for c in 0..50 {
         cycle(c, &mut outcomes);
     }
-    let mut measured = [0u64; 3];
+    let mut measured = [0u64; 4];
     let (allocations, ours) = count(|| (50..3050).map(|c| cycle(c, &mut measured)).sum::<u64>());
     assert_eq!(
         ours, 0,
-        "{ours} allocations outside the solver ({measured:?} fast/qp/other)"
+        "{ours} allocations outside the solver ({measured:?} fast/Clarabel/active-set/other)"
     );
     assert!(
-        measured[0] > 100 && measured[1] > 100,
-        "fast {} qp {} other {}",
+        measured[0] > 100 && measured[1] > 100 && measured[2] > 100,
+        "fast {} Clarabel {} active set {} other {}",
         measured[0],
         measured[1],
-        measured[2]
+        measured[2],
+        measured[3]
     );
     assert_eq!(
         allocations, measured[1],
-        "{allocations} allocations over 3000 cycles ({measured:?} fast/qp/other): one per solve expected"
+        "{allocations} allocations over 3000 cycles ({measured:?} fast/Clarabel/active-set/other): one per Clarabel solve expected"
     );
 }

@@ -91,19 +91,23 @@ proptest! {
     }
 
     /// With the tip term (w > 0) the output satisfies the QP's optimality
-    /// conditions: zero gradient on free joints, outward gradient on bound ones.
+    /// conditions: zero gradient on free joints, outward gradient on bound ones,
+    /// whether the active-set loop or Clarabel solved it.
     #[test]
-    fn output_is_the_qp_optimum(n in 2usize..32, w in 0.1f64..100.0,
+    fn output_is_the_qp_optimum(n in 2usize..32, w in 0.1f64..100.0, active_set in any::<bool>(),
         seed in prop::collection::vec((-6.0f64..6.0, 0.2f64..3.0, -1.0f64..1.0, -1.0f64..1.0), 32)) {
         let u: Vec<f64> = seed[..n].iter().map(|s| s.0).collect();
         let v: Vec<f64> = seed[..n].iter().map(|s| s.1).collect();
         let jx: Vec<f64> = seed[..n].iter().map(|s| s.2).collect();
         let jy: Vec<f64> = seed[..n].iter().map(|s| s.3).collect();
-        let mut f = SafetyFilter::new(&v, &vec![1e9; n], settings(w)).unwrap();
+        let mut f = SafetyFilter::new(&v, &vec![1e9; n], FilterSettings { active_set, ..settings(w) }).unwrap();
         let mut out = vec![0.0; n];
-        if f.filter_into(&u, &jx, &jy, &vec![0.0; n], &vec![0.0; n], &mut out) != Outcome::Qp {
+        let outcome = f.filter_into(&u, &jx, &jy, &vec![0.0; n], &vec![0.0; n], &mut out);
+        if outcome == Outcome::FastPath {
             return Ok(());
         }
+        // Only box rows here: the active-set loop solves every case it is given.
+        prop_assert_eq!(outcome, if active_set { Outcome::ActiveSet } else { Outcome::Qp });
         let tx: f64 = jx.iter().zip(&u).map(|(a, b)| a * b).sum();
         let ty: f64 = jy.iter().zip(&u).map(|(a, b)| a * b).sum();
         let vx: f64 = jx.iter().zip(&out).map(|(a, b)| a * b).sum::<f64>() - tx;
@@ -155,7 +159,7 @@ proptest! {
                 prop_assert!(next >= qmin[i] + margin - 1e-9 && next <= qmax[i] - margin + 1e-9, "joint {} to {}", i, next);
             }
         }
-        if outcome == Outcome::Qp || outcome == Outcome::FastPath {
+        if matches!(outcome, Outcome::Qp | Outcome::ActiveSet | Outcome::FastPath) {
             let tx: f64 = jx.iter().zip(&out).map(|(a, b)| a * b).sum();
             let ty: f64 = jy.iter().zip(&out).map(|(a, b)| a * b).sum();
             let (mut aa, mut bb, mut cc) = (0.0, 0.0, 0.0);
@@ -194,7 +198,7 @@ proptest! {
         }
         let mut out = vec![0.0; n];
         let outcome = f.filter_into(&nominal, &jx, &jy, &vec![0.0; n], &vec![0.0; n], &mut out);
-        prop_assert!(outcome == Outcome::Qp || outcome == Outcome::FastPath, "{:?}", outcome);
+        prop_assert!(matches!(outcome, Outcome::Qp | Outcome::ActiveSet | Outcome::FastPath), "{:?}", outcome);
         for (c, slack) in &rows {
             let lhs: f64 = c[..n].iter().zip(&out).map(|(a, b)| a * b).sum();
             prop_assert!(lhs >= -slack - 1e-6, "barrier {} < {}", lhs, -slack);
@@ -209,6 +213,132 @@ proptest! {
         f.clear_barriers();
         f.set_barrier(0, &vec![f64::NAN; n], -1.0);
         prop_assert_eq!(f.filter_into(&nominal, &jx, &jy, &vec![0.0; n], &vec![0.0; n], &mut out), Outcome::BadInput);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(2000))]
+
+    /// The active-set answer is the QP's optimum: on random arms, velocities,
+    /// acceleration windows, position rows, slack barrier rows and singularity
+    /// rows, whenever the filter keeps the active-set solution, it meets the
+    /// box's KKT conditions to 1e-9, its cost is no higher than that of a filter
+    /// that always runs Clarabel, and the two commands agree to Clarabel's own
+    /// accuracy (1e-5 rad/s: an interior point stops short of a barely-binding
+    /// bound). Whenever it does not, both ran Clarabel.
+    #[test]
+    fn active_set_matches_clarabel(
+        n in 2usize..40,
+        w in 0.0f64..100.0,
+        sigma_s in 0.0f64..0.3,
+        seed in prop::collection::vec((-6.0f64..6.0, -2.0f64..2.0, -1.0f64..1.0, -1.0f64..1.0, -1.2f64..1.2), 40),
+        rows in prop::collection::vec((prop::collection::vec(-1.0f64..1.0, 40), 0.0f64..3.0), 0..3),
+    ) {
+        let v = vec![2.0; n];
+        let a = vec![300.0; n];
+        let u: Vec<f64> = seed[..n].iter().map(|s| s.0).collect();
+        let prev: Vec<f64> = seed[..n].iter().map(|s| s.1).collect();
+        let jx: Vec<f64> = seed[..n].iter().map(|s| s.2).collect();
+        let jy: Vec<f64> = seed[..n].iter().map(|s| s.3).collect();
+        let q: Vec<f64> = seed[..n].iter().map(|s| s.4).collect();
+        let build = |active_set| {
+            let s = FilterSettings { active_set, singular_sigma: sigma_s, barrier_rows: 3, ..settings(w) };
+            let mut f = SafetyFilter::new(&v, &a, s).unwrap()
+                .with_position_limits(&vec![-1.0; n], &vec![1.0; n], 0.02).unwrap();
+            for (r, (c, slack)) in rows.iter().enumerate() {
+                f.set_barrier(r, &c[..n], -slack);
+            }
+            f
+        };
+        let (mut fast, mut slow) = (build(true), build(false));
+        let (mut x, mut y) = (vec![0.0; n], vec![0.0; n]);
+        let outcome = fast.filter_into(&u, &jx, &jy, &q, &prev, &mut x);
+        let reference = slow.filter_into(&u, &jx, &jy, &q, &prev, &mut y);
+        let tx: f64 = jx.iter().zip(&u).map(|(a, b)| a * b).sum();
+        let ty: f64 = jy.iter().zip(&u).map(|(a, b)| a * b).sum();
+        let tip_error = |c: &[f64]| {
+            let vx: f64 = jx.iter().zip(c).map(|(a, b)| a * b).sum::<f64>() - tx;
+            let vy: f64 = jy.iter().zip(c).map(|(a, b)| a * b).sum::<f64>() - ty;
+            (vx, vy)
+        };
+        let cost = |c: &[f64]| {
+            let (vx, vy) = tip_error(c);
+            0.5 * c.iter().zip(&u).map(|(a, b)| (a - b) * (a - b)).sum::<f64>() + 0.5 * w * (vx * vx + vy * vy)
+        };
+        match outcome {
+            Outcome::ActiveSet => {
+                prop_assert_eq!(reference, Outcome::Qp);
+                prop_assert!(cost(&x) <= cost(&y) + 1e-12 * (1.0 + cost(&y)), "cost {} vs Clarabel {}", cost(&x), cost(&y));
+                let (vx, vy) = tip_error(&x);
+                let (lo, hi) = (fast.bounds_lo(), fast.bounds_hi());
+                for j in 0..n {
+                    prop_assert!(x[j] >= lo[j] && x[j] <= hi[j]);
+                    let g = (x[j] - u[j]) + w * (jx[j] * vx + jy[j] * vy);
+                    let tol = 1e-9 * (1.0 + w);
+                    if x[j] == hi[j] && hi[j] > lo[j] {
+                        prop_assert!(g <= tol, "joint {} at hi pushes {}", j, g);
+                    } else if x[j] == lo[j] && hi[j] > lo[j] {
+                        prop_assert!(g >= -tol, "joint {} at lo pushes {}", j, g);
+                    } else if hi[j] > lo[j] {
+                        prop_assert!(g.abs() <= tol, "free joint {} gradient {}", j, g);
+                    }
+                    prop_assert!((x[j] - y[j]).abs() <= 1e-5, "joint {}: active set {} vs Clarabel {} ({:?})", j, x[j], y[j], slow.last_status());
+                }
+            }
+            Outcome::Qp => prop_assert_eq!(reference, Outcome::Qp),
+            other => prop_assert_eq!(other, reference),
+        }
+    }
+}
+
+/// A 100-link box-bound cycle, the case that cost a Clarabel solve of about
+/// 1 ms per cycle: the active-set loop solves it, to Clarabel's answer.
+#[test]
+fn a_hundred_links_bound_by_the_box_skip_clarabel() {
+    let n = 100;
+    let arm = kinematics::Arm::new(n, 1.0).unwrap();
+    let q: Vec<f64> = (0..n).map(|i| 0.05 * ((i as f64) * 0.3).sin()).collect();
+    let (mut jx, mut jy) = (vec![0.0; n], vec![0.0; n]);
+    arm.jacobian_into(&q, &mut jx, &mut jy);
+    let prev: Vec<f64> = (0..n).map(|i| 0.5 * ((i as f64) * 0.7).cos()).collect();
+    // Every joint asks for a step beyond its acceleration window (30·dt).
+    let u: Vec<f64> = prev
+        .iter()
+        .enumerate()
+        .map(|(i, p)| p + if i % 2 == 0 { 0.05 } else { -0.04 })
+        .collect();
+    let (v, a) = (vec![3.0; n], vec![30.0; n]);
+    let mut fast = SafetyFilter::new(&v, &a, settings(10.0)).unwrap();
+    let mut slow = SafetyFilter::new(
+        &v,
+        &a,
+        FilterSettings {
+            active_set: false,
+            ..settings(10.0)
+        },
+    )
+    .unwrap();
+    let (mut x, mut y) = (vec![0.0; n], vec![0.0; n]);
+    assert_eq!(
+        fast.filter_into(&u, &jx, &jy, &q, &prev, &mut x),
+        Outcome::ActiveSet
+    );
+    assert_eq!(
+        slow.filter_into(&u, &jx, &jy, &q, &prev, &mut y),
+        Outcome::Qp
+    );
+    let bound = (0..n)
+        .filter(|&j| (x[j] - prev[j]).abs() >= 30.0 * DT - 1e-12)
+        .count();
+    assert!(bound > 10, "{bound} joints at their acceleration bound");
+    for j in 0..n {
+        assert!(
+            (x[j] - y[j]).abs() <= 1e-7,
+            "joint {j}: {} vs {}",
+            x[j],
+            y[j]
+        );
+        assert!((x[j] - prev[j]).abs() <= 30.0 * DT + 1e-12);
     }
 }
 
@@ -264,7 +394,7 @@ fn tip_term_beats_clamping_when_limits_bind() {
     let mut out = vec![0.0; n];
     assert_eq!(
         f.filter_into(&nominal, &jx, &jy, &q, &[0.0; 6], &mut out),
-        Outcome::Qp
+        Outcome::ActiveSet
     );
     let (qx, qy) = tip(&out);
     let clamp_err = ((cx - tx).powi(2) + (cy - ty).powi(2)).sqrt();
@@ -303,6 +433,10 @@ fn brake_reaches_zero_within_the_acceleration_limit() {
 /// Reusing the solver with `update_*` gives what a fresh solver gives.
 #[test]
 fn updated_solver_matches_a_fresh_one() {
+    let settings = |w| FilterSettings {
+        active_set: false,
+        ..settings(w)
+    };
     let n = 8;
     let v = vec![1.0; n];
     let a = vec![1e6; n];
