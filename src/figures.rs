@@ -654,13 +654,22 @@ pub fn draw_percentiles(path: &Path, runs: &[serde_json::Value], dir: &Path) -> 
                 .draw_series(DashedLineSeries::new(xy, 6, 4, style))
                 .map_err(err)?
                 .label(label.clone())
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 14, y)], color));
+                .legend(move |(x, y)| {
+                    plotters::element::DashedPathElement::new(
+                        [(x, y), (x + 18, y)],
+                        5,
+                        3,
+                        color.stroke_width(2),
+                    )
+                });
         } else {
             chart
                 .draw_series(LineSeries::new(xy, style))
                 .map_err(err)?
                 .label(label.clone())
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 14, y)], color));
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 18, y)], color.stroke_width(2))
+                });
         }
     }
     chart
