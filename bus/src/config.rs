@@ -136,8 +136,8 @@ pub struct SafetyConfig {
     pub clearance_m: f64,
     /// Joint points farther than this from every obstacle get no row, m.
     pub activation_m: f64,
-    /// Solve the QP exactly by the O(n) active-set loop when only box rows
-    /// shape the optimum, before trying Clarabel (false: Clarabel every time).
+    /// Solve the QP exactly through its small dual (box rows, then binding
+    /// tip and barrier rows) before trying Clarabel (false: Clarabel every time).
     pub active_set: bool,
 }
 

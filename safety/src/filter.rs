@@ -27,8 +27,10 @@
 //! box-only QP is first solved exactly by the active-set loop of the polish
 //! (closed form per active set, O(n) per iteration); if that optimum also meets
 //! the tip and barrier rows, it is the full QP's optimum too, since the full
-//! feasible set lies inside the box. Clarabel then does not run: at n = 100 an
-//! interior-point solve costs about a millisecond, the cycle period at 1 kHz.
+//! feasible set lies inside the box. If it does not, [`crate::dual`] solves the
+//! QP with those rows through their multipliers. Clarabel runs when both
+//! refuse: at n = 100 an interior-point solve costs about a millisecond, the
+//! cycle period at 1 kHz.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
@@ -59,8 +61,9 @@ pub enum Outcome {
     FastPath,
     /// The QP ran in Clarabel and its (box-projected) solution was sent.
     Qp,
-    /// Only box rows shaped the optimum: the QP was solved exactly by the O(n)
-    /// active-set method, without Clarabel, and its solution was sent.
+    /// The QP was solved exactly without Clarabel: by the O(n) active-set
+    /// method when only box rows shaped the optimum, else through the dual with
+    /// the binding tip and barrier rows ([`crate::dual`]); its solution was sent.
     ActiveSet,
     /// The QP failed with this status; a braking command inside the rows was sent.
     Fallback(SolverStatus),
@@ -83,9 +86,9 @@ pub struct FilterSettings {
     pub max_tip_speed: f64,
     /// K: barrier (obstacle) rows the QP holds, fixed at `new` (typical 0–16).
     pub barrier_rows: usize,
-    /// Try the exact active-set solve of the box-only QP before Clarabel, and
-    /// keep it when it meets every other row (default true; false sends every
-    /// active cycle through Clarabel, for comparison).
+    /// Try the exact solves (box-only active set, then the dual with the
+    /// binding rows) before Clarabel (default true; false sends every active
+    /// cycle through Clarabel, for comparison).
     pub active_set: bool,
 }
 
@@ -160,6 +163,8 @@ pub struct SafetyFilter {
     polished: bool,
     /// λ of the last active-set solve: the next cycle's warm start.
     lambda: [f64; 2],
+    /// Workspace of the dual solve with barrier and tip-speed rows.
+    rows: crate::dual::RowDual,
 }
 
 impl SafetyFilter {
@@ -281,6 +286,7 @@ impl SafetyFilter {
             active: vec![0; n],
             polished: false,
             lambda: [0.0; 2],
+            rows: crate::dual::RowDual::new(n, k + TIP_ROWS),
         })
     }
 
@@ -499,7 +505,9 @@ impl SafetyFilter {
         self.polished = false;
         if self.settings.active_set {
             self.guess_active_set(nominal, jac_x, jac_y, (tx, ty));
-            if self.solve_active_set(nominal, jac_x, jac_y, (tx, ty), out) {
+            if self.solve_active_set(nominal, jac_x, jac_y, (tx, ty), out)
+                || self.solve_with_rows(nominal, jac_x, jac_y, (tx, ty), out)
+            {
                 return Outcome::ActiveSet;
             }
         }
@@ -693,6 +701,47 @@ impl SafetyFilter {
         }
     }
 
+    /// The QP with the barrier and tip-speed rows too, through their dual
+    /// ([`crate::dual`]): for cycles where one of those rows binds.
+    fn solve_with_rows(
+        &mut self,
+        u: &[f64],
+        jx: &[f64],
+        jy: &[f64],
+        target: (f64, f64),
+        out: &mut [f64],
+    ) -> bool {
+        let n = self.links;
+        self.rows.clear();
+        for r in 0..self.barrier_lower.len() {
+            let lower = self.barrier_lower[r];
+            if lower > f64::NEG_INFINITY {
+                self.rows.push(
+                    self.barrier_coeffs[r * n..(r + 1) * n].iter().copied(),
+                    lower,
+                );
+            }
+        }
+        if self.tip_bound.is_finite() {
+            // |J_x·q̇| ≤ s and |J_y·q̇| ≤ s as four rows G·q̇ ≥ −s.
+            let s = self.tip_bound;
+            self.rows.push(jx.iter().map(|v| -v), -s);
+            self.rows.push(jx.iter().copied(), -s);
+            self.rows.push(jy.iter().map(|v| -v), -s);
+            self.rows.push(jy.iter().copied(), -s);
+        }
+        let qp = crate::dual::BoxQp {
+            u,
+            jx,
+            jy,
+            target,
+            lo: &self.lo,
+            hi: &self.hi,
+            weight: self.settings.tip_weight.max(0.0),
+        };
+        self.rows.solve(&qp, &mut self.lambda, out)
+    }
+
     /// The primal-dual active-set loop of [`Self::polish`], from the active set
     /// in `self.active`: on convergence to the box-only optimum that also meets
     /// the tip and barrier rows (so it is the full QP's optimum), writes it to
@@ -810,6 +859,11 @@ impl SafetyFilter {
     /// Whether the last QP solution was replaced by its exact active-set polish.
     pub fn polished(&self) -> bool {
         self.polished
+    }
+
+    /// The tip-speed bound per axis of the last cycle, m/s (∞: no row).
+    pub fn tip_bound(&self) -> f64 {
+        self.tip_bound
     }
 
     /// The joint box lo of the last cycle (velocity ∩ acceleration ∩ position rows).

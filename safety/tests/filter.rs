@@ -220,19 +220,20 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(2000))]
 
     /// The active-set answer is the QP's optimum: on random arms, velocities,
-    /// acceleration windows, position rows, slack barrier rows and singularity
-    /// rows, whenever the filter keeps the active-set solution, it meets the
-    /// box's KKT conditions to 1e-9, its cost is no higher than that of a filter
-    /// that always runs Clarabel, and the two commands agree to Clarabel's own
-    /// accuracy (1e-5 rad/s: an interior point stops short of a barely-binding
-    /// bound). Whenever it does not, both ran Clarabel.
+    /// acceleration windows, position rows, barrier rows and singularity rows,
+    /// whenever the filter keeps its own answer (box only, or through the dual
+    /// with the barrier and tip rows), that answer meets every row to 1e-9, its
+    /// cost is no higher than that of a filter that always runs Clarabel, and
+    /// Clarabel's command lies as close to it as strong convexity says the
+    /// optimum must (an interior point stops short of a barely-binding bound).
+    /// When only the box binds, it also meets the box's KKT conditions to 1e-9.
     #[test]
     fn active_set_matches_clarabel(
         n in 2usize..40,
         w in 0.0f64..100.0,
         sigma_s in 0.0f64..0.3,
         seed in prop::collection::vec((-6.0f64..6.0, -2.0f64..2.0, -1.0f64..1.0, -1.0f64..1.0, -1.2f64..1.2), 40),
-        rows in prop::collection::vec((prop::collection::vec(-1.0f64..1.0, 40), 0.0f64..3.0), 0..3),
+        rows in prop::collection::vec((prop::collection::vec(-1.0f64..1.0, 40), 0.0f64..3.0), 0..4),
     ) {
         let v = vec![2.0; n];
         let a = vec![300.0; n];
@@ -242,7 +243,7 @@ proptest! {
         let jy: Vec<f64> = seed[..n].iter().map(|s| s.3).collect();
         let q: Vec<f64> = seed[..n].iter().map(|s| s.4).collect();
         let build = |active_set| {
-            let s = FilterSettings { active_set, singular_sigma: sigma_s, barrier_rows: 3, ..settings(w) };
+            let s = FilterSettings { active_set, singular_sigma: sigma_s, barrier_rows: 4, ..settings(w) };
             let mut f = SafetyFilter::new(&v, &a, s).unwrap()
                 .with_position_limits(&vec![-1.0; n], &vec![1.0; n], 0.02).unwrap();
             for (r, (c, slack)) in rows.iter().enumerate() {
@@ -256,33 +257,52 @@ proptest! {
         let reference = slow.filter_into(&u, &jx, &jy, &q, &prev, &mut y);
         let tx: f64 = jx.iter().zip(&u).map(|(a, b)| a * b).sum();
         let ty: f64 = jy.iter().zip(&u).map(|(a, b)| a * b).sum();
-        let tip_error = |c: &[f64]| {
-            let vx: f64 = jx.iter().zip(c).map(|(a, b)| a * b).sum::<f64>() - tx;
-            let vy: f64 = jy.iter().zip(c).map(|(a, b)| a * b).sum::<f64>() - ty;
+        let tip = |c: &[f64]| {
+            let vx: f64 = jx.iter().zip(c).map(|(a, b)| a * b).sum::<f64>();
+            let vy: f64 = jy.iter().zip(c).map(|(a, b)| a * b).sum::<f64>();
             (vx, vy)
         };
         let cost = |c: &[f64]| {
-            let (vx, vy) = tip_error(c);
-            0.5 * c.iter().zip(&u).map(|(a, b)| (a - b) * (a - b)).sum::<f64>() + 0.5 * w * (vx * vx + vy * vy)
+            let (vx, vy) = tip(c);
+            0.5 * c.iter().zip(&u).map(|(a, b)| (a - b) * (a - b)).sum::<f64>()
+                + 0.5 * w * ((vx - tx).powi(2) + (vy - ty).powi(2))
         };
         match outcome {
             Outcome::ActiveSet => {
                 prop_assert_eq!(reference, Outcome::Qp);
-                prop_assert!(cost(&x) <= cost(&y) + 1e-12 * (1.0 + cost(&y)), "cost {} vs Clarabel {}", cost(&x), cost(&y));
-                let (vx, vy) = tip_error(&x);
                 let (lo, hi) = (fast.bounds_lo(), fast.bounds_hi());
                 for j in 0..n {
-                    prop_assert!(x[j] >= lo[j] && x[j] <= hi[j]);
-                    let g = (x[j] - u[j]) + w * (jx[j] * vx + jy[j] * vy);
-                    let tol = 1e-9 * (1.0 + w);
-                    if x[j] == hi[j] && hi[j] > lo[j] {
-                        prop_assert!(g <= tol, "joint {} at hi pushes {}", j, g);
-                    } else if x[j] == lo[j] && hi[j] > lo[j] {
-                        prop_assert!(g >= -tol, "joint {} at lo pushes {}", j, g);
-                    } else if hi[j] > lo[j] {
-                        prop_assert!(g.abs() <= tol, "free joint {} gradient {}", j, g);
+                    prop_assert!(x[j] >= lo[j] && x[j] <= hi[j], "joint {} outside its box", j);
+                }
+                let mut binding = false;
+                for (c, slack) in &rows {
+                    let lhs: f64 = c[..n].iter().zip(&x).map(|(a, b)| a * b).sum();
+                    prop_assert!(lhs >= -slack - 1e-9, "barrier {} < {}", lhs, -slack);
+                    binding |= lhs <= -slack + 1e-9;
+                }
+                let (vx, vy) = tip(&x);
+                let bound = fast.tip_bound();
+                prop_assert!(vx.abs() <= bound + 1e-9 && vy.abs() <= bound + 1e-9, "tip ({}, {}) vs {}", vx, vy, bound);
+                binding |= vx.abs() >= bound - 1e-9 || vy.abs() >= bound - 1e-9;
+                prop_assert!(cost(&x) <= cost(&y) + 1e-9 * (1.0 + cost(&y)), "cost {} vs Clarabel {}", cost(&x), cost(&y));
+                // The cost's Hessian is ≥ I: a feasible y lies within
+                // √(2·(cost(y) − cost(x*))) of the optimum x*.
+                let gap = (cost(&y) - cost(&x)).max(0.0);
+                let dist2: f64 = x.iter().zip(&y).map(|(a, b)| (a - b) * (a - b)).sum();
+                prop_assert!(0.5 * dist2 <= gap + 1e-9 * (1.0 + cost(&y)), "½‖x − y‖² = {} > cost gap {} ({:?})", 0.5 * dist2, gap, slow.last_status());
+                if !binding {
+                    let (ex, ey) = (vx - tx, vy - ty);
+                    for j in 0..n {
+                        let g = (x[j] - u[j]) + w * (jx[j] * ex + jy[j] * ey);
+                        let tol = 1e-9 * (1.0 + w);
+                        if x[j] == hi[j] && hi[j] > lo[j] {
+                            prop_assert!(g <= tol, "joint {} at hi pushes {}", j, g);
+                        } else if x[j] == lo[j] && hi[j] > lo[j] {
+                            prop_assert!(g >= -tol, "joint {} at lo pushes {}", j, g);
+                        } else if hi[j] > lo[j] {
+                            prop_assert!(g.abs() <= tol, "free joint {} gradient {}", j, g);
+                        }
                     }
-                    prop_assert!((x[j] - y[j]).abs() <= 1e-5, "joint {}: active set {} vs Clarabel {} ({:?})", j, x[j], y[j], slow.last_status());
                 }
             }
             Outcome::Qp => prop_assert_eq!(reference, Outcome::Qp),
@@ -502,4 +522,120 @@ fn infeasible_qp_falls_back_to_braking_inside_the_rows() {
         assert!(out[i].abs() <= prev[i].abs() + 1e-12, "braking toward zero");
     }
     assert_eq!(out, vec![0.4, -0.4, 0.0, 0.0]);
+}
+
+/// Barrier and tip-speed rows binding, 500 seeded cases at n = 6 to 100: the
+/// dual solve answers nearly all of them without Clarabel, with a row binding
+/// in most, and each answer meets every row, costs no more than Clarabel's, and
+/// lies as close to Clarabel's as strong convexity says the optimum must.
+#[test]
+fn binding_rows_are_solved_without_clarabel() {
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let mut rand = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    let (mut ours, mut with_row_binding, mut cases) = (0, 0, 0);
+    for case in 0..500 {
+        let n = [6, 24, 100][case % 3];
+        let arm = kinematics::Arm::new(n, 1.0).unwrap();
+        let q: Vec<f64> = (0..n).map(|_| 0.4 * rand()).collect();
+        let (mut jx, mut jy) = (vec![0.0; n], vec![0.0; n]);
+        arm.jacobian_into(&q, &mut jx, &mut jy);
+        let prev: Vec<f64> = (0..n).map(|_| 0.5 * rand()).collect();
+        let u: Vec<f64> = prev.iter().map(|p| p + 0.1 * rand()).collect();
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+        // Rows that q̇ = prev meets (so the QP is feasible) and u breaks.
+        let s = FilterSettings {
+            barrier_rows: 2,
+            max_tip_speed: dot(&jx, &prev).abs().max(dot(&jy, &prev).abs()) + 0.3 * rand().abs(),
+            ..settings(10.0)
+        };
+        let (v, a) = (vec![3.0; n], vec![30.0; n]);
+        let mut fast = SafetyFilter::new(&v, &a, s).unwrap();
+        let mut slow = SafetyFilter::new(
+            &v,
+            &a,
+            FilterSettings {
+                active_set: false,
+                ..s
+            },
+        )
+        .unwrap();
+        // A wall the tip is heading for: sgn·J_y·q̇ may grow by half of what u asks.
+        let change = dot(&jy, &u) - dot(&jy, &prev);
+        let sgn = change.signum();
+        let cap = sgn * dot(&jy, &prev) + 0.5 * change.abs();
+        let down: Vec<f64> = jy.iter().map(|v| -sgn * v).collect();
+        for f in [&mut fast, &mut slow] {
+            f.set_barrier(0, &down, -cap);
+        }
+        let (mut x, mut y) = (vec![0.0; n], vec![0.0; n]);
+        let outcome = fast.filter_into(&u, &jx, &jy, &q, &prev, &mut x);
+        if outcome == Outcome::FastPath {
+            continue;
+        }
+        cases += 1;
+        assert_eq!(
+            slow.filter_into(&u, &jx, &jy, &q, &prev, &mut y),
+            Outcome::Qp
+        );
+        let lhs: f64 = down.iter().zip(&x).map(|(a, b)| a * b).sum();
+        // To rounding of the row's terms (J_y·q̇ reaches 100 m/s at n = 100).
+        let row_scale = 1.0 + cap.abs() + down.iter().map(|d| d.abs() * 3.0).sum::<f64>();
+        assert!(
+            lhs >= -cap - 1e-11 * row_scale,
+            "case {case} ({outcome:?}): barrier {lhs} < {}",
+            -cap
+        );
+        let vx: f64 = jx.iter().zip(&x).map(|(a, b)| a * b).sum();
+        let vy: f64 = jy.iter().zip(&x).map(|(a, b)| a * b).sum();
+        let bound = fast.tip_bound();
+        let tip_scale = 1.0 + bound + jx.iter().chain(&jy).map(|d| d.abs() * 3.0).sum::<f64>();
+        assert!(
+            vx.abs() <= bound + 1e-11 * tip_scale && vy.abs() <= bound + 1e-11 * tip_scale,
+            "case {case} ({outcome:?}): tip ({vx}, {vy}) vs {bound}"
+        );
+        if outcome == Outcome::ActiveSet {
+            ours += 1;
+            with_row_binding += usize::from(lhs <= -cap + 1e-9 || vx.abs() >= bound - 1e-9);
+            let tx = dot(&jx, &u);
+            let ty = dot(&jy, &u);
+            let cost = |c: &[f64]| {
+                let (ex, ey) = (dot(&jx, c) - tx, dot(&jy, c) - ty);
+                0.5 * c
+                    .iter()
+                    .zip(&u)
+                    .map(|(a, b)| (a - b) * (a - b))
+                    .sum::<f64>()
+                    + 5.0 * (ex * ex + ey * ey)
+            };
+            assert!(
+                cost(&x) <= cost(&y) + 1e-9 * (1.0 + cost(&y)),
+                "case {case}: cost {} vs Clarabel {}",
+                cost(&x),
+                cost(&y)
+            );
+            // The cost's Hessian is ≥ I, so a feasible y lies within
+            // √(2·(cost(y) − cost(x*))) of the optimum x*.
+            let gap = (cost(&y) - cost(&x)).max(0.0);
+            let dist2: f64 = x.iter().zip(&y).map(|(a, b)| (a - b) * (a - b)).sum();
+            assert!(
+                0.5 * dist2 <= gap + 1e-9 * (1.0 + cost(&y)),
+                "case {case}: ½‖x − y‖² = {} > cost gap {gap}",
+                0.5 * dist2
+            );
+        }
+    }
+    assert!(cases > 400, "{cases} QP cases");
+    assert!(
+        ours * 100 >= cases * 95,
+        "{ours} of {cases} without Clarabel"
+    );
+    assert!(
+        with_row_binding * 2 >= ours,
+        "{with_row_binding} of {ours} with a row binding"
+    );
 }

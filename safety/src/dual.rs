@@ -1,0 +1,441 @@
+//! The filter's QP with general rows binding, solved exactly through its dual.
+//!
+//! ```text
+//! minimise   ½‖q̇ − u‖² + ½·w·‖J·q̇ − t‖²
+//! subject to lo ≤ q̇ ≤ hi,   G_r·q̇ ≥ h_r  (r: barrier and tip-speed rows)
+//! ```
+//!
+//! With B = [J; −G_A] for a working set A of rows held as equalities and
+//! y = (λ, μ_A), the optimum is q̇(y) = clamp(u − Bᵀy, lo, hi), and y maximises
+//! the concave, piecewise-quadratic dual
+//! `g(y) = Σ_j [½(q̇_j − u_j)² + (Bᵀy)_j q̇_j] − λᵀt + μᵀh − ‖λ‖²/(2w)`,
+//! gradient `B·q̇ − (t + λ/w, −h)`, Hessian `−(B_F·B_Fᵀ + diag(I/w, 0))` on the
+//! free joints F. Newton steps with backtracking solve each working set; rows
+//! whose μ turns negative leave A, the most violated row outside A joins it.
+//! At the end every KKT condition holds (box rows exactly, by the clamp), or
+//! the solver says no and the caller runs Clarabel. Never allocates after `new`.
+
+/// Rows the working set may hold (the Newton system is at most 2 + this).
+pub const MAX_ACTIVE_ROWS: usize = 6;
+const DIM: usize = 2 + MAX_ACTIVE_ROWS;
+/// A row counts as met when short by at most this share of its terms' size.
+const ROW_TOL: f64 = 1e-11;
+/// Stationarity accepted when Newton stalls or runs out of steps: what
+/// rounding in sums of n terms explains, and no more than ROW_TOL.
+const LOOSE_TOL: f64 = 1e-11;
+
+/// Workspace for one arm: `rows` general rows of `links` joints.
+pub struct RowDual {
+    links: usize,
+    /// G, row-major, and h: `G_r·q̇ ≥ h_r`.
+    g: Vec<f64>,
+    h: Vec<f64>,
+    used: usize,
+    /// Row index of each working-set slot, and its μ.
+    active: [usize; MAX_ACTIVE_ROWS],
+    mu: [f64; MAX_ACTIVE_ROWS],
+    /// z = u − Bᵀy, per joint, and e = Bᵀ·dir along a Newton direction.
+    z: Vec<f64>,
+    e: Vec<f64>,
+}
+
+/// The box and the tip term of one cycle.
+pub struct BoxQp<'a> {
+    pub u: &'a [f64],
+    pub jx: &'a [f64],
+    pub jy: &'a [f64],
+    /// t = J·u, the tip velocity the nominal command asks for.
+    pub target: (f64, f64),
+    pub lo: &'a [f64],
+    pub hi: &'a [f64],
+    /// w ≥ 0; 0 drops the tip term (λ = 0).
+    pub weight: f64,
+}
+
+impl RowDual {
+    pub fn new(links: usize, rows: usize) -> Self {
+        Self {
+            links,
+            g: vec![0.0; rows * links],
+            h: vec![0.0; rows],
+            used: 0,
+            active: [0; MAX_ACTIVE_ROWS],
+            mu: [0.0; MAX_ACTIVE_ROWS],
+            z: vec![0.0; links],
+            e: vec![0.0; links],
+        }
+    }
+
+    /// Forgets every row.
+    pub fn clear(&mut self) {
+        self.used = 0;
+    }
+
+    /// Rows pushed since the last `clear`.
+    pub fn len(&self) -> usize {
+        self.used
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.used == 0
+    }
+
+    /// Adds `coeffs·q̇ ≥ lower`; false when full or mis-sized.
+    pub fn push(&mut self, coeffs: impl Iterator<Item = f64>, lower: f64) -> bool {
+        let n = self.links;
+        if self.used >= self.h.len() {
+            return false;
+        }
+        let row = &mut self.g[self.used * n..(self.used + 1) * n];
+        let mut count = 0;
+        for (slot, c) in row.iter_mut().zip(coeffs) {
+            *slot = c;
+            count += 1;
+        }
+        if count != n {
+            return false;
+        }
+        self.h[self.used] = lower;
+        self.used += 1;
+        true
+    }
+
+    fn row(&self, r: usize) -> &[f64] {
+        &self.g[r * self.links..(r + 1) * self.links]
+    }
+
+    /// The size of row r's terms: 1 + |h_r| + Σ_j |G_rj|·max(|lo_j|, |hi_j|).
+    fn row_scale(&self, r: usize, qp: &BoxQp<'_>) -> f64 {
+        1.0 + self.h[r].abs()
+            + self
+                .row(r)
+                .iter()
+                .enumerate()
+                .map(|(j, c)| c.abs() * qp.lo[j].abs().max(qp.hi[j].abs()))
+                .sum::<f64>()
+    }
+
+    /// Whether the gradient is zero to rounding, each part on its own scale:
+    /// λ's (tip velocity) on the tip term's, each μ's (row residual) on its row's.
+    fn stationary(
+        &self,
+        qp: &BoxQp<'_>,
+        dl: usize,
+        size: usize,
+        grad: &[f64; DIM],
+        tol: f64,
+    ) -> bool {
+        let n = self.links;
+        if dl == 2 {
+            let tip = 1.0
+                + qp.target.0.abs()
+                + qp.target.1.abs()
+                + (0..n)
+                    .map(|j| (qp.jx[j].abs() + qp.jy[j].abs()) * qp.lo[j].abs().max(qp.hi[j].abs()))
+                    .sum::<f64>();
+            if grad[0].abs() + grad[1].abs() > tol * tip {
+                return false;
+            }
+        }
+        (0..size).all(|i| grad[dl + i].abs() <= tol * self.row_scale(self.active[i], qp))
+    }
+
+    /// Solves the QP with the rows pushed, from λ = `lambda` (updated). On
+    /// success writes the optimum to `out` and returns true.
+    pub fn solve(&mut self, qp: &BoxQp<'_>, lambda: &mut [f64; 2], out: &mut [f64]) -> bool {
+        let n = self.links;
+        let w = qp.weight;
+        let dl = if w > 0.0 { 2 } else { 0 };
+        let mut y = [0.0; DIM];
+        if dl == 2 && lambda.iter().all(|l| l.is_finite()) {
+            y[..2].copy_from_slice(lambda);
+        }
+        let mut size = 0usize;
+        for _ in 0..(4 * MAX_ACTIVE_ROWS) {
+            if !self.newton(qp, dl, size, &mut y) {
+                return false;
+            }
+            self.mu[..size].copy_from_slice(&y[dl..dl + size]);
+            // A row held with a negative multiplier pulls: let it go.
+            let (mut worst, mut at) = (0.0, None);
+            for i in 0..size {
+                if self.mu[i] < worst {
+                    (worst, at) = (self.mu[i], Some(i));
+                }
+            }
+            if let Some(i) = at {
+                size -= 1;
+                self.active[i] = self.active[size];
+                y[dl + i] = y[dl + size];
+                y[dl + size] = 0.0;
+                continue;
+            }
+            // The most violated row outside the working set joins it; a row
+            // inside it must hold (to rounding) or the answer is refused.
+            let (mut worst, mut at) = (0.0, None);
+            for r in 0..self.used {
+                let lhs: f64 = self
+                    .row(r)
+                    .iter()
+                    .zip(&self.z)
+                    .enumerate()
+                    .fold(0.0, |s, (j, (c, z))| s + c * z.clamp(qp.lo[j], qp.hi[j]));
+                let violation = (self.h[r] - lhs) / self.row_scale(r, qp);
+                if self.active[..size].contains(&r) {
+                    if violation.abs() > ROW_TOL || violation.is_nan() {
+                        return false;
+                    }
+                } else if violation > ROW_TOL && violation > worst {
+                    (worst, at) = (violation, Some(r));
+                } else if violation.is_nan() {
+                    return false;
+                }
+            }
+            match at {
+                Some(r) if size < MAX_ACTIVE_ROWS => {
+                    self.active[size] = r;
+                    y[dl + size] = 0.0;
+                    size += 1;
+                }
+                Some(_) => return false,
+                None => {
+                    for j in 0..n {
+                        out[j] = self.z[j].clamp(qp.lo[j], qp.hi[j]);
+                    }
+                    if dl == 2 {
+                        lambda.copy_from_slice(&y[..2]);
+                    }
+                    return out.iter().all(|v| v.is_finite());
+                }
+            }
+        }
+        false
+    }
+
+    /// z = u − Bᵀy, then g(y), ∇g and the Hessian's free-joint part B_F·B_Fᵀ.
+    fn eval(
+        &mut self,
+        qp: &BoxQp<'_>,
+        dl: usize,
+        size: usize,
+        y: &[f64; DIM],
+        grad: &mut [f64; DIM],
+        hess: &mut [f64; DIM * DIM],
+    ) -> f64 {
+        let n = self.links;
+        let d = dl + size;
+        grad[..d].fill(0.0);
+        hess[..DIM * DIM].fill(0.0);
+        let mut g = 0.0;
+        let mut b = [0.0; DIM];
+        for j in 0..n {
+            if dl == 2 {
+                b[0] = qp.jx[j];
+                b[1] = qp.jy[j];
+            }
+            for i in 0..size {
+                b[dl + i] = -self.g[self.active[i] * n + j];
+            }
+            let bty: f64 = (0..d).map(|i| b[i] * y[i]).sum();
+            let z = qp.u[j] - bty;
+            self.z[j] = z;
+            let v = z.clamp(qp.lo[j], qp.hi[j]);
+            g += 0.5 * (v - qp.u[j]) * (v - qp.u[j]) + bty * v;
+            for i in 0..d {
+                grad[i] += b[i] * v;
+            }
+            if z > qp.lo[j] && z < qp.hi[j] {
+                for r in 0..d {
+                    for c in 0..d {
+                        hess[r * DIM + c] += b[r] * b[c];
+                    }
+                }
+            }
+        }
+        if dl == 2 {
+            let w = qp.weight;
+            g -= y[0] * qp.target.0 + y[1] * qp.target.1 + 0.5 * (y[0] * y[0] + y[1] * y[1]) / w;
+            grad[0] -= qp.target.0 + y[0] / w;
+            grad[1] -= qp.target.1 + y[1] / w;
+            hess[0] += 1.0 / w;
+            hess[DIM + 1] += 1.0 / w;
+        }
+        for i in 0..size {
+            let h = self.h[self.active[i]];
+            g += y[dl + i] * h;
+            grad[dl + i] += h;
+        }
+        g
+    }
+
+    /// Maximises g over y[..dl + size]; false if it cannot (singular or stalled).
+    fn newton(&mut self, qp: &BoxQp<'_>, dl: usize, size: usize, y: &mut [f64; DIM]) -> bool {
+        let d = dl + size;
+        let (mut grad, mut hess) = ([0.0; DIM], [0.0; DIM * DIM]);
+        self.eval(qp, dl, size, y, &mut grad, &mut hess);
+        for _ in 0..60 {
+            if self.stationary(qp, dl, size, &grad, 1e-14) {
+                return true;
+            }
+            let mut step_dir = [0.0; DIM];
+            let saved = hess;
+            if !cholesky_solve(&mut hess, d, &grad, &mut step_dir) {
+                // A row whose joints are all at their bounds has no curvature:
+                // g is linear along it until a joint comes free. A ridge keeps
+                // the step an ascent direction; the line search sizes it.
+                hess = saved;
+                let ridge = 1e-3 * (0..d).map(|i| hess[i * DIM + i]).sum::<f64>() / d as f64;
+                for i in 0..d {
+                    hess[i * DIM + i] += ridge.max(1e-12);
+                }
+                if !cholesky_solve(&mut hess, d, &grad, &mut step_dir) {
+                    return false;
+                }
+            }
+            let Some(step) = self.line_max(qp, dl, size, y, &step_dir) else {
+                return false;
+            };
+            let size_y = (0..d).fold(1.0f64, |m, i| m.max(y[i].abs()));
+            let size_step = (0..d).fold(0.0f64, |m, i| m.max((step * step_dir[i]).abs()));
+            if size_step.is_nan() || size_step <= 1e-12 * size_y {
+                // y no longer moves at this precision: accept a gradient that
+                // rounding explains (z = u − Bᵀy sums n products of size |y|).
+                return self.stationary(qp, dl, size, &grad, LOOSE_TOL);
+            }
+            for i in 0..d {
+                y[i] += step * step_dir[i];
+            }
+            self.eval(qp, dl, size, y, &mut grad, &mut hess);
+        }
+        self.stationary(qp, dl, size, &grad, LOOSE_TOL)
+    }
+
+    /// The step s ≥ 0 that maximises g(y + s·dir) along an ascent direction:
+    /// the root of φ'(s) = Σ_j e_j·clamp(z_j − s·e_j) − dir·c − dir_λ·(λ + s·dir_λ)/w,
+    /// e = Bᵀ·dir, which is monotone and piecewise linear, so regula falsi
+    /// (Illinois) lands on it exactly once both ends share a piece. `self.z` must
+    /// be that of y. None: g grows without bound (the rows cannot all hold).
+    fn line_max(
+        &mut self,
+        qp: &BoxQp<'_>,
+        dl: usize,
+        size: usize,
+        y: &[f64; DIM],
+        dir: &[f64; DIM],
+    ) -> Option<f64> {
+        let n = self.links;
+        let w = qp.weight;
+        let (mut fixed, mut along, mut grows) = (0.0, 0.0, 0.0);
+        if dl == 2 {
+            fixed += dir[0] * (qp.target.0 + y[0] / w) + dir[1] * (qp.target.1 + y[1] / w);
+            along = (dir[0] * dir[0] + dir[1] * dir[1]) / w;
+        }
+        for i in 0..size {
+            fixed -= dir[dl + i] * self.h[self.active[i]];
+        }
+        for j in 0..n {
+            let mut e = if dl == 2 {
+                qp.jx[j] * dir[0] + qp.jy[j] * dir[1]
+            } else {
+                0.0
+            };
+            for i in 0..size {
+                e -= self.g[self.active[i] * n + j] * dir[dl + i];
+            }
+            self.e[j] = e;
+            grows += e.abs() * qp.lo[j].abs().max(qp.hi[j].abs());
+        }
+        let dphi = |this: &Self, s: f64| {
+            let mut v = -fixed - s * along;
+            for j in 0..n {
+                let e = this.e[j];
+                v += e * (this.z[j] - s * e).clamp(qp.lo[j], qp.hi[j]);
+            }
+            v
+        };
+        let f0 = dphi(self, 0.0);
+        let tol = 1e-14 * (grows + fixed.abs() + 1e-300);
+        if f0 <= tol {
+            return Some(0.0);
+        }
+        let (mut a, mut fa) = (0.0, f0);
+        let (mut b, mut fb) = (1.0, dphi(self, 1.0));
+        let mut doublings = 0;
+        while fb > 0.0 {
+            (a, fa) = (b, fb);
+            b *= 4.0;
+            fb = dphi(self, b);
+            doublings += 1;
+            if doublings > 40 || !fb.is_finite() {
+                return None;
+            }
+        }
+        if fb >= -tol {
+            return Some(b);
+        }
+        // fa and fb below are φ' at a and b, the Illinois method halving one
+        // of them when the same end moves twice.
+        let mut side = 0i8;
+        for _ in 0..64 {
+            let s = (a * fb - b * fa) / (fb - fa);
+            let fs = dphi(self, s);
+            if fs.abs() <= tol || b - a <= 1e-15 * b {
+                return Some(s);
+            }
+            if fs > 0.0 {
+                (a, fa) = (s, fs);
+                if side == 1 {
+                    fb *= 0.5;
+                }
+                side = 1;
+            } else {
+                (b, fb) = (s, fs);
+                if side == -1 {
+                    fa *= 0.5;
+                }
+                side = -1;
+            }
+        }
+        Some(0.5 * (a + b))
+    }
+}
+
+/// Solves H·x = b for the leading d×d block of a symmetric positive definite
+/// H (row stride DIM, overwritten by its factor); false if H is not
+/// numerically positive definite.
+fn cholesky_solve(h: &mut [f64; DIM * DIM], d: usize, b: &[f64; DIM], x: &mut [f64; DIM]) -> bool {
+    let trace: f64 = (0..d).map(|i| h[i * DIM + i]).sum();
+    for c in 0..d {
+        let mut diag = h[c * DIM + c];
+        for k in 0..c {
+            diag -= h[c * DIM + k] * h[c * DIM + k];
+        }
+        if diag.is_nan() || diag <= 1e-13 * trace.max(1e-300) {
+            return false;
+        }
+        let diag = diag.sqrt();
+        h[c * DIM + c] = diag;
+        for r in c + 1..d {
+            let mut v = h[r * DIM + c];
+            for k in 0..c {
+                v -= h[r * DIM + k] * h[c * DIM + k];
+            }
+            h[r * DIM + c] = v / diag;
+        }
+    }
+    for r in 0..d {
+        let mut v = b[r];
+        for k in 0..r {
+            v -= h[r * DIM + k] * x[k];
+        }
+        x[r] = v / h[r * DIM + r];
+    }
+    for r in (0..d).rev() {
+        let mut v = x[r];
+        for k in r + 1..d {
+            v -= h[k * DIM + r] * x[k];
+        }
+        x[r] = v / h[r * DIM + r];
+    }
+    x.iter().all(|v| v.is_finite())
+}
