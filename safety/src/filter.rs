@@ -609,86 +609,28 @@ impl SafetyFilter {
 
     /// Active set of the box-only QP, from its two-dimensional dual. With
     /// λ = w·(J·q̇ − ẋ_ref), the optimum is q̇(λ) = clamp(u − Jᵀλ, lo, hi), and λ
-    /// maximises the concave, piecewise-quadratic
-    /// `g(λ) = Σ_j [½(q̇_j − u_j)² + λᵀJ_j q̇_j] − λᵀẋ_ref − ‖λ‖²/(2w)`,
-    /// whose gradient is `J·q̇(λ) − ẋ_ref − λ/w` and whose Hessian is
-    /// `−(J_F·J_Fᵀ + I/w)` on the free joints F. Newton steps with backtracking
-    /// converge from any start (warm: last cycle's λ) and stop on the exact
-    /// active set, which the closed form then confirms. w = 0 gives λ = 0: the clamp.
+    /// maximises a concave, piecewise-quadratic function: [`crate::dual`] with
+    /// no rows finds it (warm: last cycle's λ), and the closed form of
+    /// [`Self::solve_active_set`] then confirms the active set it implies.
+    /// w = 0 gives λ = 0: the clamp.
     fn guess_active_set(&mut self, u: &[f64], jx: &[f64], jy: &[f64], target: (f64, f64)) {
         let n = self.links;
         let w = self.settings.tip_weight.max(0.0);
-        let mut lambda = if w > 0.0 && self.lambda.iter().all(|l| l.is_finite()) {
-            self.lambda
-        } else {
-            [0.0; 2]
+        self.rows.clear();
+        let qp = crate::dual::BoxQp {
+            u,
+            jx,
+            jy,
+            target,
+            lo: &self.lo,
+            hi: &self.hi,
+            weight: w,
         };
-        // One pass: g(λ), its gradient, and the Hessian's free-joint part.
-        let eval = |this: &Self, l: [f64; 2]| {
-            let (mut g, mut gx, mut gy) = (0.0, -target.0, -target.1);
-            let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
-            for j in 0..n {
-                let free = u[j] - (jx[j] * l[0] + jy[j] * l[1]);
-                let v = free.clamp(this.lo[j], this.hi[j]);
-                g += 0.5 * (v - u[j]) * (v - u[j]) + (jx[j] * l[0] + jy[j] * l[1]) * v;
-                gx += jx[j] * v;
-                gy += jy[j] * v;
-                if free > this.lo[j] && free < this.hi[j] {
-                    a += jx[j] * jx[j];
-                    b += jx[j] * jy[j];
-                    c += jy[j] * jy[j];
-                }
-            }
-            if w > 0.0 {
-                g -= l[0] * target.0 + l[1] * target.1 + 0.5 * (l[0] * l[0] + l[1] * l[1]) / w;
-                gx -= l[0] / w;
-                gy -= l[1] / w;
-            }
-            (g, [gx, gy], [a, b, c])
-        };
-        if w > 0.0 {
-            let scale: f64 = 1.0
-                + target.0.abs()
-                + target.1.abs()
-                + (0..n)
-                    .map(|j| (jx[j].abs() + jy[j].abs()) * self.lo[j].abs().max(self.hi[j].abs()))
-                    .sum::<f64>();
-            let (mut g, mut grad, mut h) = eval(self, lambda);
-            for _ in 0..60 {
-                if grad[0].abs() + grad[1].abs() <= 1e-14 * scale {
-                    break;
-                }
-                // d = (J_F·J_Fᵀ + I/w)⁻¹·∇g, an ascent direction.
-                let (m11, m12, m22) = (h[0] + 1.0 / w, h[1], h[2] + 1.0 / w);
-                let det = m11 * m22 - m12 * m12;
-                if !(det.is_finite() && det > 0.0) {
-                    break;
-                }
-                let d = [
-                    (m22 * grad[0] - m12 * grad[1]) / det,
-                    (m11 * grad[1] - m12 * grad[0]) / det,
-                ];
-                let slope = grad[0] * d[0] + grad[1] * d[1];
-                let mut step = 1.0;
-                let accepted = loop {
-                    let trial = [lambda[0] + step * d[0], lambda[1] + step * d[1]];
-                    let next = eval(self, trial);
-                    if next.0 >= g + 1e-4 * step * slope {
-                        break Some((trial, next));
-                    }
-                    step *= 0.5;
-                    if step < 1e-10 {
-                        break None;
-                    }
-                };
-                let Some((trial, next)) = accepted else {
-                    break;
-                };
-                lambda = trial;
-                (g, grad, h) = next;
-            }
+        // self.q is scratch here; the closed form overwrites it.
+        if w == 0.0 || !self.rows.solve(&qp, &mut self.lambda, &mut self.q[..n]) {
+            self.lambda = [0.0; 2];
         }
-        self.lambda = lambda;
+        let lambda = self.lambda;
         for j in 0..n {
             let free = u[j] - (jx[j] * lambda[0] + jy[j] * lambda[1]);
             self.active[j] = if free >= self.hi[j] {
