@@ -31,9 +31,8 @@ pub struct RowDual {
     g: Vec<f64>,
     h: Vec<f64>,
     used: usize,
-    /// Row index of each working-set slot, and its μ.
+    /// Row index of each working-set slot (its μ is y[dl + slot]).
     active: [usize; MAX_ACTIVE_ROWS],
-    mu: [f64; MAX_ACTIVE_ROWS],
     /// z = u − Bᵀy, per joint, and e = Bᵀ·dir along a Newton direction.
     z: Vec<f64>,
     e: Vec<f64>,
@@ -60,7 +59,6 @@ impl RowDual {
             h: vec![0.0; rows],
             used: 0,
             active: [0; MAX_ACTIVE_ROWS],
-            mu: [0.0; MAX_ACTIVE_ROWS],
             z: vec![0.0; links],
             e: vec![0.0; links],
         }
@@ -155,12 +153,11 @@ impl RowDual {
             if !self.newton(qp, dl, size, &mut y) {
                 return false;
             }
-            self.mu[..size].copy_from_slice(&y[dl..dl + size]);
             // A row held with a negative multiplier pulls: let it go.
             let (mut worst, mut at) = (0.0, None);
             for i in 0..size {
-                if self.mu[i] < worst {
-                    (worst, at) = (self.mu[i], Some(i));
+                if y[dl + i] < worst {
+                    (worst, at) = (y[dl + i], Some(i));
                 }
             }
             if let Some(i) = at {
@@ -212,7 +209,8 @@ impl RowDual {
         false
     }
 
-    /// z = u − Bᵀy, then g(y), ∇g and the Hessian's free-joint part B_F·B_Fᵀ.
+    /// z = u − Bᵀy, then ∇g and the Hessian's free-joint part B_F·B_Fᵀ (g itself
+    /// is never needed: the line search works on its slope).
     fn eval(
         &mut self,
         qp: &BoxQp<'_>,
@@ -221,12 +219,11 @@ impl RowDual {
         y: &[f64; DIM],
         grad: &mut [f64; DIM],
         hess: &mut [f64; DIM * DIM],
-    ) -> f64 {
+    ) {
         let n = self.links;
         let d = dl + size;
         grad[..d].fill(0.0);
         hess[..DIM * DIM].fill(0.0);
-        let mut g = 0.0;
         let mut b = [0.0; DIM];
         for j in 0..n {
             if dl == 2 {
@@ -240,7 +237,6 @@ impl RowDual {
             let z = qp.u[j] - bty;
             self.z[j] = z;
             let v = z.clamp(qp.lo[j], qp.hi[j]);
-            g += 0.5 * (v - qp.u[j]) * (v - qp.u[j]) + bty * v;
             for i in 0..d {
                 grad[i] += b[i] * v;
             }
@@ -254,7 +250,6 @@ impl RowDual {
         }
         if dl == 2 {
             let w = qp.weight;
-            g -= y[0] * qp.target.0 + y[1] * qp.target.1 + 0.5 * (y[0] * y[0] + y[1] * y[1]) / w;
             grad[0] -= qp.target.0 + y[0] / w;
             grad[1] -= qp.target.1 + y[1] / w;
             hess[0] += 1.0 / w;
@@ -262,10 +257,8 @@ impl RowDual {
         }
         for i in 0..size {
             let h = self.h[self.active[i]];
-            g += y[dl + i] * h;
             grad[dl + i] += h;
         }
-        g
     }
 
     /// Maximises g over y[..dl + size]; false if it cannot (singular or stalled).
