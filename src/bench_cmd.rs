@@ -152,7 +152,6 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             set.push(format!("namespace=\"bench{}\"", std::process::id()));
         }
         set.push(format!("node.wait=\"{}\"", c.wait.name()));
-        set.push(format!("node.floor={}", c.kind == "floor"));
         set.push(format!("node.realtime={}", args.pin));
         let run_args = RunArgs {
             config: None,
@@ -169,6 +168,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             no_figures: true,
             sample_every: 60.0,
             quiet: true,
+            respawn: false,
+            floor: c.kind == "floor",
         };
         run_cmd::run(run_args)?;
         let s: Value = std::fs::read_to_string(&summary_path)

@@ -56,10 +56,21 @@ pub struct RunArgs {
     /// Seconds between endurance samples (VmRSS per process, /dev/shm files).
     #[arg(long, default_value_t = 60.0)]
     pub sample_every: f64,
+    /// Restart a planner, IK or safety that dies, up to 3 times each; the
+    /// task resumes from where the arm braked. A dead arm_sim ends the run.
+    #[arg(long)]
+    pub respawn: bool,
     /// Print nothing (for `polyarm bench`, which reads `--summary`).
     #[arg(skip)]
     pub quiet: bool,
+    /// The copy-forward floor pipeline. Only `polyarm bench` sets it: no
+    /// config key or command-line flag of `polyarm run` reaches it.
+    #[arg(skip)]
+    pub floor: bool,
 }
+
+/// Respawns of one role under `--respawn`.
+pub const MAX_RESPAWNS: u32 = 3;
 
 /// True once Ctrl-C (or SIGTERM) reached the launcher.
 pub fn interrupted() -> bool {
@@ -192,6 +203,140 @@ fn describe(status: std::process::ExitStatus) -> String {
     }
 }
 
+/// How the launcher starts (and restarts) one node role.
+struct Spawner {
+    exe: PathBuf,
+    run_dir: PathBuf,
+    config_path: PathBuf,
+    task_path: PathBuf,
+    launch_ns: u64,
+    profile: Option<ProfileName>,
+    duration: Option<f64>,
+    floor: bool,
+}
+
+impl Spawner {
+    /// Starts `role` in process group `pgid` (0: a new one). A respawn (`attempt`
+    /// > 0) logs to `<role>.<attempt>.log` and reports to `<role>.json` as before.
+    fn spawn(&self, role: &str, pgid: i32, attempt: u32) -> anyhow::Result<Child> {
+        let dir = &self.run_dir;
+        let mut cmd = Command::new(&self.exe);
+        cmd.arg("node").arg(role).arg("--config").arg(&self.config_path);
+        cmd.arg("--report").arg(dir.join(format!("{role}.json")));
+        if self.floor {
+            cmd.arg("--floor");
+        }
+        match role {
+            "arm_sim" => {
+                cmd.arg("--task")
+                    .arg(&self.task_path)
+                    .arg("--record")
+                    .arg(dir.join("joints.csv"))
+                    .arg("--hgrm-dir")
+                    .arg(dir)
+                    .arg("--launch-ns")
+                    .arg(self.launch_ns.to_string());
+            }
+            "safety" => {
+                cmd.arg("--task").arg(&self.task_path);
+            }
+            "planner" => {
+                cmd.arg("--task").arg(&self.task_path);
+                if let Some(p) = self.profile {
+                    cmd.arg("--profile").arg(format!("{p:?}").to_lowercase());
+                }
+                if let Some(d) = self.duration {
+                    cmd.arg("--duration").arg(d.to_string());
+                }
+            }
+            _ => {}
+        }
+        let log_name = if attempt == 0 {
+            format!("{role}.log")
+        } else {
+            format!("{role}.{attempt}.log")
+        };
+        let log = std::fs::File::create(dir.join(log_name))?;
+        cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(log);
+        {
+            use std::os::unix::process::CommandExt;
+            cmd.process_group(pgid);
+        }
+        cmd.spawn().with_context(|| format!("starting {role}"))
+    }
+}
+
+fn write_pids(run_dir: &Path, children: &[(&str, Child)]) -> anyhow::Result<()> {
+    let pids: std::collections::BTreeMap<String, u32> = children
+        .iter()
+        .map(|(r, c)| (r.to_string(), c.id()))
+        .collect();
+    let tmp = run_dir.join("pids.json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(&pids)?)?;
+    std::fs::rename(&tmp, run_dir.join("pids.json"))?;
+    Ok(())
+}
+
+/// Stopping a stack in order: arm_sim first (SIGTERM is its controlled stop:
+/// it brakes the arm to rest within the limits, then exits), then safety, the
+/// IK and the planner. Whoever outlasts its grace is killed.
+struct OrderedStop {
+    since: Instant,
+    /// arm_sim may take the braking bound plus this long before it is killed.
+    clock_grace: Duration,
+    others_signalled: Option<Instant>,
+}
+
+impl OrderedStop {
+    fn begin(
+        children: &[(&str, Child)],
+        statuses: &[Option<std::process::ExitStatus>],
+        rest_bound_s: f64,
+    ) -> Self {
+        if statuses[0].is_none() {
+            signal(&children[0].1, libc::SIGTERM);
+        }
+        Self {
+            since: Instant::now(),
+            clock_grace: Duration::from_secs_f64(rest_bound_s + 3.0),
+            others_signalled: None,
+        }
+    }
+
+    fn advance(
+        &mut self,
+        children: &[(&str, Child)],
+        statuses: &[Option<std::process::ExitStatus>],
+        pgid: i32,
+    ) {
+        let clock_gone = statuses[0].is_some();
+        if !clock_gone && self.since.elapsed() > self.clock_grace {
+            signal(&children[0].1, libc::SIGKILL);
+        }
+        if clock_gone && self.others_signalled.is_none() {
+            for (i, (_, child)) in children.iter().enumerate().skip(1) {
+                if statuses[i].is_none() {
+                    signal(child, libc::SIGTERM);
+                }
+            }
+            self.others_signalled = Some(Instant::now());
+        }
+        if self
+            .others_signalled
+            .is_some_and(|t| t.elapsed() > Duration::from_secs(5))
+        {
+            // SAFETY: signals only the process group this launcher created.
+            unsafe { libc::kill(-pgid, libc::SIGKILL) };
+        }
+    }
+}
+
+/// Sends `sig` to one child by its PID.
+fn signal(child: &Child, sig: libc::c_int) {
+    // SAFETY: the PID is this launcher's own child, not yet reaped.
+    unsafe { libc::kill(child.id() as i32, sig) };
+}
+
 fn last_error_line(log: &Path) -> Option<String> {
     let text = std::fs::read_to_string(log).ok()?;
     text.lines()
@@ -245,59 +390,26 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let exe = std::env::current_exe().context("locating the polyarm binary")?;
     let launch_ns = bus::time::now_ns();
     let started = Instant::now();
+    let spawner = Spawner {
+        exe,
+        run_dir: run_dir.clone(),
+        config_path: config_path.clone(),
+        task_path: task_path.clone(),
+        launch_ns,
+        profile: args.profile,
+        duration: args.duration,
+        floor: args.floor,
+    };
     let mut children: Vec<(&str, Child)> = Vec::new();
     let mut pgid: i32 = 0;
     for role in ROLES {
-        let mut cmd = Command::new(&exe);
-        cmd.arg("node").arg(role).arg("--config").arg(&config_path);
-        cmd.arg("--report")
-            .arg(run_dir.join(format!("{role}.json")));
-        match role {
-            "arm_sim" => {
-                cmd.arg("--task")
-                    .arg(&task_path)
-                    .arg("--record")
-                    .arg(run_dir.join("joints.csv"))
-                    .arg("--hgrm-dir")
-                    .arg(&run_dir)
-                    .arg("--launch-ns")
-                    .arg(launch_ns.to_string());
-            }
-            "safety" => {
-                cmd.arg("--task").arg(&task_path);
-            }
-            "planner" => {
-                cmd.arg("--task").arg(&task_path);
-                if let Some(p) = args.profile {
-                    cmd.arg("--profile").arg(format!("{p:?}").to_lowercase());
-                }
-                if let Some(d) = args.duration {
-                    cmd.arg("--duration").arg(d.to_string());
-                }
-            }
-            _ => {}
-        }
-        let log = std::fs::File::create(run_dir.join(format!("{role}.log")))?;
-        cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(log);
-        {
-            use std::os::unix::process::CommandExt;
-            cmd.process_group(pgid);
-        }
-        let child = cmd.spawn().with_context(|| format!("starting {role}"))?;
+        let child = spawner.spawn(role, pgid, 0)?;
         if pgid == 0 {
             pgid = child.id() as i32;
         }
         children.push((role, child));
     }
-    std::fs::write(
-        run_dir.join("pids.json"),
-        serde_json::to_string_pretty(
-            &children
-                .iter()
-                .map(|(r, c)| (r.to_string(), c.id()))
-                .collect::<std::collections::BTreeMap<_, _>>(),
-        )?,
-    )?;
+    write_pids(&run_dir, &children)?;
     if !args.json && !args.quiet {
         if let Some(found) = &plan.search {
             eprintln!(
@@ -321,19 +433,29 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         );
     }
 
-    // Supervise: any child ending badly stops the others; Ctrl-C stops all.
+    // Supervise. A dying planner, IK or safety is respawned (--respawn) or the
+    // run is stopped in order: arm_sim first, which brakes the arm to rest
+    // within its limits and exits, then the others. A dead arm_sim ends the
+    // run; the others notice its node is gone and exit on their own.
     let planned = args.duration.unwrap_or(plan.duration_s());
     // Task time runs slower than wall time when the machine stalls arm_sim (its
-    // missed ticks are not simulated: 9 % on the 2-core VM), so allow 1.5×.
+    // missed ticks are not simulated: 9 % on the 2-core VM) or the arm brakes,
+    // so allow 1.5× and some.
     let limit = Duration::from_secs_f64(1.5 * planned + config.startup_timeout_s + 30.0);
     let mut statuses: Vec<Option<std::process::ExitStatus>> = vec![None; children.len()];
     let mut failure: Option<String> = None;
-    let mut stopping_since: Option<Instant> = None;
+    let mut faults: Vec<Value> = Vec::new();
+    let mut respawns: std::collections::BTreeMap<&str, u32> = Default::default();
+    let mut stop: Option<OrderedStop> = None;
     let mut footprint = crate::footprint::Footprint::default();
-    let roles_pids: Vec<(&str, u32)> = children.iter().map(|(r, c)| (*r, c.id())).collect();
+    let mut roles_pids: Vec<(&str, u32)> = children.iter().map(|(r, c)| (*r, c.id())).collect();
     let mut last_sample = Instant::now();
     let every = Duration::from_secs_f64(args.sample_every.max(0.1));
     let mut next_endurance = started + every;
+    let vmax = config.velocity_limits();
+    let amax = config.acceleration_limits();
+    let rest_bound_s = vmax.iter().zip(&amax).map(|(v, a)| v / a).fold(0.0, f64::max)
+        + f64::from(config.deadline_cycles) * config.period_s();
     loop {
         if Instant::now() >= next_endurance && statuses_all_running(&statuses) {
             footprint.sample_endurance(
@@ -348,26 +470,55 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             footprint.sample(&roles_pids, &config.namespace);
             last_sample = Instant::now();
         }
-        for (i, (role, child)) in children.iter_mut().enumerate() {
-            if statuses[i].is_none() {
-                if let Ok(Some(status)) = child.try_wait() {
-                    statuses[i] = Some(status);
-                    if !status.success() && stopping_since.is_none() && failure.is_none() {
-                        let why = last_error_line(&run_dir.join(format!("{role}.log")))
-                            .map(|l| format!(": {l}"))
-                            .unwrap_or_default();
-                        failure = Some(format!("{role} {}{why}", describe(status)));
+        for i in 0..children.len() {
+            if statuses[i].is_some() {
+                continue;
+            }
+            let role = children[i].0;
+            let Ok(Some(status)) = children[i].1.try_wait() else {
+                continue;
+            };
+            statuses[i] = Some(status);
+            let stopping = stop.is_some();
+            if status.success() || stopping {
+                continue;
+            }
+            let why = last_error_line(&run_dir.join(format!("{role}.log")))
+                .map(|l| format!(": {l}"))
+                .unwrap_or_default();
+            let at_s = started.elapsed().as_secs_f64();
+            let count = respawns.entry(role).or_insert(0);
+            let clock_alive = statuses[0].is_none();
+            let respawn = args.respawn && role != "arm_sim" && *count < MAX_RESPAWNS && clock_alive;
+            faults.push(serde_json::json!({
+                "process": role,
+                "status": describe(status),
+                "at_s": at_s,
+                "respawned": respawn,
+            }));
+            if respawn {
+                *count += 1;
+                eprintln!("polyarm: {role} {}{why}: respawning ({} of {MAX_RESPAWNS})", describe(status), *count);
+                match spawner.spawn(role, pgid, *count) {
+                    Ok(child) => {
+                        roles_pids[i] = (role, child.id());
+                        children[i].1 = child;
+                        statuses[i] = None;
+                        write_pids(&run_dir, &children)?;
+                    }
+                    Err(e) => {
+                        failure.get_or_insert(format!("{role} could not be respawned: {e:#}"));
                     }
                 }
+                continue;
             }
+            failure.get_or_insert(format!("{role} {}{why}", describe(status)));
         }
         if statuses.iter().all(Option::is_some) {
             break;
         }
         let interrupted = STOP.load(Ordering::SeqCst);
-        if stopping_since.is_none()
-            && (failure.is_some() || interrupted || started.elapsed() > limit)
-        {
+        if stop.is_none() && (failure.is_some() || interrupted || started.elapsed() > limit) {
             if failure.is_none() {
                 failure = Some(if interrupted {
                     "interrupted".to_string()
@@ -375,16 +526,24 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
                     format!("run did not finish within {:.0} s", limit.as_secs_f64())
                 });
             }
-            // SAFETY: signals only the process group this launcher created.
-            unsafe { libc::kill(-pgid, libc::SIGTERM) };
-            stopping_since = Some(Instant::now());
+            stop = Some(OrderedStop::begin(&children, &statuses, rest_bound_s));
         }
-        if stopping_since.is_some_and(|t| t.elapsed() > Duration::from_secs(5)) {
-            // SAFETY: as above; a child that ignores SIGTERM for 5 s is killed.
-            unsafe { libc::kill(-pgid, libc::SIGKILL) };
+        if let Some(s) = &mut stop {
+            s.advance(&children, &statuses, pgid);
         }
         std::thread::sleep(Duration::from_millis(10));
     }
+    let exits: serde_json::Map<String, Value> = children
+        .iter()
+        .zip(&statuses)
+        .map(|((role, _), st)| {
+            (
+                role.to_string(),
+                Value::String(st.map_or("running".into(), describe)),
+            )
+        })
+        .collect();
+    let exits = Value::Object(exits);
 
     let wall_s = started.elapsed().as_secs_f64();
     // Every child is gone: remove what the namespace holds in /dev/shm and /tmp/iceoryx2.
@@ -418,7 +577,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         plan_ms,
         wall_s,
         wait: config.node.wait.name(),
-        floor: config.node.floor,
+        floor: args.floor,
         search: plan.search.as_ref(),
         task: &task.name,
         ik: config.ik.solver,
@@ -428,6 +587,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         profile: args.profile,
         run_dir: &run_dir,
         failure: failure.as_deref(),
+        faults: &faults,
+        exits: &exits,
         footprint: &footprint,
         arm_sim: &reports[0],
         safety: &reports[1],

@@ -25,6 +25,10 @@ pub struct RunInfo<'a> {
     pub profile: Option<ProfileName>,
     pub run_dir: &'a Path,
     pub failure: Option<&'a str>,
+    /// Processes that died during the run, and whether each was respawned.
+    pub faults: &'a [Value],
+    /// How each role's last process ended ("exit 0", "signal 9 (SIGKILL)", …).
+    pub exits: &'a Value,
     pub footprint: &'a crate::footprint::Footprint,
     pub arm_sim: &'a Value,
     pub safety: &'a Value,
@@ -53,7 +57,23 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
     if !completed && info.failure.is_none() {
         problems.push("the task did not complete".into());
     }
-    if lost != Some(0) {
+    let respawned = info.faults.iter().any(|f| f["respawned"] == true);
+    let violations = &a["limit_violations"];
+    let violation_count: u64 = ["velocity", "acceleration", "position"]
+        .iter()
+        .map(|k| violations[k]["count"].as_u64().unwrap_or(0))
+        .sum();
+    if violations.is_null() || violation_count > 0 {
+        problems.push(format!(
+            "{violation_count} limit violations (velocity {}, acceleration {}, position {})",
+            violations["velocity"]["count"],
+            violations["acceleration"]["count"],
+            violations["position"]["count"]
+        ));
+    }
+    // While a respawned process was down nobody could answer: those cycles are
+    // lost by definition, reported, and not a failure of the recovered run.
+    if lost != Some(0) && !respawned {
         problems.push(format!(
             "{} lost cycles",
             lost.map_or("unknown".into(), |l| l.to_string())
@@ -132,7 +152,33 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "fallback_cycles": num(s, "fallback_cycles"),
         "stale_stops": num(s, "stale_stops"),
         "command_timeouts": num(a, "command_timeouts"),
-        "ramp_limited_steps": num(a, "ramp_limited_steps"),
+        "superseded_cycles": num(a, "superseded_cycles"),
+        "limit_violations": num(a, "limit_violations"),
+        "disturbance": json!({
+            "stalls": num(a, "stalls"),
+            "longest_gap_cycles": num(a, "longest_gap_cycles"),
+            "braking_cycles": num(a, "braking_cycles"),
+            "outdated_command_ticks": num(a, "outdated_command_ticks"),
+            "episodes": num(a, "episodes"),
+            "interrupted_waits": {
+                "arm_sim": num(&a["runtime"], "interrupted_waits"),
+                "planner": num(&p["runtime"], "interrupted_waits"),
+                "ik": num(&info.ik_report["runtime"], "interrupted_waits"),
+                "safety": num(&s["runtime"], "interrupted_waits"),
+            },
+            "dropped_malformed": {
+                "arm_sim": num(a, "bad_commands"),
+                "planner": num(p, "bad_states"),
+                "ik": num(info.ik_report, "bad_inputs"),
+                "safety": num(s, "bad_states"),
+            },
+        }),
+        "faults": info.faults,
+        "exits": info.exits,
+        "stop_requested": num(a, "stop_requested"),
+        "time_to_rest_s": num(a, "time_to_rest_s"),
+        "rest_bound_s": num(a, "rest_bound_s"),
+        "final_velocities": num(a, "final_velocities"),
         "filter_time_ns": num(s, "filter_time_ns"),
         "ik_max_compute_ns": num(info.ik_report, "max_compute_ns"),
         "min_clearance_m": num(a, "min_clearance_m"),
@@ -229,6 +275,36 @@ pub fn human(s: &Value) -> String {
             .as_f64()
             .map_or("-".into(), |m| format!("{m:.0}"))
     );
+    let v = &s["limit_violations"];
+    out += &format!(
+        "  limit violations: velocity {} (worst {:.3}), acceleration {} (worst {:.3}), position {}  superseded {}  stalls {} (longest gap {} cycles)\n",
+        v["velocity"]["count"],
+        v["velocity"]["worst_ratio"].as_f64().unwrap_or(f64::NAN),
+        v["acceleration"]["count"],
+        v["acceleration"]["worst_ratio"].as_f64().unwrap_or(f64::NAN),
+        v["position"]["count"],
+        s["superseded_cycles"],
+        s["disturbance"]["stalls"],
+        s["disturbance"]["longest_gap_cycles"]
+    );
+    if let Some(faults) = s["faults"].as_array().filter(|f| !f.is_empty()) {
+        for f in faults {
+            out += &format!(
+                "  fault: {} {} at {:.3} s{}\n",
+                f["process"].as_str().unwrap_or("?"),
+                f["status"].as_str().unwrap_or("?"),
+                f["at_s"].as_f64().unwrap_or(f64::NAN),
+                if f["respawned"] == true { ", respawned" } else { "" }
+            );
+        }
+    }
+    if let Some(t) = s["time_to_rest_s"].as_f64() {
+        out += &format!(
+            "  arm at rest {:.3} s after the stop request (bound {:.3} s)\n",
+            t,
+            s["rest_bound_s"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
     out += &format!(
         "  tip error max {} m  rms {} m  undisturbed max {} m over {} cycles\n",
         e(&s["max_tip_error_m"]),

@@ -17,6 +17,8 @@ pub const HOPS: [&str; 4] = [
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Returned {
     pub cycle: u64,
+    /// Oldest cycle the command answers for (see `CommandHeader::since_cycle`).
+    pub since: u64,
     pub state_ns: u64,
     pub planner_ns: u64,
     pub ik_ns: u64,
@@ -24,8 +26,9 @@ pub struct Returned {
     pub arrival_ns: u64,
 }
 
-/// How long a cycle may wait for its command before it counts as lost: 1024 cycles.
-pub const WINDOW: u64 = 1024;
+/// How long a cycle may wait for its command before it counts as lost: 4096
+/// cycles, so that a stall of a second at 1 kHz is answered, not lost.
+pub const WINDOW: u64 = 4096;
 
 /// Per-run cycle accounting of pipeline commands (stale brakes from `safety` are
 /// counted apart). Each cycle is answered at most once; one not answered within
@@ -41,6 +44,9 @@ pub struct CycleBook {
     pub period_ns: u64,
     pub on_time: u64,
     pub late: u64,
+    /// Cycles a stage dropped because a newer input came in the same wake; the
+    /// command of the newer cycle answered for them.
+    pub superseded: u64,
     pub lost: u64,
     answered: Vec<u64>,
     first_cycle: Option<u64>,
@@ -58,6 +64,7 @@ impl Default for CycleBook {
             period_ns: 0,
             on_time: 0,
             late: 0,
+            superseded: 0,
             lost: 0,
             answered: vec![u64::MAX; WINDOW as usize],
             first_cycle: None,
@@ -106,6 +113,17 @@ impl CycleBook {
             return;
         }
         self.answered[slot] = r.cycle;
+        let oldest = r
+            .since
+            .max(first)
+            .max((self.newest_state + 1).saturating_sub(WINDOW));
+        for c in oldest..r.cycle {
+            let s = Self::slot(c);
+            if self.answered[s] != c {
+                self.answered[s] = c;
+                self.superseded += 1;
+            }
+        }
         if tick > r.cycle {
             self.late += 1;
         } else {
@@ -157,9 +175,9 @@ impl CycleBook {
         self.first_cycle = None;
     }
 
-    /// Cycles accounted (on time + late + lost).
+    /// Cycles accounted (on time + late + superseded + lost).
     pub fn cycles(&self) -> u64 {
-        self.on_time + self.late + self.lost
+        self.on_time + self.late + self.superseded + self.lost
     }
 }
 
@@ -170,6 +188,7 @@ mod tests {
     fn r(cycle: u64) -> Returned {
         Returned {
             cycle,
+            since: cycle,
             state_ns: 10,
             planner_ns: 20,
             ik_ns: 30,
@@ -209,6 +228,20 @@ mod tests {
         b.published(8); // states 6..8 went out after `done` rode on cycle 4
         b.close(5);
         assert_eq!((b.on_time, b.lost), (5, 0));
+    }
+
+    #[test]
+    fn a_command_answers_for_the_cycles_it_superseded() {
+        let mut b = CycleBook::default();
+        b.start_at(0);
+        b.returned(&r(0), 0);
+        b.published(6);
+        // Cycles 1..=4 were dropped upstream: 5 supersedes them.
+        b.returned(&Returned { since: 1, ..r(5) }, 6);
+        b.returned(&r(6), 6);
+        b.close(7);
+        assert_eq!((b.on_time, b.late, b.superseded, b.lost), (2, 1, 4, 0));
+        assert_eq!(b.cycles(), 7);
     }
 
     #[test]

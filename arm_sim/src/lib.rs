@@ -2,11 +2,14 @@
 //! it applies the newest command, integrates, publishes the state, and books how
 //! every cycle's command came back (on time, late, lost) and how long each hop took.
 //!
-//! [`sim`] and [`clock`] never touch transport; [`node`] is the only module that
-//! talks to the bus. The arm never moves on a stale or non-finite command: it
-//! brakes to rest within the acceleration limit.
+//! [`sim`], [`clock`] and [`monitor`] never touch transport; [`node`] is the
+//! only module that talks to the bus. The arm never moves on a stale or
+//! non-finite command: it brakes to rest within the acceleration limit. It must
+//! never clamp or correct a command to hide a limit violation: [`monitor`]
+//! reports every one.
 
 pub mod clock;
+pub mod monitor;
 pub mod node;
 pub mod record;
 pub mod sim;

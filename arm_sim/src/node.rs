@@ -4,20 +4,20 @@
 use std::time::Duration;
 
 use anyhow::bail;
-use bus::iceoryx2::prelude::*;
-use bus::messages::{flags, phase, Stamps, StateHeader};
-use bus::node::{finish, init_logging, waitset, CommonArgs};
+use bus::messages::{flags, phase, state_flags, CommandHeader, Stamps, StateHeader};
+use bus::node::{finish, init_logging, CommonArgs};
+use bus::runtime::{Flow, RuntimeBuilder, Stage, Wake};
 use bus::time::now_ns;
+use bus::timer::PeriodicTimer;
 use bus::topics;
+use bus::topics::{SliceInlet, SliceOutlet};
 use kinematics::Arm;
 use planner::{Plan, ProfileName, TaskSpec};
 use serde::Serialize;
 
 use crate::clock::{CycleBook, Percentiles, Returned, HOPS};
+use crate::monitor::{LimitMonitor, LimitViolations};
 use crate::sim::{ArmDriver, SimArm};
-use bus::messages::CommandHeader;
-use bus::timer::PeriodicTimer;
-use bus::topics::{SliceInlet, SliceOutlet};
 
 /// Consecutive on-time commands from the whole pipeline that close the loop.
 const WARMUP_CYCLES: u32 = 10;
@@ -48,6 +48,10 @@ pub struct Args {
     /// as `.hgrm` files: `end_to_end.hgrm` and one per hop.
     #[arg(long)]
     pub hgrm_dir: Option<std::path::PathBuf>,
+    /// The bench's copy-forward floor: flags every state so that only floor
+    /// stages run beside it (set by `polyarm bench` alone).
+    #[arg(long, hide = true)]
+    pub floor: bool,
 }
 
 /// Largest arm whose self-collision arm_sim checks every cycle (the check is O(n²)).
@@ -66,17 +70,36 @@ struct Report {
     cycles: u64,
     on_time_cycles: u64,
     late_cycles: u64,
+    /// Cycles a stage dropped for a newer input of the same wake (after a stall).
+    superseded_cycles: u64,
     lost_cycles: u64,
     warmup_cycles: u64,
     achieved_rate_hz: f64,
     max_joint_speed_ratio: f64,
+    /// Largest commanded step |u − q̇| / (a·dt) against the arm's velocity at that tick.
     max_joint_accel_ratio: f64,
+    /// What the independent monitor saw, per row kind.
+    limit_violations: LimitViolations,
+    /// Commands dropped as malformed (wrong length, non-finite, from the future).
+    bad_commands: u64,
+    /// Ticks that held the last command because the newest was built against a
+    /// state whose velocity the arm no longer had.
+    outdated_command_ticks: u64,
+    /// Ticks that braked (task time held), and the disturbance episodes they form.
+    braking_cycles: u64,
+    stalls: u64,
+    longest_gap_cycles: u64,
+    episodes: Vec<Episode>,
+    /// A termination request arrived, and the time the arm then took to rest.
+    stop_requested: bool,
+    time_to_rest_s: Option<f64>,
+    /// v/a of the slowest-stopping joint plus the deadline: the bound on that time.
+    rest_bound_s: f64,
+    runtime: bus::runtime::RuntimeReport,
     /// Times the arm stopped itself for lack of a fresh command.
     command_timeouts: u64,
     /// Timer periods that passed while arm_sim itself was not scheduled (not simulated).
     missed_ticks: u64,
-    /// Steps in which the drive's ramp limiter cut a commanded speed change.
-    ramp_limited_steps: u64,
     /// Smallest distance between a link and an obstacle over the run, m (null without obstacles).
     min_clearance_m: Option<f64>,
     /// A link touched an obstacle (clearance ≤ 0): the run fails.
@@ -103,7 +126,25 @@ struct Report {
     completed: bool,
 }
 
-/// Runs the clock until the pipeline reports done or a signal arrives.
+/// What a disturbance episode was: ticks in which the arm braked (on its own
+/// deadline, on a stale brake from `safety`, or in a controlled stop).
+#[derive(Debug, Default, Serialize, Clone, Copy)]
+pub struct Episode {
+    /// CLOCK_MONOTONIC ns of the first braking tick and of the first tick that
+    /// applied a pipeline command again (0: never did).
+    pub start_ns: u64,
+    pub end_ns: u64,
+    pub gap_cycles: u64,
+}
+
+/// Episodes kept in the report, the first ones of the run.
+const EPISODES_KEPT: usize = 64;
+
+/// The arm's own stop on a termination request ends at this speed, rad/s.
+const REST_SPEED: f64 = 1e-9;
+
+/// Runs the clock until the pipeline reports done, or until the arm is at rest
+/// after a termination request.
 ///
 /// # Errors
 /// Bad configuration or task, a bus failure (e.g. a second arm_sim), a peer on
@@ -116,8 +157,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let n = arm.links();
     let vmax = config.velocity_limits();
     let amax = config.acceleration_limits();
+    let (qmin, qmax) = config.position_limits()?;
     let plan = Plan::new(&task, arm, &vmax, None::<ProfileName>)?;
-    let mut sim = SimArm::new(plan.start_joints(), config.arm.actuator_lag_s, &amax);
+    let sim = SimArm::new(plan.start_joints(), config.arm.actuator_lag_s);
     let dt = config.period_s();
     let config_hash = config.stack_hash();
     let task_hash = task.hash();
@@ -128,40 +170,45 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let node = topics::create_node("arm_sim", &ns)?;
     let commands = topics::command_inlet(&node, &ns)?;
     let state = topics::state_outlet(&node, &ns, n)?;
-    let ws = waitset("arm_sim")?;
+    let mut runtime = RuntimeBuilder::new("arm_sim", &config).create()?;
     let timer = PeriodicTimer::new(Duration::from_secs_f64(dt))?;
-    let tick_guard = ws
-        .attach_notification(&timer)
-        .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
-    let cmd_guard = ws
-        .attach_notification(&commands.listener)
-        .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
     tracing::info!(rate_hz = config.rate_hz, links = n, namespace = %ns, "arm_sim up");
 
+    // Braking from the fastest allowed speed at the weakest deceleration, plus the deadline.
+    let rest_bound_s = vmax
+        .iter()
+        .zip(&amax)
+        .map(|(v, a)| v / a)
+        .fold(0.0, f64::max)
+        + deadline_cycles as f64 * dt;
     let mut clock = Clock {
         n,
         dt,
         config_hash,
         task_hash,
         deadline_cycles,
-        vmax,
-        amax,
+        vmax: vmax.clone(),
+        amax_step: amax.iter().map(|a| a * dt).collect(),
         book: CycleBook::default(),
         cycle: 0,
         run_start: None,
         run_start_ns: 0,
+        task_cycle: 0,
         newest: vec![0.0; n],
         newest_cycle: None,
+        newest_state_cycle: 0,
         newest_pipeline: false,
         newest_flags: 0,
+        velocity_changed_at: 0,
         consecutive: 0,
         timed_out: false,
+        braking: false,
         prev_velocity: vec![0.0; n],
-        brake: vec![0.0; n],
         done: false,
         report: Report {
             rate_hz: config.rate_hz,
             links: n,
+            rest_bound_s,
             ..Default::default()
         },
         launch_ns: args.launch_ns,
@@ -174,6 +221,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         applied: vec![0.0; n],
         newest_e2e_ns: 0,
         pending_row: None,
+        monitor: LimitMonitor::new(&vmax, &amax, &qmin, &qmax, dt),
+        episode: None,
+        stop_requested_ns: None,
+        rest_bound_s,
+        floor: args.floor,
         recorder: match &args.record {
             Some(path) => Some(
                 crate::record::Recorder::create(path, n, args.record_limit_mib << 20).map_err(
@@ -183,55 +235,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             None => None,
         },
     };
-    let mut failure: Option<anyhow::Error> = None;
-    if let Err(e) = clock.publish(&state, &sim) {
-        failure = Some(e.into());
-    }
-
     clock.book.period_ns = (dt * 1e9).round() as u64;
     clock.report.realtime = bus::node::apply_realtime(&config, 0, 90);
-    let mut waiter = bus::wait::Waiter::new(&config);
-    let result = waiter.run(&ws, |id| {
-        if failure.is_some() {
-            return CallbackProgression::Stop;
-        }
-        // Commands first, so one that is already here counts for the tick below.
-        if let Err(e) = clock.take_commands(&commands) {
-            failure = Some(e);
-            return CallbackProgression::Stop;
-        }
-        if id.has_event_from(&cmd_guard) || !id.has_event_from(&tick_guard) {
-            return CallbackProgression::Continue;
-        }
-        // Periods that passed while this process was not running are not
-        // simulated: the simulated world stops with its clock. They are counted.
-        let expired = timer.expirations();
-        if expired == 0 {
-            return CallbackProgression::Continue;
-        }
-        clock.report.missed_ticks += expired - 1;
-        {
-            if clock.cycle >= warmup_limit && clock.run_start.is_none() {
-                failure = Some(anyhow::anyhow!(
-                    "no command came back through planner, ik and safety within {} s (namespace '{}'): is every node running?",
-                    config.startup_timeout_s, ns
-                ));
-                return CallbackProgression::Stop;
-            }
-            clock.tick(&mut sim);
-            if let Err(e) = clock.publish(&state, &sim) {
-                failure = Some(e.into());
-                return CallbackProgression::Stop;
-            }
-            clock.record(&sim);
-            if clock.done {
-                clock.report.completed = true;
-                return CallbackProgression::Stop;
-            }
-        }
-        CallbackProgression::Continue
-    });
+    clock.publish(&state, &sim)?;
 
+    let mut stage = ArmSimStage {
+        clock,
+        sim,
+        commands: &commands,
+        state: &state,
+        timer: &timer,
+        warmup_limit,
+        startup_timeout_s: config.startup_timeout_s,
+        namespace: ns.clone(),
+    };
+    let result = runtime.run(&mut stage, &[&commands.listener], Some(&timer));
+    let ArmSimStage { clock, sim, .. } = stage;
     let Clock {
         mut book,
         cycle,
@@ -240,8 +259,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         mut report,
         done_cycle,
         recorder,
+        monitor,
         ..
     } = clock;
+    report.runtime = runtime.report().clone();
+    report.limit_violations = monitor.seen;
+    report.max_joint_accel_ratio = monitor.seen.acceleration.worst_ratio;
     if let Some(r) = recorder {
         match r.finish() {
             Ok((rows, truncated)) => {
@@ -257,6 +280,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         report.cycles = book.cycles();
         report.on_time_cycles = book.on_time;
         report.late_cycles = book.late;
+        report.superseded_cycles = book.superseded;
         report.lost_cycles = book.lost;
         report.achieved_rate_hz = if elapsed > 0.0 {
             report.cycles as f64 / elapsed
@@ -290,10 +314,88 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
         }
     }
-    report.ramp_limited_steps = sim.ramp_limited_steps();
     report.final_joints = sim.joints().to_vec();
     report.final_velocities = sim.velocities().to_vec();
-    finish(args.common.report.as_deref(), &report, failure, result)
+    let (failure, waited) = match result {
+        Ok(_) => (None, Ok::<(), ()>(())),
+        Err(e) => (Some(e), Ok(())),
+    };
+    finish(args.common.report.as_deref(), &report, failure, waited)
+}
+
+/// The clock's per-wake step: commands in, and on each timer expiry one tick.
+struct ArmSimStage<'a> {
+    clock: Clock,
+    sim: SimArm,
+    commands: &'a SliceInlet<CommandHeader>,
+    state: &'a SliceOutlet<StateHeader>,
+    timer: &'a PeriodicTimer,
+    warmup_limit: u64,
+    startup_timeout_s: f64,
+    namespace: String,
+}
+
+impl Stage for ArmSimStage<'_> {
+    fn process(&mut self, wake: Wake) -> anyhow::Result<Flow> {
+        // Commands first, so one that is already here counts for the tick below.
+        self.clock.take_commands(self.commands)?;
+        if wake != Wake::Tick {
+            return Ok(Flow::Continue);
+        }
+        // Periods that passed while this process was not running are not
+        // simulated: the simulated world stops with its clock. They are counted.
+        let expired = self.timer.expirations();
+        if expired == 0 {
+            return Ok(Flow::Continue);
+        }
+        let clock = &mut self.clock;
+        clock.report.missed_ticks += expired - 1;
+        if clock.cycle >= self.warmup_limit && clock.run_start.is_none() {
+            bail!(
+                "no command came back through planner, ik and safety within {} s (namespace '{}'): is every node running?",
+                self.startup_timeout_s,
+                self.namespace
+            );
+        }
+        clock.tick(&mut self.sim);
+        let at_rest = clock.stop_requested_ns.is_some() && clock.at_rest(&self.sim);
+        if at_rest {
+            clock.done = true;
+        }
+        clock.publish(self.state, &self.sim)?;
+        clock.record(&self.sim);
+        if at_rest {
+            let since = clock.stop_requested_ns.unwrap_or(0);
+            clock.report.time_to_rest_s = Some(now_ns().saturating_sub(since) as f64 * 1e-9);
+            tracing::info!("arm at rest after the stop request: exiting");
+            return Ok(Flow::Stop);
+        }
+        if clock.done {
+            clock.report.completed = true;
+            return Ok(Flow::Stop);
+        }
+        Ok(Flow::Continue)
+    }
+
+    /// A controlled stop: brake to rest within the limits, then exit.
+    fn terminate(&mut self) -> Flow {
+        let clock = &mut self.clock;
+        if clock.run_start.is_none() || clock.at_rest(&self.sim) {
+            return Flow::Stop;
+        }
+        if clock.stop_requested_ns.is_none() {
+            tracing::info!("stop requested: braking the arm to rest");
+            clock.stop_requested_ns = Some(now_ns());
+            clock.report.stop_requested = true;
+        } else if clock
+            .stop_requested_ns
+            .is_some_and(|t| now_ns().saturating_sub(t) as f64 * 1e-9 > clock.rest_bound_s + 1.0)
+        {
+            // A second request after the arm should long have stopped: give up.
+            return Flow::Stop;
+        }
+        Flow::Continue
+    }
 }
 
 /// The clock's state between wake-ups.
@@ -304,20 +406,30 @@ struct Clock {
     task_hash: u64,
     deadline_cycles: u64,
     vmax: Vec<f64>,
-    amax: Vec<f64>,
+    /// a_i·dt: the largest velocity step a tick may command.
+    amax_step: Vec<f64>,
     book: CycleBook,
     cycle: u64,
     run_start: Option<u64>,
     run_start_ns: u64,
+    /// Task time in cycles: ticks since the loop closed that did not brake.
+    task_cycle: i64,
     newest: Vec<f64>,
+    /// Pipeline cycle of the newest command.
     newest_cycle: Option<u64>,
+    /// The state the newest command's limit rows were built against.
+    newest_state_cycle: u64,
     /// The newest command came through the whole pipeline (not a stale brake).
     newest_pipeline: bool,
     newest_flags: u32,
+    /// First state cycle with the arm's present velocity: a command built
+    /// against an older state may ask for a step the arm can no longer take.
+    velocity_changed_at: u64,
     consecutive: u32,
     timed_out: bool,
+    /// This tick braked (own deadline, stale brake, controlled stop).
+    braking: bool,
     prev_velocity: Vec<f64>,
-    brake: Vec<f64>,
     done: bool,
     report: Report,
     launch_ns: Option<u64>,
@@ -335,6 +447,13 @@ struct Clock {
     recorder: Option<crate::record::Recorder>,
     /// The scalars of the last tick's CSV row, written after the state is out.
     pending_row: Option<PendingRow>,
+    monitor: LimitMonitor,
+    /// The running disturbance episode: its first braking cycle and time.
+    episode: Option<(u64, u64)>,
+    /// A termination request came at this time: brake to rest, then exit.
+    stop_requested_ns: Option<u64>,
+    rest_bound_s: f64,
+    floor: bool,
 }
 
 /// What a CSV row needs from the tick besides the arm's own state.
@@ -347,7 +466,8 @@ struct PendingRow {
 }
 
 impl Clock {
-    /// Books and keeps every pending command (arrival = now).
+    /// Books and keeps every pending command (arrival = now). Malformed ones
+    /// are dropped and counted; they never become the newest.
     fn take_commands(&mut self, commands: &SliceInlet<CommandHeader>) -> anyhow::Result<()> {
         let arrival = now_ns();
         let mut mismatch = None;
@@ -356,13 +476,20 @@ impl Clock {
                 mismatch = Some(h.config_hash);
                 return;
             }
-            if payload.len() != self.n || h.cycle > self.cycle {
+            let well_formed = payload.len() == self.n
+                && h.links as usize == self.n
+                && payload.iter().all(|v| v.is_finite())
+                && h.state_cycle <= self.cycle
+                && h.cycle <= self.cycle;
+            if !well_formed {
+                self.report.bad_commands += 1;
                 return;
             }
             let pipeline = h.flags & flags::STALE == 0;
-            if self.newest_cycle.is_none_or(|c| h.cycle >= c) {
+            if self.newest_cycle.is_none() || h.state_cycle >= self.newest_state_cycle {
                 self.newest.copy_from_slice(payload);
                 self.newest_cycle = Some(h.cycle);
+                self.newest_state_cycle = h.state_cycle;
                 self.newest_pipeline = pipeline;
                 self.newest_flags = h.flags;
                 self.newest_e2e_ns = if pipeline {
@@ -375,6 +502,7 @@ impl Clock {
                 self.book.returned(
                     &Returned {
                         cycle: h.cycle,
+                        since: h.since_cycle,
                         state_ns: h.stamps.state_ns,
                         planner_ns: h.stamps.planner_ns,
                         ik_ns: h.stamps.ik_ns,
@@ -398,12 +526,16 @@ impl Clock {
         Ok(())
     }
 
-    /// One period: apply the newest command (or brake), integrate, advance the cycle.
+    fn at_rest(&self, sim: &SimArm) -> bool {
+        sim.velocities().iter().all(|v| v.abs() <= REST_SPEED)
+    }
+
+    /// One period: choose the command (pipeline, hold, or brake), check it,
+    /// integrate, advance the cycle.
     fn tick(&mut self, sim: &mut SimArm) {
         let n = self.n;
-        let fresh = self
-            .newest_cycle
-            .is_some_and(|c| c + self.deadline_cycles >= self.cycle);
+        let fresh = self.newest_cycle.is_some()
+            && self.newest_state_cycle + self.deadline_cycles >= self.cycle;
         // Disturbed: the command was not there on time, or a limit, a fallback or a
         // stale brake changed it. Only undisturbed cycles measure the method itself.
         let on_time = self.newest_pipeline && self.newest_cycle == Some(self.cycle);
@@ -415,88 +547,119 @@ impl Clock {
         } else {
             0
         };
-        match self.run_start {
-            None => {
-                // Warm-up: hold still until the pipeline answers on time, cycle after cycle.
-                if on_time {
-                    self.consecutive += 1;
-                } else {
-                    self.consecutive = 0;
-                }
+        let Some(start) = self.run_start else {
+            // Warm-up: hold still until the pipeline answers on time, cycle after cycle.
+            self.consecutive = if on_time { self.consecutive + 1 } else { 0 };
+            self.cycle += 1;
+            if self.consecutive >= WARMUP_CYCLES {
+                self.close_loop();
             }
-            Some(_) => {
-                if fresh {
-                    sim.command(&self.newest);
-                    self.applied.copy_from_slice(&self.newest);
-                    self.timed_out = false;
-                } else {
-                    if !self.timed_out {
-                        tracing::warn!(cycle = self.cycle, "no fresh command: stopping the arm");
-                        self.report.command_timeouts += 1;
-                        self.timed_out = true;
-                    }
-                    self.report.stale_command_cycles += 1;
-                    for i in 0..n {
-                        let v = sim.velocities()[i];
-                        let da = self.amax[i] * self.dt;
-                        self.brake[i] = v - v.clamp(-da, da);
-                    }
-                    sim.command(&self.brake);
-                    self.applied.copy_from_slice(&self.brake);
-                }
-                sim.step(self.dt);
-                self.arm
-                    .joint_positions_into(sim.joints(), &mut self.points);
-                let mut clearance = f64::NAN;
-                if !self.obstacles.is_empty() {
-                    let c = kinematics::collision::clearance(&self.points, &self.obstacles);
-                    let r = &mut self.report;
-                    r.min_clearance_m = Some(r.min_clearance_m.map_or(c, |m| m.min(c)));
-                    r.contact |= c <= 0.0;
-                    clearance = c;
-                }
-                let mut self_clearance = f64::NAN;
-                if (3..=SELF_CHECK_MAX_LINKS).contains(&n) {
-                    let c = kinematics::collision::self_clearance(&self.points);
-                    let r = &mut self.report;
-                    r.min_self_clearance_m = Some(r.min_self_clearance_m.map_or(c, |m| m.min(c)));
-                    r.self_contact |= c <= 0.0;
-                    self_clearance = c;
-                }
-                if self.since_disturbance < SETTLE_CYCLES {
-                    self.report.disturbed_cycles += 1;
-                }
-                for i in 0..n {
-                    let v = sim.velocities()[i];
-                    let r = &mut self.report;
-                    r.max_joint_speed_ratio = r.max_joint_speed_ratio.max(v.abs() / self.vmax[i]);
-                    let a = (v - self.prev_velocity[i]) / self.dt;
-                    r.max_joint_accel_ratio = r.max_joint_accel_ratio.max(a.abs() / self.amax[i]);
-                    self.prev_velocity[i] = v;
-                    self.accelerations[i] = a;
-                }
-                self.pending_row = Some(PendingRow {
-                    t: (self.cycle + 1 - self.run_start.unwrap_or(self.cycle)) as f64 * self.dt,
-                    clearance,
-                    self_clearance,
-                    end_to_end_ns: if fresh { self.newest_e2e_ns } else { 0 },
-                    command_age: self
-                        .newest_cycle
-                        .map_or(u64::MAX, |c| self.cycle.saturating_sub(c)),
-                });
+            return;
+        };
+        let stopping = self.stop_requested_ns.is_some();
+        let valid = fresh && self.newest_state_cycle >= self.velocity_changed_at;
+        if stopping || !fresh {
+            if !fresh && !self.timed_out {
+                tracing::warn!(cycle = self.cycle, "no fresh command: braking the arm to rest");
+                self.report.command_timeouts += 1;
+                self.timed_out = true;
             }
+            self.report.stale_command_cycles += u64::from(!fresh);
+            for i in 0..n {
+                self.applied[i] = crate::sim::braked(sim.velocities()[i], self.amax_step[i]);
+            }
+            self.braking = true;
+        } else if valid {
+            self.applied.copy_from_slice(&self.newest);
+            self.timed_out = false;
+            self.braking = !self.newest_pipeline;
+        } else {
+            // Built against a state whose velocity the arm no longer has: hold
+            // the last command, which asks for no new velocity step.
+            self.report.outdated_command_ticks += 1;
         }
+        self.book_episode();
+        self.monitor.check(sim.joints(), sim.velocities(), &self.applied);
+        if self.applied != sim.velocities() {
+            self.velocity_changed_at = self.cycle + 1;
+        }
+        sim.command(&self.applied);
+        sim.step(self.dt);
+        self.arm.joint_positions_into(sim.joints(), &mut self.points);
+        let mut clearance = f64::NAN;
+        if !self.obstacles.is_empty() {
+            let c = kinematics::collision::clearance(&self.points, &self.obstacles);
+            let r = &mut self.report;
+            r.min_clearance_m = Some(r.min_clearance_m.map_or(c, |m| m.min(c)));
+            r.contact |= c <= 0.0;
+            clearance = c;
+        }
+        let mut self_clearance = f64::NAN;
+        if (3..=SELF_CHECK_MAX_LINKS).contains(&n) {
+            let c = kinematics::collision::self_clearance(&self.points);
+            let r = &mut self.report;
+            r.min_self_clearance_m = Some(r.min_self_clearance_m.map_or(c, |m| m.min(c)));
+            r.self_contact |= c <= 0.0;
+            self_clearance = c;
+        }
+        if self.since_disturbance < SETTLE_CYCLES {
+            self.report.disturbed_cycles += 1;
+        }
+        for i in 0..n {
+            let v = sim.velocities()[i];
+            let r = &mut self.report;
+            r.max_joint_speed_ratio = r.max_joint_speed_ratio.max(v.abs() / self.vmax[i]);
+            self.accelerations[i] = (v - self.prev_velocity[i]) / self.dt;
+            self.prev_velocity[i] = v;
+        }
+        if !self.braking {
+            self.task_cycle += 1;
+        } else {
+            self.report.braking_cycles += 1;
+        }
+        self.pending_row = Some(PendingRow {
+            t: (self.cycle + 1 - start) as f64 * self.dt,
+            clearance,
+            self_clearance,
+            end_to_end_ns: if fresh { self.newest_e2e_ns } else { 0 },
+            command_age: self
+                .newest_cycle
+                .map_or(u64::MAX, |c| self.cycle.saturating_sub(c)),
+        });
         self.cycle += 1;
-        if self.run_start.is_none() && self.consecutive >= WARMUP_CYCLES {
-            self.run_start = Some(self.cycle);
-            self.run_start_ns = now_ns();
-            self.book.start_at(self.cycle);
-            self.report.warmup_cycles = self.cycle;
-            if let Some(launch) = self.launch_ns {
-                self.report.startup_ms =
-                    Some(self.run_start_ns.saturating_sub(launch) as f64 / 1e6);
+    }
+
+    fn close_loop(&mut self) {
+        self.run_start = Some(self.cycle);
+        self.run_start_ns = now_ns();
+        self.book.start_at(self.cycle);
+        self.report.warmup_cycles = self.cycle;
+        if let Some(launch) = self.launch_ns {
+            self.report.startup_ms = Some(self.run_start_ns.saturating_sub(launch) as f64 / 1e6);
+        }
+        tracing::info!(cycle = self.cycle, "loop closed: running");
+    }
+
+    /// A braking tick opens a disturbance episode; the first tick that applies
+    /// a pipeline command again closes it.
+    fn book_episode(&mut self) {
+        match (self.episode, self.braking) {
+            (None, true) => self.episode = Some((self.cycle, now_ns())),
+            (Some((cycle, start_ns)), false) => {
+                let gap = self.cycle - cycle;
+                let r = &mut self.report;
+                r.stalls += 1;
+                r.longest_gap_cycles = r.longest_gap_cycles.max(gap);
+                if r.episodes.len() < EPISODES_KEPT {
+                    r.episodes.push(Episode {
+                        start_ns,
+                        end_ns: now_ns(),
+                        gap_cycles: gap,
+                    });
+                }
+                self.episode = None;
             }
-            tracing::info!(cycle = self.cycle, "loop closed: running");
+            _ => {}
         }
     }
 
@@ -529,10 +692,12 @@ impl Clock {
         let n = self.n;
         self.book.published(self.cycle);
         let (run_cycle, ph) = match self.run_start {
-            Some(s) if self.done => (self.cycle as i64 - s as i64, phase::DONE),
-            Some(s) => (self.cycle as i64 - s as i64, phase::RUNNING),
+            Some(_) if self.done => (self.task_cycle, phase::DONE),
+            Some(_) => (self.task_cycle, phase::RUNNING),
             None => (-1, phase::WARMUP),
         };
+        let state_flags = if self.braking { state_flags::BRAKING } else { 0 }
+            | if self.floor { state_flags::FLOOR } else { 0 };
         state.send(2 * n, |p| {
             p[..n].copy_from_slice(sim.joints());
             p[n..].copy_from_slice(sim.velocities());
@@ -542,7 +707,7 @@ impl Clock {
                 phase: ph,
                 links: n as u32,
                 cycles_since_disturbance: self.since_disturbance,
-                _reserved: 0,
+                flags: state_flags,
                 config_hash: self.config_hash,
                 task_hash: self.task_hash,
                 stamps: Stamps {

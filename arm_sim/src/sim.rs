@@ -16,33 +16,26 @@ pub trait ArmDriver {
 
 /// A kinematic arm with optional first-order actuator lag τ:
 /// `q̇ ← q̇ + (u − q̇)·(1 − e^(−dt/τ))`, then `q ← q + q̇·dt`. τ = 0 applies u exactly.
-/// Like a real drive it ramps: no joint changes speed by more than a_i·dt per step.
+///
+/// It applies what it is commanded and never clamps: a command outside the
+/// limits shows in [`crate::monitor::LimitMonitor`], it is not hidden here.
 #[derive(Debug, Clone)]
 pub struct SimArm {
     joints: Vec<f64>,
     velocities: Vec<f64>,
     command: Vec<f64>,
     lag_s: f64,
-    acceleration_limits: Vec<f64>,
-    ramp_limited_steps: u64,
 }
 
 impl SimArm {
-    pub fn new(initial_joints: &[f64], lag_s: f64, acceleration_limits: &[f64]) -> Self {
+    pub fn new(initial_joints: &[f64], lag_s: f64) -> Self {
         let n = initial_joints.len();
         Self {
             joints: initial_joints.to_vec(),
             velocities: vec![0.0; n],
             command: vec![0.0; n],
             lag_s: lag_s.max(0.0),
-            acceleration_limits: acceleration_limits.to_vec(),
-            ramp_limited_steps: 0,
         }
-    }
-
-    /// Steps in which the drive's ramp limiter cut a commanded speed change.
-    pub fn ramp_limited_steps(&self) -> u64 {
-        self.ramp_limited_steps
     }
 }
 
@@ -62,26 +55,51 @@ impl ArmDriver for SimArm {
         } else {
             1.0
         };
-        let mut limited = false;
         for i in 0..self.joints.len() {
-            let step = (self.command[i] - self.velocities[i]) * blend;
-            let ramp = self
-                .acceleration_limits
-                .get(i)
-                .map_or(f64::INFINITY, |a| a * dt);
-            // Within rounding of the ramp is not a cut.
-            if step.abs() > ramp * (1.0 + 1e-9) {
-                limited = true;
-            }
-            self.velocities[i] += step.clamp(-ramp, ramp);
+            self.velocities[i] = if blend == 1.0 {
+                // Exactly u, so that holding a command leaves the velocity unchanged.
+                self.command[i]
+            } else {
+                self.velocities[i] + (self.command[i] - self.velocities[i]) * blend
+            };
             self.joints[i] += self.velocities[i] * dt;
         }
-        self.ramp_limited_steps += u64::from(limited);
     }
     fn joints(&self) -> &[f64] {
         &self.joints
     }
     fn velocities(&self) -> &[f64] {
         &self.velocities
+    }
+}
+
+/// One brake step toward rest: the velocity after braking by at most `a·dt`.
+/// Shared by arm_sim's own stop and the safety filter's brake.
+pub fn braked(velocity: f64, max_step: f64) -> f64 {
+    let v = if velocity.is_finite() { velocity } else { 0.0 };
+    v - v.clamp(-max_step, max_step)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn applies_a_command_exactly_even_beyond_any_limit() {
+        let mut arm = SimArm::new(&[0.0, 0.0], 0.0);
+        arm.command(&[100.0, -0.25]);
+        arm.step(0.001);
+        assert_eq!(arm.velocities(), &[100.0, -0.25]);
+        assert!((arm.joints()[0] - 0.1).abs() < 1e-15);
+        arm.command(&[f64::NAN, 1.0]);
+        arm.step(0.001);
+        assert_eq!(arm.velocities(), &[0.0, 1.0]);
+    }
+
+    #[test]
+    fn brake_reaches_zero_and_never_overshoots() {
+        assert_eq!(braked(0.05, 0.03), 0.05 - 0.03);
+        assert_eq!(braked(-0.02, 0.03), 0.0);
+        assert_eq!(braked(f64::NAN, 0.03), 0.0);
     }
 }

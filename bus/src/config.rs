@@ -165,7 +165,7 @@ pub struct ArmConfig {
     pub actuator_lag_s: f64,
 }
 
-/// `[node]`: how every process waits, and the bench's floor mode.
+/// `[node]`: how every process waits.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NodeConfig {
@@ -178,9 +178,6 @@ pub struct NodeConfig {
     /// hybrid: poll this long before blocking again, µs (typical 100–500; at
     /// most 40 % of the period is used).
     pub spin_budget_us: u64,
-    /// Each stage copies its input forward instead of computing: the
-    /// transport-and-wake-up floor that `polyarm bench` measures the stack against.
-    pub floor: bool,
     /// Best effort: pin each process to a CPU and ask for SCHED_FIFO; a refusal
     /// is logged and reported, and the process carries on.
     pub realtime: bool,
@@ -192,7 +189,6 @@ impl Default for NodeConfig {
             wait: crate::wait::WaitStrategy::Event,
             wake_early_us: 200,
             spin_budget_us: 400,
-            floor: false,
             realtime: false,
         }
     }

@@ -41,6 +41,17 @@ pub mod flags {
     pub const QP_ACTIVE: u32 = 16;
 }
 
+/// Bits of `StateHeader::flags`.
+pub mod state_flags {
+    /// The tick that produced this state applied a brake (arm_sim's own on its
+    /// deadline, a stale brake from `safety`, or a controlled stop): task time
+    /// did not advance, and the planner holds its setpoint still.
+    pub const BRAKING: u32 = 1;
+    /// Published by the bench's copy-forward floor arm_sim. A floor stage refuses
+    /// any state without it, so the unfiltered floor never drives a real arm.
+    pub const FLOOR: u32 = 2;
+}
+
 /// Cycles after a disturbance (a late or missing command, or one a limit, a
 /// fallback or a stale brake changed) until tracking counts as undisturbed again: with the default feedback gain 0.5 an error
 /// halves each cycle, so 50 cycles take any error below 1e-15 of its size.
@@ -52,14 +63,16 @@ pub const SETTLE_CYCLES: u32 = 50;
 pub struct StateHeader {
     /// Tick counter of `arm_sim`, from 0 at its start.
     pub cycle: u64,
-    /// Run time in cycles, from 0 when the loop closed; −1 in warm-up.
+    /// Task time in cycles: from 0 when the loop closed, advanced by every tick
+    /// that did not brake (see [`state_flags::BRAKING`]); −1 in warm-up.
     pub run_cycle: i64,
     pub phase: u32,
     pub links: u32,
     /// Cycles since the last disturbed one (see [`SETTLE_CYCLES`]; u32::MAX: never).
     /// Lets the planner tell tracking error from scheduling disturbance.
     pub cycles_since_disturbance: u32,
-    pub _reserved: u32,
+    /// [`state_flags`] bits.
+    pub flags: u32,
     pub config_hash: u64,
     /// Hash of the task `arm_sim` started from, so the planner can refuse a mismatch.
     pub task_hash: u64,
@@ -71,6 +84,9 @@ pub struct StateHeader {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 pub struct SetpointMsg {
     pub cycle: u64,
+    /// Oldest pipeline cycle this message answers for: the ones a stage dropped
+    /// because a newer input came in the same wake are superseded by it.
+    pub since_cycle: u64,
     pub run_cycle: i64,
     pub config_hash: u64,
     pub stamps: Stamps,
@@ -98,6 +114,9 @@ pub struct SetpointMsg {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 pub struct ReferenceHeader {
     pub cycle: u64,
+    /// Oldest pipeline cycle this message answers for: the ones a stage dropped
+    /// because a newer input came in the same wake are superseded by it.
+    pub since_cycle: u64,
     pub run_cycle: i64,
     pub config_hash: u64,
     pub stamps: Stamps,
@@ -113,7 +132,14 @@ pub struct ReferenceHeader {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 pub struct CommandHeader {
+    /// The pipeline cycle: the state the planner started this command from.
     pub cycle: u64,
+    /// The state every limit row was built against: `arm_sim` applies the
+    /// command only while the arm's velocity is still the one of that state.
+    pub state_cycle: u64,
+    /// Oldest pipeline cycle this message answers for: the ones a stage dropped
+    /// because a newer input came in the same wake are superseded by it.
+    pub since_cycle: u64,
     pub run_cycle: i64,
     pub config_hash: u64,
     pub stamps: Stamps,

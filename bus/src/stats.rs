@@ -1,7 +1,7 @@
 //! Latency statistics shared by every report: fixed-bound HDR histograms (no
 //! growth, so recording never allocates) and their percentiles.
 
-use hdrhistogram::Histogram;
+pub use hdrhistogram::Histogram;
 use serde::Serialize;
 
 /// A histogram of nanoseconds, 1 ns to 60 s at 3 significant digits.

@@ -22,6 +22,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use thiserror::Error;
 
@@ -195,6 +196,30 @@ pub fn clean_namespace(namespace: &str) -> Result<Cleanup, BusError> {
     Ok(cleanup)
 }
 
+/// Whether a node named `role` of `namespace` is alive. A stopped (SIGSTOP)
+/// process is alive; a killed one is not. Unreadable lists count as alive, so
+/// that a transient error never ends a stage.
+pub fn node_alive(namespace: &str, role: &str) -> bool {
+    let Ok(config) = namespace_config(namespace) else {
+        return true;
+    };
+    let mut alive = false;
+    let listed = Node::<ipc::Service>::list(&config, |state| {
+        if let NodeState::Alive(view) = &state {
+            if view
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name().as_str() == role)
+            {
+                alive = true;
+                return CallbackProgression::Stop;
+            }
+        }
+        CallbackProgression::Continue
+    });
+    alive || listed.is_err()
+}
+
 /// Creates this process's node, with files under the namespace's prefix.
 ///
 /// # Errors
@@ -230,7 +255,8 @@ fn event_ports(
     let full = service_name(namespace, topic);
     node.service_builder(&name_of(namespace, topic)?)
         .event()
-        .max_notifiers(2)
+        // One publisher per topic, so one notifier: a second is refused.
+        .max_notifiers(1)
         .max_listeners(topic.max_subscribers)
         .max_nodes(MAX_NODES)
         .open_or_create()

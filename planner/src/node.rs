@@ -1,13 +1,12 @@
 //! The planner process: wakes on each arm state and publishes the next setpoint.
 
-use std::time::Duration;
-
 use anyhow::bail;
-use bus::iceoryx2::prelude::*;
-use bus::messages::{flags, phase, SetpointMsg, Stamps};
-use bus::node::{deadline, finish, init_logging, progression, waitset, CommonArgs};
+use bus::messages::{flags, phase, state_flags, SetpointMsg, Stamps, StateHeader};
+use bus::node::{finish, init_logging, CommonArgs};
+use bus::runtime::{Flow, Newest, RuntimeBuilder, Stage, Wake};
 use bus::time::now_ns;
 use bus::topics;
+use bus::topics::{SetpointOutlet, SliceInlet};
 use kinematics::{Arm, Order};
 use serde::Serialize;
 
@@ -29,6 +28,10 @@ pub struct Args {
     /// End the run after this many seconds of task time (default: the task's length).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// The bench's copy-forward floor (set by `polyarm bench` alone): refuses
+    /// to run beside an arm_sim that is not the floor's.
+    #[arg(long, hide = true)]
+    pub floor: bool,
 }
 
 #[derive(Debug, Default, Serialize)]
@@ -53,6 +56,13 @@ struct Report {
     search: Option<crate::SearchReport>,
     /// Time from a state's arrival to its setpoint's send, ns.
     compute_ns: bus::stats::Percentiles,
+    /// States dropped as malformed (wrong length, non-finite), and valid ones
+    /// superseded by a newer state in the same wake.
+    bad_states: u64,
+    superseded_states: u64,
+    /// States on which the arm braked: the setpoint was held still.
+    held_cycles: u64,
+    runtime: bus::runtime::RuntimeReport,
     realtime: bus::node::Realtime,
     completed: bool,
 }
@@ -99,23 +109,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let task_hash = task.hash();
     let dt = config.period_s();
     let ns = config.namespace.clone();
-    let settle_cycles = bus::messages::SETTLE_CYCLES;
 
     let node = topics::create_node("planner", &ns)?;
     let state = topics::state_inlet(&node, &ns)?;
     let setpoint = topics::setpoint_outlet(&node, &ns)?;
-    let ws = waitset("planner")?;
-    let guard = ws
-        .attach_deadline(
-            &state.listener,
-            deadline(&config).max(Duration::from_millis(500)),
-        )
-        .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
+    let mut runtime = RuntimeBuilder::new("planner", &config).create()?;
     tracing::info!(task = %task.name, stages = plan.stages.len(), planned_s = plan.motion_s, namespace = %ns, "planner up");
 
     let n = arm.links();
-    let mut joints = vec![0.0; n];
-    let mut report = Report {
+    let report = Report {
         task: task.name.clone(),
         profile: args.profile,
         planned_s: plan.motion_s,
@@ -139,137 +141,210 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 end_structure: s.end_structure.to_string(),
             })
             .collect(),
+        realtime: bus::node::apply_realtime(&config, 1, 80),
         ..Default::default()
     };
-    let mut sum_sq = 0.0;
-    let mut hist = bus::stats::latency_histogram();
-    let mut waiter = bus::wait::Waiter::new(&config);
-    report.realtime = bus::node::apply_realtime(&config, 1, 80);
-    let floor = config.node.floor;
     // The floor copies its input forward: this sample, with the state's first joints.
     let floor_sample = plan.sample(0.0)?;
-    let mut failure: Option<anyhow::Error> = None;
-    let mut finished = false;
-    let mut sent_done = false;
-
-    let result = waiter.run(&ws, |id| {
-        if id.has_missed_deadline(&guard) {
-            if sent_done {
-                finished = true;
-                return CallbackProgression::Stop;
-            }
-            tracing::debug!("no arm state within the deadline");
-            return CallbackProgression::Continue;
-        }
-        if !id.has_event_from(&guard) {
-            return CallbackProgression::Continue;
-        }
-        let mut stop = false;
-        state.drain(|h, payload| {
-            if stop {
-                return;
-            }
-            if payload.len() >= n {
-                joints.copy_from_slice(&payload[..n]);
-            }
-            if h.config_hash != config_hash || h.links as usize != n {
-                failure = Some(anyhow::anyhow!(
-                    "config mismatch: arm_sim runs stack hash {:016x} with {} links, planner {:016x} with {n}",
-                    h.config_hash, h.links, config_hash
-                ));
-                stop = true;
-                return;
-            }
-            if h.task_hash != task_hash {
-                failure = Some(anyhow::anyhow!(
-                    "task mismatch: arm_sim started from another task than '{}' (hash {:016x} vs {:016x})",
-                    task.name, h.task_hash, task_hash
-                ));
-                stop = true;
-                return;
-            }
-            if h.phase == phase::DONE {
-                finished = true;
-                stop = true;
-                return;
-            }
-            let started = now_ns();
-            let now_s = h.run_cycle as f64 * dt;
-            if h.run_cycle >= 0 && !sent_done && !floor {
-                let tip = arm.tip(&joints);
-                for i in &mut report.inspection {
-                    let d = (tip - nalgebra::Vector2::new(i.point[0], i.point[1])).norm();
-                    i.nearest_m = i.nearest_m.min(d);
-                }
-                if let Ok(planned) = plan.sample(now_s) {
-                    let err = (tip - planned.position).norm();
-                    report.tracked_cycles += 1;
-                    report.max_tip_error_m = report.max_tip_error_m.max(err);
-                    report.final_tip_error_m = err;
-                    sum_sq += err * err;
-                    if h.cycles_since_disturbance >= settle_cycles {
-                        report.undisturbed_cycles += 1;
-                        report.max_tip_error_undisturbed_m = report.max_tip_error_undisturbed_m.max(err);
-                    }
-                }
-            }
-            let next_s = if h.run_cycle < 0 { 0.0 } else { now_s + dt };
-            let done = next_s > end_s;
-            let planned = if floor {
-                Ok(crate::PlanSample {
-                    position: nalgebra::Vector2::new(joints[0], joints[1]),
-                    ..floor_sample
-                })
-            } else {
-                plan.sample(next_s.min(end_s))
-            };
-            let sample = match planned {
-                Ok(s) => s,
-                Err(e) => {
-                    failure = Some(anyhow::anyhow!("plan sample at t = {next_s:.3} s: {e}"));
-                    stop = true;
-                    return;
-                }
-            };
-            let hold = h.run_cycle < 0 || done;
-            let v = |x: f64| if hold { 0.0 } else { x };
-            let s = sample.structure;
-            let msg = SetpointMsg {
-                cycle: h.cycle,
-                run_cycle: h.run_cycle,
-                config_hash,
-                stamps: Stamps { state_ns: h.stamps.state_ns, planner_ns: now_ns(), ..Stamps::default() },
-                flags: flags::HAS_SHAPE | if done { flags::DONE } else { 0 },
-                stage: sample.stage as u32,
-                position: [sample.position.x, sample.position.y],
-                velocity: [v(sample.velocity.x), v(sample.velocity.y)],
-                acceleration: [v(sample.acceleration.x), v(sample.acceleration.y)],
-                arc_links: s.arc_links() as u32,
-                line_links: s.line_links() as u32,
-                order: u32::from(s.order() == Order::LineFirst),
-                mirrored: u32::from(s.mirrored()),
-                line: [sample.params.line_angle, v(sample.rates.line_angle), v(sample.accelerations.line_angle)],
-                bend: [sample.params.bend, v(sample.rates.bend), v(sample.accelerations.bend)],
-                compute_ns: now_ns().saturating_sub(started),
-            };
-            let _ = hist.record(msg.compute_ns.max(1));
-            if let Err(e) = setpoint.send(msg) {
-                failure = Some(e.into());
-                stop = true;
-                return;
-            }
-            if done && !sent_done {
-                tracing::info!(t = next_s, "task complete, sent done");
-                sent_done = true;
-                // The planner reached the end it was given: the task's, or --duration's.
-                report.completed = true;
-            }
-        });
-        progression(stop)
-    });
+    let mut stage = PlannerStage {
+        state: &state,
+        setpoint: &setpoint,
+        plan: &plan,
+        arm,
+        task_name: &task.name,
+        config_hash,
+        task_hash,
+        dt,
+        end_s,
+        floor: args.floor,
+        floor_sample,
+        joints: vec![0.0; n],
+        latest: None,
+        sum_sq: 0.0,
+        hist: bus::stats::latency_histogram(),
+        sent_done: false,
+        last_sent: None,
+        report,
+    };
+    let result = runtime.run(&mut stage, &[&state.listener], None);
+    let PlannerStage {
+        mut report,
+        sum_sq,
+        hist,
+        ..
+    } = stage;
+    report.runtime = runtime.report().clone();
     if report.tracked_cycles > 0 {
         report.rms_tip_error_m = (sum_sq / report.tracked_cycles as f64).sqrt();
     }
     report.compute_ns = bus::stats::Percentiles::of(&hist);
-    finish(args.common.report.as_deref(), &report, failure, result)
+    let failure = result.err();
+    finish(args.common.report.as_deref(), &report, failure, Ok::<(), ()>(()))
+}
+
+/// The planner's per-wake step: the newest valid state in, one setpoint out.
+struct PlannerStage<'a> {
+    state: &'a SliceInlet<StateHeader>,
+    setpoint: &'a SetpointOutlet,
+    plan: &'a Plan,
+    arm: Arm,
+    task_name: &'a str,
+    config_hash: u64,
+    task_hash: u64,
+    dt: f64,
+    end_s: f64,
+    floor: bool,
+    floor_sample: crate::PlanSample,
+    joints: Vec<f64>,
+    /// The newest valid state of this wake and the oldest cycle it answers for.
+    latest: Option<(StateHeader, u64)>,
+    sum_sq: f64,
+    hist: bus::stats::Histogram<u64>,
+    sent_done: bool,
+    /// Cycle of the last setpoint sent.
+    last_sent: Option<u64>,
+    report: Report,
+}
+
+impl Stage for PlannerStage<'_> {
+    fn process(&mut self, wake: Wake) -> anyhow::Result<Flow> {
+        if wake != Wake::Input {
+            return Ok(Flow::Continue);
+        }
+        let n = self.joints.len();
+        let mut newest = Newest::default();
+        let mut mismatch = None;
+        self.latest = None;
+        let joints = &mut self.joints;
+        let latest = &mut self.latest;
+        let bad = &mut self.report.bad_states;
+        self.state.drain(|h, payload| {
+            if h.config_hash != self.config_hash || h.links as usize != n {
+                mismatch = Some(format!(
+                    "config mismatch: arm_sim runs stack hash {:016x} with {} links, planner {:016x} with {n}",
+                    h.config_hash, h.links, self.config_hash
+                ));
+                return;
+            }
+            if h.task_hash != self.task_hash {
+                mismatch = Some(format!(
+                    "task mismatch: arm_sim started from another task than '{}' (hash {:016x} vs {:016x})",
+                    self.task_name, h.task_hash, self.task_hash
+                ));
+                return;
+            }
+            if payload.len() != 2 * n || !payload.iter().all(|v| v.is_finite()) {
+                *bad += 1;
+                return;
+            }
+            newest.take(h.cycle);
+            joints.copy_from_slice(&payload[..n]);
+            *latest = Some((*h, h.cycle));
+        });
+        if let Some(m) = mismatch {
+            anyhow::bail!(m);
+        }
+        self.report.superseded_states += newest.superseded;
+        let Some((h, _)) = self.latest else {
+            return Ok(Flow::Continue);
+        };
+        let since = newest.since(h.cycle, self.last_sent);
+        self.last_sent = Some(h.cycle);
+        if self.floor && h.flags & state_flags::FLOOR == 0 {
+            anyhow::bail!("the floor planner refuses to run beside a non-floor arm_sim");
+        }
+        if h.phase == phase::DONE {
+            return Ok(Flow::Stop);
+        }
+        self.step(&h, since)?;
+        Ok(Flow::Continue)
+    }
+}
+
+impl PlannerStage<'_> {
+    /// Tracks the state's tip against the plan, and sends the setpoint for the
+    /// next cycle. Task time comes from the clock (`run_cycle`), which holds it
+    /// while the arm brakes: then the setpoint stands still.
+    fn step(&mut self, h: &StateHeader, since: u64) -> anyhow::Result<()> {
+        let started = now_ns();
+        let (dt, end_s) = (self.dt, self.end_s);
+        let now_s = h.run_cycle as f64 * dt;
+        let report = &mut self.report;
+        if h.run_cycle >= 0 && !self.sent_done && !self.floor {
+            let tip = self.arm.tip(&self.joints);
+            for i in &mut report.inspection {
+                let d = (tip - nalgebra::Vector2::new(i.point[0], i.point[1])).norm();
+                i.nearest_m = i.nearest_m.min(d);
+            }
+            if let Ok(planned) = self.plan.sample(now_s) {
+                let err = (tip - planned.position).norm();
+                report.tracked_cycles += 1;
+                report.max_tip_error_m = report.max_tip_error_m.max(err);
+                report.final_tip_error_m = err;
+                self.sum_sq += err * err;
+                if h.cycles_since_disturbance >= bus::messages::SETTLE_CYCLES {
+                    report.undisturbed_cycles += 1;
+                    report.max_tip_error_undisturbed_m =
+                        report.max_tip_error_undisturbed_m.max(err);
+                }
+            }
+        }
+        let braking = h.flags & state_flags::BRAKING != 0;
+        report.held_cycles += u64::from(braking && h.run_cycle >= 0);
+        let next_s = if h.run_cycle < 0 { 0.0 } else { now_s + dt };
+        let done = next_s > end_s;
+        let sample = if self.floor {
+            crate::PlanSample {
+                position: nalgebra::Vector2::new(self.joints[0], self.joints[1]),
+                ..self.floor_sample
+            }
+        } else {
+            self.plan
+                .sample(next_s.min(end_s))
+                .map_err(|e| anyhow::anyhow!("plan sample at t = {next_s:.3} s: {e}"))?
+        };
+        let hold = h.run_cycle < 0 || done || braking;
+        let v = |x: f64| if hold { 0.0 } else { x };
+        let s = sample.structure;
+        let msg = SetpointMsg {
+            cycle: h.cycle,
+            since_cycle: since,
+            run_cycle: h.run_cycle,
+            config_hash: self.config_hash,
+            stamps: Stamps {
+                state_ns: h.stamps.state_ns,
+                planner_ns: now_ns(),
+                ..Stamps::default()
+            },
+            flags: flags::HAS_SHAPE | if done { flags::DONE } else { 0 },
+            stage: sample.stage as u32,
+            position: [sample.position.x, sample.position.y],
+            velocity: [v(sample.velocity.x), v(sample.velocity.y)],
+            acceleration: [v(sample.acceleration.x), v(sample.acceleration.y)],
+            arc_links: s.arc_links() as u32,
+            line_links: s.line_links() as u32,
+            order: u32::from(s.order() == Order::LineFirst),
+            mirrored: u32::from(s.mirrored()),
+            line: [
+                sample.params.line_angle,
+                v(sample.rates.line_angle),
+                v(sample.accelerations.line_angle),
+            ],
+            bend: [
+                sample.params.bend,
+                v(sample.rates.bend),
+                v(sample.accelerations.bend),
+            ],
+            compute_ns: now_ns().saturating_sub(started),
+        };
+        let _ = self.hist.record(msg.compute_ns.max(1));
+        self.setpoint.send(msg)?;
+        if done && !self.sent_done {
+            tracing::info!(t = next_s, "task complete, sent done");
+            self.sent_done = true;
+            // The planner reached the end it was given: the task's, or --duration's.
+            self.report.completed = true;
+        }
+        Ok(())
+    }
 }

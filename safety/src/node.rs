@@ -1,11 +1,14 @@
 //! The safety process: wakes on each joint reference (and on each arm state, to
 //! brake in step with the clock when references stop) and publishes the command.
 
-use bus::iceoryx2::prelude::*;
-use bus::messages::{flags, CommandHeader, Stamps};
-use bus::node::{deadline, finish, init_logging, progression, waitset, CommonArgs};
+use bus::messages::{
+    flags, phase, state_flags, CommandHeader, ReferenceHeader, Stamps, StateHeader,
+};
+use bus::node::{finish, init_logging, CommonArgs};
+use bus::runtime::{Flow, Newest, RuntimeBuilder, Stage, Wake};
 use bus::time::now_ns;
 use bus::topics;
+use bus::topics::{SliceInlet, SliceOutlet};
 use kinematics::polygon::max_extension_rate;
 use kinematics::Arm;
 use serde::Serialize;
@@ -24,6 +27,10 @@ pub struct Args {
     /// Task whose obstacles get barrier rows (the one `arm_sim` runs; checked).
     #[arg(long)]
     pub task: Option<String>,
+    /// The bench's copy-forward floor (set by `polyarm bench` alone): forwards
+    /// q̇_ref unfiltered, and so refuses to run beside a non-floor arm_sim.
+    #[arg(long, hide = true)]
+    pub floor: bool,
 }
 
 #[derive(Debug, Default, Serialize)]
@@ -46,7 +53,13 @@ struct Report {
     alpha_rate_bound_by: &'static str,
     /// Which rows turned the fast path down, in cycles.
     fast_path_misses: crate::filter::FastPathMisses,
+    /// States dropped as malformed (wrong length, non-finite): they never
+    /// become the arm's state.
+    bad_states: u64,
+    /// Valid references superseded by a newer one in the same wake.
+    superseded_references: u64,
     realtime: bus::node::Realtime,
+    runtime: bus::runtime::RuntimeReport,
 }
 
 /// Runs the filter until the task is done or a signal arrives.
@@ -77,7 +90,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         tracing::warn!("no --task given: no obstacle barrier rows (give the task arm_sim runs)");
     }
     let (qmin, qmax) = config.position_limits()?;
-    let mut filter = SafetyFilter::new(
+    let filter = SafetyFilter::new(
         &vmax,
         &amax,
         FilterSettings {
@@ -95,33 +108,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     )?
     .with_position_limits(&qmin, &qmax, config.limits.position_margin)?;
 
-    let mut barriers = crate::barrier::Barriers::new(&arm, &config.safety);
+    let barriers = crate::barrier::Barriers::new(&arm, &config.safety);
 
     let node = topics::create_node("safety", &ns)?;
     let references = topics::reference_inlet(&node, &ns)?;
     let state = topics::state_inlet(&node, &ns)?;
     let command = topics::command_outlet(&node, &ns, n)?;
-    let ws = waitset("safety")?;
-    let ref_guard = ws
-        .attach_deadline(&references.listener, deadline(&config))
-        .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
-    // Held, not read: the attachment wakes this process on every state.
-    let _state_guard = ws
-        .attach_notification(&state.listener)
-        .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
+    let mut runtime = RuntimeBuilder::new("safety", &config).create()?;
     tracing::info!(namespace = %ns, "safety up");
 
-    let (mut q, mut qd_arm) = (vec![0.0; n], vec![0.0; n]);
-    let mut history = crate::history::StateHistory::new(n, topics::BUFFER);
-    let (mut q_ref, mut qd_ref, mut qdd_ref) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-    let (mut jx, mut jy) = (vec![0.0; n], vec![0.0; n]);
-    let (mut nominal, mut out) = (vec![0.0; n], vec![0.0; n]);
-    let mut state_cycle: Option<u64> = None;
-    let mut state_stamp = 0u64;
-    let mut last_ref_cycle: Option<u64> = None;
-    let mut stale = false;
-    let mut fallback_episode = false;
-    let mut hist = bus::stats::latency_histogram();
     // Eq 30 (corrected) bounds α̇ by joint 1, eq 31 by the slowest of joints 2..n.
     let inner = vmax[1..].iter().copied().fold(f64::INFINITY, f64::min);
     let by_first = max_extension_rate(n, vmax[0], f64::INFINITY);
@@ -131,190 +126,320 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         (by_inner, "joints 2..n")
     };
-    let mut report = Report {
-        alpha_rate_max_per_s: alpha_bound.0,
-        alpha_rate_bound_by: alpha_bound.1,
-        ..Default::default()
+    let mut stage = SafetyStage {
+        state: &state,
+        references: &references,
+        command: &command,
+        filter,
+        barriers,
+        obstacles,
+        arm,
+        config_hash,
+        task_hash,
+        dt,
+        gain,
+        deadline_cycles: u64::from(config.deadline_cycles),
+        floor: args.floor,
+        q: vec![0.0; n],
+        qd_arm: vec![0.0; n],
+        newest_state: None,
+        history: crate::history::StateHistory::new(n, topics::BUFFER),
+        q_ref: vec![0.0; n],
+        qd_ref: vec![0.0; n],
+        qdd_ref: vec![0.0; n],
+        jx: vec![0.0; n],
+        jy: vec![0.0; n],
+        nominal: vec![0.0; n],
+        out: vec![0.0; n],
+        last_ref_cycle: None,
+        stale: false,
+        fallback_episode: false,
+        hist: bus::stats::latency_histogram(),
+        report: Report {
+            alpha_rate_max_per_s: alpha_bound.0,
+            alpha_rate_bound_by: alpha_bound.1,
+            realtime: bus::node::apply_realtime(&config, 1, 80),
+            ..Default::default()
+        },
     };
-    let mut failure: Option<anyhow::Error> = None;
-    let deadline_cycles = u64::from(config.deadline_cycles);
+    let result = runtime.run(&mut stage, &[&state.listener, &references.listener], None);
+    let mut report = stage.report;
+    report.filter_time_ns = bus::stats::Percentiles::of(&stage.hist);
+    report.fast_path_misses = stage.filter.fast_path_misses();
+    report.runtime = runtime.report().clone();
+    finish(
+        args.common.report.as_deref(),
+        &report,
+        result.err(),
+        Ok::<(), ()>(()),
+    )
+}
 
-    let send = |out: &[f64],
-                cycle: u64,
-                run_cycle: i64,
-                stamps: Stamps,
-                cmd_flags: u32,
-                compute_ns: u64| {
-        command.send(n, |p| {
-            p.copy_from_slice(out);
-            CommandHeader {
-                cycle,
-                run_cycle,
-                config_hash,
-                stamps,
-                links: n as u32,
-                flags: cmd_flags,
-                compute_ns,
-            }
-        })
-    };
-    let mut waiter = bus::wait::Waiter::new(&config);
-    report.realtime = bus::node::apply_realtime(&config, 1, 80);
-    let floor = config.node.floor;
-    let result = waiter.run(&ws, |id| {
-        // States first, on every wake: the reference of cycle c must meet the
-        // state of cycle c, even when both events arrive in one wake-up.
-        {
-            let mut latest = None;
-            state.drain(|h, payload| {
-                if payload.len() == 2 * n {
-                    q.copy_from_slice(&payload[..n]);
-                    qd_arm.copy_from_slice(&payload[n..]);
-                    history.push(h.cycle, &payload[..n], &payload[n..]);
-                }
-                latest = Some(*h);
-            });
-            if let Some(h) = latest {
-                if h.config_hash != config_hash {
-                    failure = Some(anyhow::anyhow!(
-                        "config mismatch: arm_sim runs stack hash {:016x}, safety {:016x}",
-                        h.config_hash,
-                        config_hash
-                    ));
-                    return CallbackProgression::Stop;
-                }
-                if task_hash.is_some_and(|t| t != h.task_hash) {
-                    failure = Some(anyhow::anyhow!(
-                        "task mismatch: safety has the obstacles of another task than arm_sim's"
-                    ));
-                    return CallbackProgression::Stop;
-                }
-                if h.phase == bus::messages::phase::DONE {
-                    return CallbackProgression::Stop;
-                }
-                state_cycle = Some(h.cycle);
-                state_stamp = h.stamps.state_ns;
-                // Brake in step with the clock when the reference has gone stale.
-                let fresh = last_ref_cycle.is_some_and(|c| c + deadline_cycles >= h.cycle);
-                if !fresh {
-                    if !stale && last_ref_cycle.is_some() {
-                        tracing::warn!(
-                            cycle = h.cycle,
-                            "no fresh joint reference: braking to rest"
-                        );
-                        report.stale_stops += 1;
-                    }
-                    stale = last_ref_cycle.is_some() || stale;
-                    filter.brake_into(&q, &qd_arm, &mut out);
-                    report.stale_cycles += u64::from(last_ref_cycle.is_some());
-                    let stamps = Stamps {
-                        state_ns: state_stamp,
-                        safety_ns: now_ns(),
-                        ..Stamps::default()
-                    };
-                    if let Err(e) = send(&out, h.cycle, h.run_cycle, stamps, flags::STALE, 0) {
-                        failure = Some(e.into());
-                        return CallbackProgression::Stop;
-                    }
-                }
-            }
+/// Safety's per-wake step: the newest states in (kept by cycle), then the
+/// newest valid reference filtered against the newest state.
+struct SafetyStage<'a> {
+    state: &'a SliceInlet<StateHeader>,
+    references: &'a SliceInlet<ReferenceHeader>,
+    command: &'a SliceOutlet<CommandHeader>,
+    filter: SafetyFilter,
+    barriers: crate::barrier::Barriers,
+    obstacles: Vec<Vec<nalgebra::Vector2<f64>>>,
+    arm: Arm,
+    config_hash: u64,
+    task_hash: Option<u64>,
+    dt: f64,
+    gain: f64,
+    deadline_cycles: u64,
+    floor: bool,
+    /// The newest valid state: every limit row is built against it.
+    q: Vec<f64>,
+    qd_arm: Vec<f64>,
+    newest_state: Option<StateHeader>,
+    /// Recent states by cycle, for the tracking term of an older reference.
+    history: crate::history::StateHistory,
+    q_ref: Vec<f64>,
+    qd_ref: Vec<f64>,
+    qdd_ref: Vec<f64>,
+    jx: Vec<f64>,
+    jy: Vec<f64>,
+    nominal: Vec<f64>,
+    out: Vec<f64>,
+    last_ref_cycle: Option<u64>,
+    stale: bool,
+    fallback_episode: bool,
+    hist: bus::stats::Histogram<u64>,
+    report: Report,
+}
+
+impl Stage for SafetyStage<'_> {
+    fn process(&mut self, wake: Wake) -> anyhow::Result<Flow> {
+        if wake != Wake::Input {
+            return Ok(Flow::Continue);
         }
-        if id.has_missed_deadline(&ref_guard) {
-            return CallbackProgression::Continue;
+        // States first, on every wake: a reference must meet the newest state,
+        // even when both events arrive in one wake-up.
+        if let Some(h) = self.take_states()? {
+            if h.phase == phase::DONE {
+                return Ok(Flow::Stop);
+            }
+            self.brake_if_stale(&h)?;
         }
-        let mut stop = false;
-        references.drain(|h, payload| {
-            if stop {
+        self.take_reference()
+    }
+}
+
+impl SafetyStage<'_> {
+    /// Drains the states: valid ones go to the history and the newest becomes
+    /// the arm's state; malformed ones are counted and change nothing.
+    fn take_states(&mut self) -> anyhow::Result<Option<StateHeader>> {
+        let n = self.q.len();
+        let mut latest = None;
+        let mut mismatch = None;
+        let (q, qd, history, bad) = (
+            &mut self.q,
+            &mut self.qd_arm,
+            &mut self.history,
+            &mut self.report.bad_states,
+        );
+        self.state.drain(|h, payload| {
+            if h.config_hash != self.config_hash {
+                mismatch = Some(format!(
+                    "config mismatch: arm_sim runs stack hash {:016x}, safety {:016x}",
+                    h.config_hash, self.config_hash
+                ));
                 return;
             }
-            let valid = h.config_hash == config_hash
+            if self.task_hash.is_some_and(|t| t != h.task_hash) {
+                mismatch = Some(
+                    "task mismatch: safety has the obstacles of another task than arm_sim's"
+                        .to_string(),
+                );
+                return;
+            }
+            let well_formed = payload.len() == 2 * n
+                && h.links as usize == n
+                && payload.iter().all(|v| v.is_finite());
+            if !well_formed {
+                *bad += 1;
+                return;
+            }
+            q.copy_from_slice(&payload[..n]);
+            qd.copy_from_slice(&payload[n..]);
+            history.push(h.cycle, &payload[..n], &payload[n..]);
+            latest = Some(*h);
+        });
+        if let Some(m) = mismatch {
+            anyhow::bail!(m);
+        }
+        if let Some(h) = latest {
+            if self.floor && h.flags & state_flags::FLOOR == 0 {
+                anyhow::bail!(
+                    "the floor safety forwards references unfiltered and refuses to run beside a non-floor arm_sim"
+                );
+            }
+            self.newest_state = Some(h);
+        }
+        Ok(latest)
+    }
+
+    /// Brakes in step with the clock when the reference has gone stale.
+    fn brake_if_stale(&mut self, h: &StateHeader) -> anyhow::Result<()> {
+        let fresh = self
+            .last_ref_cycle
+            .is_some_and(|c| c + self.deadline_cycles >= h.cycle);
+        if fresh {
+            return Ok(());
+        }
+        let started = self.last_ref_cycle.is_some();
+        if !self.stale && started {
+            tracing::warn!(cycle = h.cycle, "no fresh joint reference: braking to rest");
+            self.report.stale_stops += 1;
+        }
+        self.stale |= started;
+        self.report.stale_cycles += u64::from(started);
+        self.filter.brake_into(&self.q, &self.qd_arm, &mut self.out);
+        let stamps = Stamps {
+            state_ns: h.stamps.state_ns,
+            safety_ns: now_ns(),
+            ..Stamps::default()
+        };
+        self.send(h.cycle, h.cycle, h.run_cycle, stamps, flags::STALE, 0)
+    }
+
+    /// The newest valid reference of this wake, filtered into one command.
+    fn take_reference(&mut self) -> anyhow::Result<Flow> {
+        let n = self.q.len();
+        let mut newest = Newest::default();
+        let mut latest: Option<ReferenceHeader> = None;
+        let (q_ref, qd_ref, qdd_ref, bad) = (
+            &mut self.q_ref,
+            &mut self.qd_ref,
+            &mut self.qdd_ref,
+            &mut self.report.bad_input_cycles,
+        );
+        let last = self.last_ref_cycle;
+        self.references.drain(|h, payload| {
+            let valid = h.config_hash == self.config_hash
                 && h.links as usize == n
                 && payload.len() == 3 * n
                 && payload.iter().all(|v| v.is_finite())
-                && last_ref_cycle.is_none_or(|c| h.cycle >= c);
+                && last.is_none_or(|c| h.cycle >= c);
             if !valid {
-                report.bad_input_cycles += 1;
+                *bad += 1;
                 tracing::debug!(
                     cycle = h.cycle,
                     "dropped invalid reference (NaN, wrong n, config or seq going backwards)"
                 );
                 return;
             }
-            if state_cycle.is_none() {
-                return;
-            }
+            newest.take(h.since_cycle);
             q_ref.copy_from_slice(&payload[..n]);
             qd_ref.copy_from_slice(&payload[n..2 * n]);
             qdd_ref.copy_from_slice(&payload[2 * n..]);
-            if stale {
-                tracing::info!(cycle = h.cycle, "fresh joint reference again: resuming");
-                stale = false;
-            }
-            last_ref_cycle = Some(h.cycle);
-            let started = now_ns();
-            // The state this reference was computed from; the newest if it is gone.
-            let (q, qd_arm) = history.get(h.cycle).unwrap_or((&q, &qd_arm));
-            // Mean velocity over the coming cycle, plus a fraction `gain` of the error
-            // that will be left at its end: u = (1 − g)·q̄̇ + g·(q_ref − q)/dt.
-            for i in 0..n {
-                let mean = qd_ref[i] - 0.5 * qdd_ref[i] * dt;
-                nominal[i] = (1.0 - gain) * mean + gain * (q_ref[i] - q[i]) / dt;
-            }
-            let outcome = if floor {
-                // The floor copies its input forward: q̇_ref, unfiltered.
-                out.copy_from_slice(&qd_ref);
-                Outcome::FastPath
-            } else {
-                arm.jacobian_into(q, &mut jx, &mut jy);
-                barriers.fill(q, &obstacles, &mut filter);
-                filter.filter_into(&nominal, &jx, &jy, q, qd_arm, &mut out)
-            };
-            let mut cmd_flags = h.flags & flags::DONE;
-            match outcome {
-                Outcome::FastPath => {
-                    report.fast_path_cycles += 1;
-                    fallback_episode = false;
-                }
-                Outcome::Qp | Outcome::ActiveSet => {
-                    report.qp_active_cycles += 1;
-                    report.active_set_cycles += u64::from(outcome == Outcome::ActiveSet);
-                    cmd_flags |= flags::QP_ACTIVE;
-                    fallback_episode = false;
-                }
-                Outcome::Fallback(status) => {
-                    report.fallback_cycles += 1;
-                    cmd_flags |= flags::FALLBACK;
-                    if !fallback_episode {
-                        tracing::warn!(
-                            cycle = h.cycle,
-                            ?status,
-                            "QP failed: braking inside the limits"
-                        );
-                        fallback_episode = true;
-                    }
-                }
-                Outcome::BadInput => {
-                    report.bad_input_cycles += 1;
-                    cmd_flags |= flags::FALLBACK;
-                }
-            }
-            let compute_ns = now_ns().saturating_sub(started);
-            let _ = hist.record(compute_ns.max(1));
-            let mut stamps = h.stamps;
-            stamps.safety_ns = now_ns();
-            if let Err(e) = send(&out, h.cycle, h.run_cycle, stamps, cmd_flags, compute_ns) {
-                failure = Some(e.into());
-                stop = true;
-                return;
-            }
-            report.cycles += 1;
-            if h.flags & flags::DONE != 0 {
-                stop = true;
-            }
+            latest = Some(*h);
         });
-        progression(stop)
-    });
-    report.filter_time_ns = bus::stats::Percentiles::of(&hist);
-    report.fast_path_misses = filter.fast_path_misses();
-    finish(args.common.report.as_deref(), &report, failure, result)
+        self.report.superseded_references += newest.superseded;
+        let (Some(h), Some(_)) = (latest, self.newest_state) else {
+            return Ok(Flow::Continue);
+        };
+        if self.stale {
+            tracing::info!(cycle = h.cycle, "fresh joint reference again: resuming");
+            self.stale = false;
+        }
+        let since = newest.since(h.cycle, self.last_ref_cycle);
+        self.last_ref_cycle = Some(h.cycle);
+        let started = now_ns();
+        let (dt, gain) = (self.dt, self.gain);
+        // Tracking: the error against the state this reference was computed
+        // from (the newest if it is gone), u = (1 − g)·q̄̇ + g·(q_ref − q)/dt.
+        let (q_own, _) = self.history.get(h.cycle).unwrap_or((&self.q, &self.qd_arm));
+        for i in 0..n {
+            let mean = self.qd_ref[i] - 0.5 * self.qdd_ref[i] * dt;
+            self.nominal[i] = (1.0 - gain) * mean + gain * (self.q_ref[i] - q_own[i]) / dt;
+        }
+        // Every limit row: against the newest state, the one the command acts on.
+        let outcome = if self.floor {
+            // The floor copies its input forward: q̇_ref, unfiltered.
+            self.out.copy_from_slice(&self.qd_ref);
+            Outcome::FastPath
+        } else {
+            self.arm.jacobian_into(&self.q, &mut self.jx, &mut self.jy);
+            self.barriers.fill(&self.q, &self.obstacles, &mut self.filter);
+            self.filter.filter_into(
+                &self.nominal,
+                &self.jx,
+                &self.jy,
+                &self.q,
+                &self.qd_arm,
+                &mut self.out,
+            )
+        };
+        let mut cmd_flags = h.flags & flags::DONE;
+        let report = &mut self.report;
+        match outcome {
+            Outcome::FastPath => {
+                report.fast_path_cycles += 1;
+                self.fallback_episode = false;
+            }
+            Outcome::Qp | Outcome::ActiveSet => {
+                report.qp_active_cycles += 1;
+                report.active_set_cycles += u64::from(outcome == Outcome::ActiveSet);
+                cmd_flags |= flags::QP_ACTIVE;
+                self.fallback_episode = false;
+            }
+            Outcome::Fallback(status) => {
+                report.fallback_cycles += 1;
+                cmd_flags |= flags::FALLBACK;
+                if !self.fallback_episode {
+                    tracing::warn!(cycle = h.cycle, ?status, "QP failed: braking inside the limits");
+                    self.fallback_episode = true;
+                }
+            }
+            Outcome::BadInput => {
+                report.bad_input_cycles += 1;
+                cmd_flags |= flags::FALLBACK;
+            }
+        }
+        let compute_ns = now_ns().saturating_sub(started);
+        let _ = self.hist.record(compute_ns.max(1));
+        let mut stamps = h.stamps;
+        stamps.safety_ns = now_ns();
+        self.send(h.cycle, since, h.run_cycle, stamps, cmd_flags, compute_ns)
+?;
+        self.report.cycles += 1;
+        Ok(if h.flags & flags::DONE != 0 {
+            Flow::Stop
+        } else {
+            Flow::Continue
+        })
+    }
+
+    /// Publishes `out` for pipeline cycle `cycle`, built against the newest state.
+    fn send(
+        &self,
+        cycle: u64,
+        since_cycle: u64,
+        run_cycle: i64,
+        stamps: Stamps,
+        cmd_flags: u32,
+        compute_ns: u64,
+    ) -> anyhow::Result<()> {
+        let n = self.out.len();
+        let state_cycle = self.newest_state.map_or(cycle, |s| s.cycle);
+        self.command.send(n, |p| {
+            p.copy_from_slice(&self.out);
+            CommandHeader {
+                cycle,
+                state_cycle,
+                since_cycle,
+                run_cycle,
+                config_hash: self.config_hash,
+                stamps,
+                links: n as u32,
+                flags: cmd_flags,
+                compute_ns,
+            }
+        })?;
+        Ok(())
+    }
 }

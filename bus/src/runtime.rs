@@ -1,0 +1,274 @@
+//! One loop for every process: waiting, signals, silence and the clock check.
+//!
+//! A stage plugs in its per-wake step ([`Stage::process`]) the way a copper-rs
+//! task plugs in `process`; the runtime owns the WaitSet, the wait strategy,
+//! SIGINT/SIGTERM, and what happens when the inputs fall silent. Resilience is
+//! written here once:
+//! - an interrupted wait (EINTR, e.g. the `SIGCONT` after a `SIGSTOP`) is not a
+//!   stop: the loop goes on. Treating it as one ended a stalled process with
+//!   status 0, and the loop never closed again;
+//! - every [`SILENCE`] the stage is called even without input, so it can brake
+//!   or notice that its inputs stopped;
+//! - a stage that is not the clock stops cleanly once the clock's node
+//!   (`arm_sim`) is gone from the namespace, and not while it is merely stalled;
+//! - SIGINT/SIGTERM go to [`Stage::terminate`], which may keep the loop
+//!   running (the clock brakes the arm to rest before it exits).
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use serde::Serialize;
+
+use crate::config::StackConfig;
+use crate::timer::PeriodicTimer;
+use crate::topics::{self, BusError};
+use crate::wait::Waiter;
+
+/// How often a stage is called when no input comes.
+pub const SILENCE: Duration = Duration::from_millis(100);
+
+/// Role name of the process that owns the clock.
+pub const CLOCK_ROLE: &str = "arm_sim";
+
+/// Whether the runtime should keep calling the stage.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    Continue,
+    Stop,
+}
+
+impl Flow {
+    fn progression(self) -> CallbackProgression {
+        match self {
+            Flow::Continue => CallbackProgression::Continue,
+            Flow::Stop => CallbackProgression::Stop,
+        }
+    }
+}
+
+/// Why the stage is called.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// An input was notified: drain the inlets.
+    Input,
+    /// The clock's timer fired (only for a stage run with a timer).
+    Tick,
+    /// No input for [`SILENCE`].
+    Silence,
+}
+
+/// A process's per-wake work; inlets and outlets live in the stage.
+pub trait Stage {
+    /// One wake-up: drain, compute, publish. An error ends the process.
+    ///
+    /// # Errors
+    /// Whatever makes going on wrong (a peer on another config, a bus failure).
+    fn process(&mut self, wake: Wake) -> anyhow::Result<Flow>;
+
+    /// SIGINT or SIGTERM arrived. The default stops at once.
+    fn terminate(&mut self) -> Flow {
+        Flow::Stop
+    }
+}
+
+/// What the runtime itself saw, for the process's report.
+#[derive(Debug, Clone, Default, Serialize, PartialEq, Eq)]
+pub struct RuntimeReport {
+    /// Waits interrupted by a signal (SIGCONT after SIGSTOP, …) and resumed.
+    pub interrupted_waits: u64,
+    /// Wake-ups with no input for [`SILENCE`].
+    pub silent_wakes: u64,
+    /// The longest time without any input, ms.
+    pub longest_silence_ms: u64,
+    /// SIGINT/SIGTERM received.
+    pub termination_requests: u64,
+    /// The stage stopped because the clock's node was gone.
+    pub clock_gone: bool,
+}
+
+/// Builder of a [`Runtime`].
+pub struct RuntimeBuilder<'a> {
+    role: &'static str,
+    config: &'a StackConfig,
+    watch_clock: bool,
+}
+
+impl<'a> RuntimeBuilder<'a> {
+    pub fn new(role: &'static str, config: &'a StackConfig) -> Self {
+        Self {
+            role,
+            config,
+            watch_clock: role != CLOCK_ROLE,
+        }
+    }
+
+    /// # Errors
+    /// [`BusError::Node`] if the WaitSet cannot be created.
+    pub fn create(self) -> Result<Runtime, BusError> {
+        let waitset = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .create::<ipc::Service>()
+            .map_err(|e| BusError::Node {
+                role: self.role.to_string(),
+                reason: format!("waitset: {e:?}"),
+            })?;
+        Ok(Runtime {
+            role: self.role,
+            namespace: self.config.namespace.clone(),
+            waitset,
+            waiter: Waiter::new(self.config),
+            watch_clock: self.watch_clock,
+            report: RuntimeReport::default(),
+        })
+    }
+}
+
+/// The loop of one process.
+pub struct Runtime {
+    role: &'static str,
+    namespace: String,
+    waitset: WaitSet<ipc::Service>,
+    waiter: Waiter,
+    watch_clock: bool,
+    report: RuntimeReport,
+}
+
+impl Runtime {
+    /// Calls `stage` on every input of `inputs`, every tick of `timer`, and
+    /// every [`SILENCE`], until it stops, fails, or a termination it accepts.
+    ///
+    /// # Errors
+    /// The stage's error, or a WaitSet failure.
+    pub fn run<S: Stage>(
+        &mut self,
+        stage: &mut S,
+        inputs: &[&Listener<ipc::Service>],
+        timer: Option<&PeriodicTimer>,
+    ) -> anyhow::Result<RuntimeReport> {
+        let ws = &self.waitset;
+        let attach_err = |e| anyhow::anyhow!("{}: waitset: {e:?}", self.role);
+        let mut guards = Vec::with_capacity(inputs.len());
+        for l in inputs {
+            guards.push(ws.attach_notification(*l).map_err(attach_err)?);
+        }
+        let tick_guard = match timer {
+            Some(t) => Some(ws.attach_notification(t).map_err(attach_err)?),
+            None => None,
+        };
+        let silence_guard = ws.attach_interval(SILENCE).map_err(attach_err)?;
+        let mut failure: Option<anyhow::Error> = None;
+        let mut last_input = Instant::now();
+        let (role, namespace, watch_clock) = (self.role, self.namespace.clone(), self.watch_clock);
+        let report = &mut self.report;
+        loop {
+            let result = self.waiter.run(ws, |id| {
+                let wake = if tick_guard.as_ref().is_some_and(|g| id.has_event_from(g)) {
+                    Wake::Tick
+                } else if id.has_event_from(&silence_guard) {
+                    let quiet = last_input.elapsed();
+                    if quiet < SILENCE {
+                        return CallbackProgression::Continue;
+                    }
+                    report.silent_wakes += 1;
+                    report.longest_silence_ms =
+                        report.longest_silence_ms.max(quiet.as_millis() as u64);
+                    if watch_clock && !topics::node_alive(&namespace, CLOCK_ROLE) {
+                        tracing::warn!("{role}: {CLOCK_ROLE} is gone: exiting");
+                        report.clock_gone = true;
+                        return CallbackProgression::Stop;
+                    }
+                    Wake::Silence
+                } else {
+                    last_input = Instant::now();
+                    Wake::Input
+                };
+                match stage.process(wake) {
+                    Ok(flow) => flow.progression(),
+                    Err(e) => {
+                        failure = Some(e);
+                        CallbackProgression::Stop
+                    }
+                }
+            });
+            match result {
+                Ok(WaitSetRunResult::Interrupt) => {
+                    report.interrupted_waits += 1;
+                }
+                Ok(WaitSetRunResult::TerminationRequest) => {
+                    report.termination_requests += 1;
+                    if stage.terminate() == Flow::Stop {
+                        break;
+                    }
+                }
+                Ok(WaitSetRunResult::AllEventsHandled) => {}
+                Ok(WaitSetRunResult::StopRequest) => break,
+                Err(e) => {
+                    failure.get_or_insert(anyhow::anyhow!("{role}: waitset: {e:?}"));
+                    break;
+                }
+            }
+        }
+        match failure {
+            Some(e) => Err(e),
+            None => Ok(report.clone()),
+        }
+    }
+
+    /// What the runtime saw so far (also after a failed `run`).
+    pub fn report(&self) -> &RuntimeReport {
+        &self.report
+    }
+}
+
+/// The newest of the samples drained in one wake, and the oldest cycle they
+/// answer for: the message a stage publishes supersedes every one it dropped.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Newest {
+    /// Samples drained, valid or not.
+    pub drained: u64,
+    /// Valid samples not processed because a newer one came in the same wake.
+    pub superseded: u64,
+    /// Oldest `since_cycle` among the valid samples drained.
+    pub since: Option<u64>,
+}
+
+impl Newest {
+    /// Books one valid sample of `since`: all but the last one are superseded.
+    pub fn take(&mut self, since: u64) {
+        if self.since.is_some() {
+            self.superseded += 1;
+        }
+        self.since = Some(self.since.map_or(since, |s| s.min(since)));
+    }
+
+    /// The oldest cycle the output for `cycle` answers for: every cycle since
+    /// this stage's previous output `last`, including those its buffer
+    /// overwrote while it was stalled, and whatever upstream superseded.
+    pub fn since(&self, cycle: u64, last: Option<u64>) -> u64 {
+        let upstream = self.since.unwrap_or(cycle).min(cycle);
+        match last {
+            Some(l) if l < cycle => upstream.min(l + 1),
+            _ => upstream,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_newest_answers_for_all_since_the_last_output() {
+        let mut n = Newest::default();
+        n.take(10);
+        n.take(11);
+        n.take(9); // an upstream stage superseded 9 in its own output 11
+        assert_eq!((n.superseded, n.since), (2, Some(9)));
+        assert_eq!(n.since(12, Some(3)), 4, "4..=8 overwritten in the buffer");
+        assert_eq!(n.since(12, Some(10)), 9);
+        assert_eq!(n.since(12, None), 9, "a fresh process knows no earlier output");
+        assert_eq!(Newest::default().since(5, Some(5)), 5);
+    }
+}
