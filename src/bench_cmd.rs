@@ -247,6 +247,7 @@ fn entry(c: &Combo, s: &Value, hgrm: Vec<String>) -> Value {
         "delivered_cycles": on_time + late,
         "on_time_cycles": on_time,
         "late_cycles": late,
+        "superseded_cycles": num("superseded_cycles"),
         "lost_cycles": num("lost_cycles"),
         "missed_ticks": num("missed_ticks"),
         "achieved_rate_hz": num("achieved_rate_hz"),

@@ -95,6 +95,16 @@ fn files_with_prefix(dir: &Path, prefix: &str, recurse: bool, total: &mut (u64, 
     }
 }
 
+/// Files of `namespace` in /dev/shm and under /tmp/iceoryx2 (what a stack left behind).
+pub fn namespace_files(namespace: &str) -> usize {
+    let prefix = bus::topics::file_prefix(namespace);
+    let mut shm = (0, 0, 0);
+    files_with_prefix(Path::new("/dev/shm"), &prefix, false, &mut shm);
+    let mut tmp = (0, 0, 0);
+    files_with_prefix(Path::new("/tmp/iceoryx2"), &prefix, true, &mut tmp);
+    shm.2 + tmp.2
+}
+
 impl Footprint {
     /// Takes one sample of `children` (role, pid) and of the namespace's files.
     pub fn sample(&mut self, children: &[(&str, u32)], namespace: &str) {

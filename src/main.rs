@@ -10,6 +10,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand, ValueEnum};
 
 mod bench_cmd;
+mod chaos_cmd;
 mod figures;
 mod footprint;
 mod ik_cmd;
@@ -36,6 +37,8 @@ enum Command {
     Run(run_cmd::RunArgs),
     /// Latency of the stack against a copy-forward floor pipeline, per rate, n, IK and wait strategy.
     Bench(bench_cmd::BenchArgs),
+    /// Fault matrix: stall (SIGSTOP/SIGCONT) or kill each process of a running stack at random moments.
+    Chaos(chaos_cmd::ChaosArgs),
     /// Solve one target with the polygon or pseudo-inverse IK.
     Ik(ik_cmd::IkArgs),
     /// Remove what a finished (or killed) stack left in /dev/shm and /tmp/iceoryx2.
@@ -82,6 +85,7 @@ fn main() -> anyhow::Result<ExitCode> {
     match cli.command {
         Some(Command::Ik(args)) => ik_cmd::run(args),
         Some(Command::Bench(args)) => bench_cmd::run(args),
+        Some(Command::Chaos(args)) => chaos_cmd::run(args),
         Some(Command::Node { role, args }) => Ok(node(role, args)),
         Some(Command::Run(args)) => run_cmd::run(args),
         Some(Command::Clean { namespace }) => {

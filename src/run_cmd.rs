@@ -221,7 +221,10 @@ impl Spawner {
     fn spawn(&self, role: &str, pgid: i32, attempt: u32) -> anyhow::Result<Child> {
         let dir = &self.run_dir;
         let mut cmd = Command::new(&self.exe);
-        cmd.arg("node").arg(role).arg("--config").arg(&self.config_path);
+        cmd.arg("node")
+            .arg(role)
+            .arg("--config")
+            .arg(&self.config_path);
         cmd.arg("--report").arg(dir.join(format!("{role}.json")));
         if self.floor {
             cmd.arg("--floor");
@@ -454,7 +457,11 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let mut next_endurance = started + every;
     let vmax = config.velocity_limits();
     let amax = config.acceleration_limits();
-    let rest_bound_s = vmax.iter().zip(&amax).map(|(v, a)| v / a).fold(0.0, f64::max)
+    let rest_bound_s = vmax
+        .iter()
+        .zip(&amax)
+        .map(|(v, a)| v / a)
+        .fold(0.0, f64::max)
         + f64::from(config.deadline_cycles) * config.period_s();
     loop {
         if Instant::now() >= next_endurance && statuses_all_running(&statuses) {
@@ -494,11 +501,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
                 "process": role,
                 "status": describe(status),
                 "at_s": at_s,
+                "at_ns": bus::time::now_ns(),
                 "respawned": respawn,
             }));
             if respawn {
                 *count += 1;
-                eprintln!("polyarm: {role} {}{why}: respawning ({} of {MAX_RESPAWNS})", describe(status), *count);
+                eprintln!(
+                    "polyarm: {role} {}{why}: respawning ({} of {MAX_RESPAWNS})",
+                    describe(status),
+                    *count
+                );
                 match spawner.spawn(role, pgid, *count) {
                     Ok(child) => {
                         roles_pids[i] = (role, child.id());

@@ -177,6 +177,7 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "exits": info.exits,
         "stop_requested": num(a, "stop_requested"),
         "time_to_rest_s": num(a, "time_to_rest_s"),
+        "rest_at_ns": num(a, "rest_at_ns"),
         "rest_bound_s": num(a, "rest_bound_s"),
         "final_velocities": num(a, "final_velocities"),
         "filter_time_ns": num(s, "filter_time_ns"),
@@ -294,7 +295,11 @@ pub fn human(s: &Value) -> String {
                 f["process"].as_str().unwrap_or("?"),
                 f["status"].as_str().unwrap_or("?"),
                 f["at_s"].as_f64().unwrap_or(f64::NAN),
-                if f["respawned"] == true { ", respawned" } else { "" }
+                if f["respawned"] == true {
+                    ", respawned"
+                } else {
+                    ""
+                }
             );
         }
     }

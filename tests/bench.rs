@@ -1,5 +1,5 @@
 //! A few seconds of `polyarm bench`: the report is produced and consistent
-//! (floor present, percentiles monotone, cycles = delivered + lost, every
+//! (floor present, percentiles monotone, cycles = delivered + superseded + lost, every
 //! histogram file readable). No timing is asserted.
 
 mod common;
@@ -81,7 +81,8 @@ fn short_bench_report_is_self_consistent() {
         assert!(cycles >= 900, "{what}: {cycles} cycles in 2 s at 500 Hz");
         let delivered = r["delivered_cycles"].as_u64().unwrap();
         let lost = r["lost_cycles"].as_u64().unwrap();
-        assert_eq!(cycles, delivered + lost, "{what}");
+        let superseded = r["superseded_cycles"].as_u64().unwrap();
+        assert_eq!(cycles, delivered + superseded + lost, "{what}");
         assert_eq!(
             delivered,
             r["on_time_cycles"].as_u64().unwrap() + r["late_cycles"].as_u64().unwrap()

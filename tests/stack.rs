@@ -419,8 +419,9 @@ fn barrier_rows_keep_the_arm_off_a_wall() {
     assert!(clearance[1] < 0.04, "without: {} m", clearance[1]);
 }
 
-/// `polyarm run` supervises: when a child dies, it stops the others, reports
-/// which child died and how, fails, and still leaves nothing behind.
+/// `polyarm run` supervises: when a child dies, it stops arm_sim first, which
+/// brakes the arm to rest within its limits, then the others; it reports which
+/// child died and how, fails, and still leaves nothing behind.
 #[test]
 fn launcher_reports_a_dead_child_and_stops_the_rest() {
     let _guard = serial();
@@ -474,6 +475,37 @@ fn launcher_reports_a_dead_child_and_stops_the_rest() {
             !alive(pid.as_u64().unwrap() as u32),
             "{role} outlived the launcher"
         );
+    }
+    let run_dir = std::fs::read_dir(&dir)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(s["faults"][0]["process"], "ik", "{s}");
+    assert_eq!(s["faults"][0]["respawned"], false);
+    assert_eq!(s["exits"]["ik"], "was killed by signal 9 (SIGKILL)");
+    for role in ["arm_sim", "safety", "planner"] {
+        assert_eq!(
+            s["exits"][role], "exited with status 0",
+            "{role}: {}",
+            s["exits"]
+        );
+    }
+    assert_eq!(s["stop_requested"], true);
+    let (rest, bound) = (
+        s["time_to_rest_s"].as_f64().unwrap(),
+        s["rest_bound_s"].as_f64().unwrap(),
+    );
+    assert!(rest <= bound, "at rest after {rest} s, bound {bound} s");
+    for v in s["final_velocities"].as_array().unwrap() {
+        assert_eq!(v.as_f64(), Some(0.0), "{}", s["final_velocities"]);
+    }
+    for kind in ["velocity", "acceleration", "position"] {
+        assert_eq!(s["limit_violations"][kind]["count"], 0, "{kind}");
     }
     assert_no_leftovers(&ns);
 }

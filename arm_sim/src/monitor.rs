@@ -84,8 +84,12 @@ impl LimitMonitor {
             self.seen.acceleration.book(step);
             let speed = u.abs() / self.velocity[i];
             // Above the limit already: braking at full deceleration is the best there is.
-            let braking_hard = qd.abs() > self.velocity[i] && u.abs() <= qd.abs() - da * (1.0 - SLACK) && u * qd >= 0.0;
-            self.seen.velocity.book(if braking_hard { speed.min(1.0) } else { speed });
+            let braking_hard = qd.abs() > self.velocity[i]
+                && u.abs() <= qd.abs() - da * (1.0 - SLACK)
+                && u * qd >= 0.0;
+            self.seen
+                .velocity
+                .book(if braking_hard { speed.min(1.0) } else { speed });
             let (lo, hi) = (self.position_min[i], self.position_max[i]);
             if lo.is_finite() && hi.is_finite() {
                 let next = joints[i] + u * self.dt;

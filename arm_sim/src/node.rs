@@ -93,6 +93,8 @@ struct Report {
     /// A termination request arrived, and the time the arm then took to rest.
     stop_requested: bool,
     time_to_rest_s: Option<f64>,
+    /// CLOCK_MONOTONIC ns at which the arm was at rest after the request.
+    rest_at_ns: Option<u64>,
     /// v/a of the slowest-stopping joint plus the deadline: the bound on that time.
     rest_bound_s: f64,
     runtime: bus::runtime::RuntimeReport,
@@ -316,11 +318,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     report.final_joints = sim.joints().to_vec();
     report.final_velocities = sim.velocities().to_vec();
-    let (failure, waited) = match result {
-        Ok(_) => (None, Ok::<(), ()>(())),
-        Err(e) => (Some(e), Ok(())),
-    };
-    finish(args.common.report.as_deref(), &report, failure, waited)
+    finish(args.common.report.as_deref(), &report, result.err())
 }
 
 /// The clock's per-wake step: commands in, and on each timer expiry one tick.
@@ -365,8 +363,9 @@ impl Stage for ArmSimStage<'_> {
         clock.publish(self.state, &self.sim)?;
         clock.record(&self.sim);
         if at_rest {
-            let since = clock.stop_requested_ns.unwrap_or(0);
-            clock.report.time_to_rest_s = Some(now_ns().saturating_sub(since) as f64 * 1e-9);
+            let (since, now) = (clock.stop_requested_ns.unwrap_or(0), now_ns());
+            clock.report.time_to_rest_s = Some(now.saturating_sub(since) as f64 * 1e-9);
+            clock.report.rest_at_ns = Some(now);
             tracing::info!("arm at rest after the stop request: exiting");
             return Ok(Flow::Stop);
         }
@@ -381,6 +380,9 @@ impl Stage for ArmSimStage<'_> {
     fn terminate(&mut self) -> Flow {
         let clock = &mut self.clock;
         if clock.run_start.is_none() || clock.at_rest(&self.sim) {
+            clock.report.stop_requested = true;
+            clock.report.time_to_rest_s = Some(0.0);
+            clock.report.rest_at_ns = Some(now_ns());
             return Flow::Stop;
         }
         if clock.stop_requested_ns.is_none() {
@@ -560,7 +562,10 @@ impl Clock {
         let valid = fresh && self.newest_state_cycle >= self.velocity_changed_at;
         if stopping || !fresh {
             if !fresh && !self.timed_out {
-                tracing::warn!(cycle = self.cycle, "no fresh command: braking the arm to rest");
+                tracing::warn!(
+                    cycle = self.cycle,
+                    "no fresh command: braking the arm to rest"
+                );
                 self.report.command_timeouts += 1;
                 self.timed_out = true;
             }
@@ -579,13 +584,15 @@ impl Clock {
             self.report.outdated_command_ticks += 1;
         }
         self.book_episode();
-        self.monitor.check(sim.joints(), sim.velocities(), &self.applied);
+        self.monitor
+            .check(sim.joints(), sim.velocities(), &self.applied);
         if self.applied != sim.velocities() {
             self.velocity_changed_at = self.cycle + 1;
         }
         sim.command(&self.applied);
         sim.step(self.dt);
-        self.arm.joint_positions_into(sim.joints(), &mut self.points);
+        self.arm
+            .joint_positions_into(sim.joints(), &mut self.points);
         let mut clearance = f64::NAN;
         if !self.obstacles.is_empty() {
             let c = kinematics::collision::clearance(&self.points, &self.obstacles);
@@ -696,8 +703,11 @@ impl Clock {
             Some(_) => (self.task_cycle, phase::RUNNING),
             None => (-1, phase::WARMUP),
         };
-        let state_flags = if self.braking { state_flags::BRAKING } else { 0 }
-            | if self.floor { state_flags::FLOOR } else { 0 };
+        let state_flags = if self.braking {
+            state_flags::BRAKING
+        } else {
+            0
+        } | if self.floor { state_flags::FLOOR } else { 0 };
         state.send(2 * n, |p| {
             p[..n].copy_from_slice(sim.joints());
             p[n..].copy_from_slice(sim.velocities());

@@ -1,8 +1,9 @@
-//! The clock's cycle (book the returning command, apply it, integrate, check
-//! clearance and self-clearance, record the CSV row, book the next state)
+//! The clock's cycle (book the returning command, check it against the limits,
+//! apply it, integrate, check clearance and self-clearance, record the CSV row, book the next state)
 //! makes no heap allocation after warm-up.
 
 use arm_sim::clock::{CycleBook, Returned};
+use arm_sim::monitor::LimitMonitor;
 use arm_sim::record::{Recorder, Row};
 use arm_sim::{ArmDriver, SimArm};
 use bus::alloc_count::{count, Counting};
@@ -17,7 +18,8 @@ static ALLOC: Counting = Counting;
 fn a_clock_cycle_allocates_nothing() {
     let n = 6;
     let arm = Arm::new(n, 1.0).unwrap();
-    let mut sim = SimArm::new(&[0.2; 6], 0.0, &[30.0; 6]);
+    let mut sim = SimArm::new(&[0.2; 6], 0.0);
+    let mut monitor = LimitMonitor::new(&[3.0; 6], &[30.0; 6], &[-3.0; 6], &[3.0; 6], 0.001);
     let mut book = CycleBook::default();
     let dir = std::env::temp_dir().join(format!("polyarm-alloc-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -32,6 +34,7 @@ fn a_clock_cycle_allocates_nothing() {
         book.returned(
             &Returned {
                 cycle: c,
+                since: c,
                 state_ns: base,
                 planner_ns: base + 100,
                 ik_ns: base + 200,
@@ -41,8 +44,10 @@ fn a_clock_cycle_allocates_nothing() {
             c,
         );
         for (i, v) in command.iter_mut().enumerate() {
-            *v = 0.1 * ((c as f64) * 0.01 + i as f64).sin();
+            // Ramped up from rest, so every step stays inside a·dt.
+            *v = 0.1 * ((c as f64) * 0.01 + i as f64).sin() * (c as f64 / 100.0).min(1.0);
         }
+        monitor.check(sim.joints(), sim.velocities(), &command);
         sim.command(&command);
         sim.step(0.001);
         arm.joint_positions_into(sim.joints(), &mut points);
@@ -74,5 +79,6 @@ fn a_clock_cycle_allocates_nothing() {
     let (rows, _) = recorder.finish().unwrap();
     assert_eq!(rows, 20_020);
     assert_eq!(allocations, 0, "{allocations} allocations in 20 000 cycles");
+    assert_eq!(monitor.seen.total(), 0, "{:?}", monitor.seen);
     std::fs::remove_dir_all(&dir).unwrap();
 }

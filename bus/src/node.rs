@@ -1,14 +1,10 @@
 //! What every process does the same way: its common arguments, logging,
-//! configuration loading, the WaitSet it blocks in, and its JSON report.
+//! configuration loading, and its JSON report. The loop is `crate::runtime`.
 
-use std::path::{Path, PathBuf};
-use std::time::Duration;
-
-use iceoryx2::prelude::*;
 use serde::Serialize;
+use std::path::{Path, PathBuf};
 
 use crate::config::{ConfigError, StackConfig};
-use crate::topics::BusError;
 
 /// Arguments shared by all four processes (`planner`, `ik`, `safety`, `arm_sim`).
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -55,25 +51,6 @@ pub fn init_logging(role: &'static str) {
     iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Warn);
 }
 
-/// A WaitSet that returns on SIGINT/SIGTERM instead of dying.
-///
-/// # Errors
-/// [`BusError::Node`] if the WaitSet cannot be created.
-pub fn waitset(role: &str) -> Result<WaitSet<ipc::Service>, BusError> {
-    WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
-        .create::<ipc::Service>()
-        .map_err(|e| BusError::Node {
-            role: role.to_string(),
-            reason: format!("waitset: {e:?}"),
-        })
-}
-
-/// `deadline_cycles` periods.
-pub fn deadline(config: &StackConfig) -> Duration {
-    Duration::from_secs_f64(config.deadline_cycles as f64 * config.period_s())
-}
-
 /// Writes `report` as pretty JSON to `path` (atomically: temp file, then rename).
 ///
 /// # Errors
@@ -97,35 +74,24 @@ pub fn exit_code(result: anyhow::Result<()>) -> std::process::ExitCode {
     }
 }
 
-/// Maps a drain loop's `stop` flag to the WaitSet's progression.
-pub fn progression(stop: bool) -> CallbackProgression {
-    if stop {
-        CallbackProgression::Stop
-    } else {
-        CallbackProgression::Continue
-    }
-}
-
-/// The common end of a node: write its report (if asked), then return the
-/// first failure, else the WaitSet's own error, else success.
+/// The common end of a node: write its report (if asked), then return its
+/// failure, if any.
 ///
 /// # Errors
-/// The node's failure, a WaitSet error, or the report's I/O error.
-pub fn finish<T: Serialize, R: std::fmt::Debug, E: std::fmt::Debug>(
+/// The node's failure, or the report's I/O error.
+pub fn finish<T: Serialize>(
     report_path: Option<&Path>,
     report: &T,
     failure: Option<anyhow::Error>,
-    waited: Result<R, E>,
 ) -> anyhow::Result<()> {
     if let Some(path) = report_path {
         write_report(path, report)
             .map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))?;
     }
-    if let Some(e) = failure {
-        return Err(e);
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(()),
     }
-    waited.map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
-    Ok(())
 }
 
 /// What [`apply_realtime`] was granted, for the process's report.

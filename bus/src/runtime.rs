@@ -10,7 +10,8 @@
 //! - every [`SILENCE`] the stage is called even without input, so it can brake
 //!   or notice that its inputs stopped;
 //! - a stage that is not the clock stops cleanly once the clock's node
-//!   (`arm_sim`) is gone from the namespace, and not while it is merely stalled;
+//!   (`arm_sim`) is gone from the namespace, and not while it is merely
+//!   stalled, nor before it ever came (a stage may start first);
 //! - SIGINT/SIGTERM go to [`Stage::terminate`], which may keep the loop
 //!   running (the clock brakes the arm to rest before it exits).
 
@@ -160,6 +161,8 @@ impl Runtime {
         let silence_guard = ws.attach_interval(SILENCE).map_err(attach_err)?;
         let mut failure: Option<anyhow::Error> = None;
         let mut last_input = Instant::now();
+        // Every input starts at the clock, so one proves the clock was there.
+        let mut clock_seen = false;
         let (role, namespace, watch_clock) = (self.role, self.namespace.clone(), self.watch_clock);
         let report = &mut self.report;
         loop {
@@ -174,7 +177,12 @@ impl Runtime {
                     report.silent_wakes += 1;
                     report.longest_silence_ms =
                         report.longest_silence_ms.max(quiet.as_millis() as u64);
-                    if watch_clock && !topics::node_alive(&namespace, CLOCK_ROLE) {
+                    if watch_clock && !clock_seen && topics::node_alive(&namespace, CLOCK_ROLE) {
+                        clock_seen = true;
+                    } else if watch_clock
+                        && clock_seen
+                        && !topics::node_alive(&namespace, CLOCK_ROLE)
+                    {
                         tracing::warn!("{role}: {CLOCK_ROLE} is gone: exiting");
                         report.clock_gone = true;
                         return CallbackProgression::Stop;
@@ -182,6 +190,7 @@ impl Runtime {
                     Wake::Silence
                 } else {
                     last_input = Instant::now();
+                    clock_seen = true;
                     Wake::Input
                 };
                 match stage.process(wake) {
@@ -268,7 +277,11 @@ mod tests {
         assert_eq!((n.superseded, n.since), (2, Some(9)));
         assert_eq!(n.since(12, Some(3)), 4, "4..=8 overwritten in the buffer");
         assert_eq!(n.since(12, Some(10)), 9);
-        assert_eq!(n.since(12, None), 9, "a fresh process knows no earlier output");
+        assert_eq!(
+            n.since(12, None),
+            9,
+            "a fresh process knows no earlier output"
+        );
         assert_eq!(Newest::default().since(5, Some(5)), 5);
     }
 }

@@ -18,11 +18,11 @@
 //!   (the `iox2` tool or a test).
 //! - `max_loaned_samples = 1`: each stage loans, writes and sends one sample per cycle.
 
+use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use thiserror::Error;
 

@@ -109,12 +109,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut report = stage.report;
     report.compute_ns = bus::stats::Percentiles::of(&stage.hist);
     report.runtime = runtime.report().clone();
-    finish(
-        args.common.report.as_deref(),
-        &report,
-        result.err(),
-        Ok::<(), ()>(()),
-    )
+    finish(args.common.report.as_deref(), &report, result.err())
 }
 
 /// The IK's per-wake step: the newest measured joints, then the newest valid
@@ -149,8 +144,11 @@ impl Stage for IkStage<'_> {
             return Ok(Flow::Continue);
         }
         let n = self.measured.len();
-        let (measured, have_state, bad) =
-            (&mut self.measured, &mut self.have_state, &mut self.report.bad_inputs);
+        let (measured, have_state, bad) = (
+            &mut self.measured,
+            &mut self.have_state,
+            &mut self.report.bad_inputs,
+        );
         let mut floor_ok = true;
         self.state.drain(|h, payload| {
             if payload.len() == 2 * n && payload[..n].iter().all(|v| v.is_finite()) {
@@ -209,7 +207,10 @@ impl IkStage<'_> {
         let n = self.measured.len();
         let started = now_ns();
         // Start (or restart after a gap) from the arm's measured joints.
-        if self.last_cycle.is_none_or(|c| m.cycle > c + self.gap_cycles) {
+        if self
+            .last_cycle
+            .is_none_or(|c| m.cycle > c + self.gap_cycles)
+        {
             self.report.resets += 1;
             match &mut self.active {
                 Active::Polygon(ik) => ik.reset_to(&self.measured),

@@ -178,8 +178,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         report.rms_tip_error_m = (sum_sq / report.tracked_cycles as f64).sqrt();
     }
     report.compute_ns = bus::stats::Percentiles::of(&hist);
-    let failure = result.err();
-    finish(args.common.report.as_deref(), &report, failure, Ok::<(), ()>(()))
+    finish(args.common.report.as_deref(), &report, result.err())
 }
 
 /// The planner's per-wake step: the newest valid state in, one setpoint out.

@@ -167,12 +167,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     report.filter_time_ns = bus::stats::Percentiles::of(&stage.hist);
     report.fast_path_misses = stage.filter.fast_path_misses();
     report.runtime = runtime.report().clone();
-    finish(
-        args.common.report.as_deref(),
-        &report,
-        result.err(),
-        Ok::<(), ()>(()),
-    )
+    finish(args.common.report.as_deref(), &report, result.err())
 }
 
 /// Safety's per-wake step: the newest states in (kept by cycle), then the
@@ -364,7 +359,8 @@ impl SafetyStage<'_> {
             Outcome::FastPath
         } else {
             self.arm.jacobian_into(&self.q, &mut self.jx, &mut self.jy);
-            self.barriers.fill(&self.q, &self.obstacles, &mut self.filter);
+            self.barriers
+                .fill(&self.q, &self.obstacles, &mut self.filter);
             self.filter.filter_into(
                 &self.nominal,
                 &self.jx,
@@ -391,7 +387,11 @@ impl SafetyStage<'_> {
                 report.fallback_cycles += 1;
                 cmd_flags |= flags::FALLBACK;
                 if !self.fallback_episode {
-                    tracing::warn!(cycle = h.cycle, ?status, "QP failed: braking inside the limits");
+                    tracing::warn!(
+                        cycle = h.cycle,
+                        ?status,
+                        "QP failed: braking inside the limits"
+                    );
                     self.fallback_episode = true;
                 }
             }
@@ -404,8 +404,7 @@ impl SafetyStage<'_> {
         let _ = self.hist.record(compute_ns.max(1));
         let mut stamps = h.stamps;
         stamps.safety_ns = now_ns();
-        self.send(h.cycle, since, h.run_cycle, stamps, cmd_flags, compute_ns)
-?;
+        self.send(h.cycle, since, h.run_cycle, stamps, cmd_flags, compute_ns)?;
         self.report.cycles += 1;
         Ok(if h.flags & flags::DONE != 0 {
             Flow::Stop

@@ -9,16 +9,6 @@ fn settings(w: f64) -> FilterSettings {
     FilterSettings::new(DT, w)
 }
 
-fn wild() -> impl Strategy<Value = f64> {
-    prop_oneof![
-        8 => -50.0f64..50.0,
-        1 => Just(f64::NAN),
-        1 => Just(f64::INFINITY),
-        1 => Just(f64::NEG_INFINITY),
-        1 => -1e12f64..1e12,
-    ]
-}
-
 fn inside(out: &[f64], prev: &[f64], v: &[f64], a: &[f64]) -> Result<(), String> {
     for i in 0..out.len() {
         if !out[i].is_finite() {
@@ -38,38 +28,146 @@ fn inside(out: &[f64], prev: &[f64], v: &[f64], a: &[f64]) -> Result<(), String>
     Ok(())
 }
 
-proptest! {
-    #![proptest_config(ProptestConfig::with_cases(3000))]
+/// Runs `cases` deterministic cases of `strategy`; `check` returns whether the
+/// case reached a solver (QP or active set). Fails if fewer than 80 % did, so
+/// that the rows are tested where they bind, not only on the fast path.
+fn solver_cases<S: Strategy>(
+    cases: u32,
+    strategy: S,
+    check: impl Fn(S::Value) -> Result<bool, TestCaseError>,
+) where
+    S::Value: std::fmt::Debug,
+{
+    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+    use std::sync::atomic::{AtomicU32, Ordering};
+    let reached = AtomicU32::new(0);
+    let mut runner = TestRunner::new_with_rng(
+        Config {
+            cases,
+            failure_persistence: None,
+            ..Config::default()
+        },
+        TestRng::deterministic_rng(RngAlgorithm::ChaCha),
+    );
+    runner
+        .run(&strategy, |v| {
+            if check(v)? {
+                reached.fetch_add(1, Ordering::Relaxed);
+            }
+            Ok(())
+        })
+        .unwrap();
+    let reached = reached.load(Ordering::Relaxed);
+    assert!(
+        reached * 10 >= cases * 8,
+        "only {reached} of {cases} cases reached a solver"
+    );
+}
 
-    /// Output always finite and inside the velocity and acceleration rows; equal
-    /// to the reference wherever the reference is feasible.
-    #[test]
-    fn output_is_inside_the_rows(
-        n in 2usize..24,
-        seed in prop::collection::vec((wild(), -3.0f64..3.0, -1.0f64..1.0, -1.0f64..1.0, 0.2f64..5.0, 1.0f64..100.0), 24),
-        w in 0.0f64..50.0,
-    ) {
-        let nominal: Vec<f64> = seed[..n].iter().map(|s| s.0).collect();
-        let v: Vec<f64> = seed[..n].iter().map(|s| s.4).collect();
-        let a: Vec<f64> = seed[..n].iter().map(|s| s.5).collect();
-        // The arm's velocity is always within its own limit.
-        let prev: Vec<f64> = seed[..n].iter().map(|s| s.1.clamp(-s.4, s.4)).collect();
-        let jx: Vec<f64> = seed[..n].iter().map(|s| s.2).collect();
-        let jy: Vec<f64> = seed[..n].iter().map(|s| s.3).collect();
+fn reached_solver(o: Outcome) -> bool {
+    matches!(o, Outcome::Qp | Outcome::ActiveSet)
+}
+
+/// Per joint: the arm's velocity (up to twice its limit: a limit lowered under
+/// a moving joint), how far the nominal asks it to step (in a·dt, at times
+/// far beyond), v, a, and the Jacobian entries.
+fn joint_case() -> impl Strategy<Value = (f64, f64, f64, f64, f64, f64)> {
+    (
+        -2.0f64..2.0,
+        prop_oneof![8 => -3.0f64..3.0, 1 => -1e6f64..1e6],
+        0.2f64..5.0,
+        1.0f64..100.0,
+        -1.0f64..1.0,
+        -1.0f64..1.0,
+    )
+}
+
+/// Output finite and inside the velocity and acceleration rows of the arm's
+/// state; where the arm is faster than v + a·dt, it decelerates at exactly
+/// a·dt; equal to the reference wherever the reference is feasible. The
+/// nominal is built against an older state (up to 5 cycles), as after a
+/// backlog: the rows hold against the state the filter is given.
+#[test]
+fn output_is_inside_the_rows_of_the_arms_state() {
+    let strategy = (
+        2usize..24,
+        prop::collection::vec(joint_case(), 24),
+        0.0f64..50.0,
+        0usize..6,
+    );
+    solver_cases(3000, strategy, |(n, seed, w, age)| {
+        let v: Vec<f64> = seed[..n].iter().map(|s| s.2).collect();
+        let a: Vec<f64> = seed[..n].iter().map(|s| s.3).collect();
+        let prev: Vec<f64> = seed[..n].iter().map(|s| s.0 * s.2).collect();
+        // The reference's own state was `age` cycles ago; the arm has moved since.
+        let old: Vec<f64> = (0..n)
+            .map(|i| prev[i] - age as f64 * a[i] * DT * seed[i].4.signum())
+            .collect();
+        let nominal: Vec<f64> = (0..n).map(|i| old[i] + seed[i].1 * a[i] * DT).collect();
+        let jx: Vec<f64> = seed[..n].iter().map(|s| s.4).collect();
+        let jy: Vec<f64> = seed[..n].iter().map(|s| s.5).collect();
         let mut f = SafetyFilter::new(&v, &a, settings(w)).unwrap();
         let mut out = vec![0.0; n];
         let outcome = f.filter_into(&nominal, &jx, &jy, &vec![0.0; n], &prev, &mut out);
         inside(&out, &prev, &v, &a).map_err(TestCaseError::fail)?;
-        let feasible = nominal.iter().enumerate().all(|(i, &u)| {
-            u.is_finite() && u.abs() <= v[i] && (u - prev[i]).abs() <= a[i] * DT
-        });
+        for i in 0..n {
+            let da = a[i] * DT;
+            if prev[i].abs() - da > v[i] {
+                let braked = prev[i] - da * prev[i].signum();
+                prop_assert!(
+                    (out[i] - braked).abs() <= 1e-12,
+                    "joint {} faster than v: {} vs {}",
+                    i,
+                    out[i],
+                    braked
+                );
+            }
+        }
+        let feasible = nominal
+            .iter()
+            .enumerate()
+            .all(|(i, &u)| u.abs() <= v[i] && (u - prev[i]).abs() <= a[i] * DT);
         if feasible {
             prop_assert_eq!(outcome, Outcome::FastPath);
             prop_assert_eq!(&out, &nominal);
         }
-        if nominal.iter().any(|u| !u.is_finite()) {
-            prop_assert_eq!(outcome, Outcome::BadInput);
+        prop_assert_ne!(outcome, Outcome::BadInput);
+        Ok(reached_solver(outcome))
+    });
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(1000))]
+
+    /// A non-finite entry anywhere (reference, Jacobian, state) is bad input:
+    /// the output brakes inside the rows, finite.
+    #[test]
+    fn bad_input_brakes_inside_the_rows(
+        n in 2usize..16,
+        seed in prop::collection::vec(joint_case(), 16),
+        bad in prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(f64::NEG_INFINITY)],
+        slot in 0usize..4,
+        at in 0usize..16,
+    ) {
+        let at = at % n;
+        let v: Vec<f64> = seed[..n].iter().map(|s| s.2).collect();
+        let a: Vec<f64> = seed[..n].iter().map(|s| s.3).collect();
+        let prev: Vec<f64> = seed[..n].iter().map(|s| s.0.clamp(-1.0, 1.0) * s.2).collect();
+        let mut nominal: Vec<f64> = seed[..n].iter().map(|s| s.1).collect();
+        let mut jx: Vec<f64> = seed[..n].iter().map(|s| s.4).collect();
+        let mut jy: Vec<f64> = seed[..n].iter().map(|s| s.5).collect();
+        let mut q = vec![0.0; n];
+        match slot {
+            0 => nominal[at] = bad,
+            1 => jx[at] = bad,
+            2 => jy[at] = bad,
+            _ => q[at] = bad,
         }
+        let mut f = SafetyFilter::new(&v, &a, settings(10.0)).unwrap();
+        let mut out = vec![0.0; n];
+        let outcome = f.filter_into(&nominal, &jx, &jy, &q, &prev, &mut out);
+        prop_assert_eq!(outcome, Outcome::BadInput);
+        inside(&out, &prev, &v, &a).map_err(TestCaseError::fail)?;
     }
 
     /// With only velocity rows (huge acceleration limit) and w = 0, the QP optimum
@@ -126,18 +224,26 @@ proptest! {
     }
 }
 
-proptest! {
-    #![proptest_config(ProptestConfig::with_cases(3000))]
-
-    /// With position rows and the singularity row: velocity and acceleration rows
-    /// always hold; the position rows hold to 1e-9 wherever they can be met within
-    /// the acceleration window; the tip-speed rows hold to solver tolerance.
-    #[test]
-    fn position_and_singularity_rows_hold(
-        n in 2usize..16,
-        seed in prop::collection::vec((wild(), -2.0f64..2.0, -1.0f64..1.0, -1.0f64..1.0, -1.2f64..1.2), 16),
-        sigma_s in 0.0f64..0.5,
-    ) {
+/// With position rows and the singularity row: velocity and acceleration rows
+/// always hold; the position rows hold to 1e-9 wherever they can be met within
+/// the acceleration window; the tip-speed rows hold to solver tolerance.
+#[test]
+fn position_and_singularity_rows_hold() {
+    let strategy = (
+        2usize..16,
+        prop::collection::vec(
+            (
+                -6.0f64..6.0,
+                -0.3f64..0.3,
+                -1.0f64..1.0,
+                -1.0f64..1.0,
+                -1.2f64..1.2,
+            ),
+            16,
+        ),
+        0.0f64..0.5,
+    );
+    solver_cases(3000, strategy, |(n, seed, sigma_s)| {
         let v = vec![2.0; n];
         let a = vec![50.0; n];
         let (qmin, qmax, margin) = (vec![-1.0; n], vec![1.0; n], 0.05);
@@ -146,31 +252,66 @@ proptest! {
         let jx: Vec<f64> = seed[..n].iter().map(|s| s.2).collect();
         let jy: Vec<f64> = seed[..n].iter().map(|s| s.3).collect();
         let q: Vec<f64> = seed[..n].iter().map(|s| s.4).collect();
-        let settings = FilterSettings { singular_sigma: sigma_s, max_tip_speed: 1.0, ..settings(10.0) };
-        let mut f = SafetyFilter::new(&v, &a, settings).unwrap().with_position_limits(&qmin, &qmax, margin).unwrap();
+        let settings = FilterSettings {
+            singular_sigma: sigma_s,
+            max_tip_speed: 1.0,
+            ..settings(10.0)
+        };
+        let mut f = SafetyFilter::new(&v, &a, settings)
+            .unwrap()
+            .with_position_limits(&qmin, &qmax, margin)
+            .unwrap();
         let mut out = vec![0.0; n];
         let outcome = f.filter_into(&nominal, &jx, &jy, &q, &prev, &mut out);
         inside(&out, &prev, &v, &a).map_err(TestCaseError::fail)?;
         for i in 0..n {
-            let window = ((-v[i]).max(prev[i] - a[i] * DT), v[i].min(prev[i] + a[i] * DT));
-            let (plo, phi) = ((qmin[i] + margin - q[i]) / DT, (qmax[i] - margin - q[i]) / DT);
+            let window = (
+                (-v[i]).max(prev[i] - a[i] * DT),
+                v[i].min(prev[i] + a[i] * DT),
+            );
+            let (plo, phi) = (
+                (qmin[i] + margin - q[i]) / DT,
+                (qmax[i] - margin - q[i]) / DT,
+            );
             if plo <= window.1 && phi >= window.0 {
                 let next = q[i] + out[i] * DT;
-                prop_assert!(next >= qmin[i] + margin - 1e-9 && next <= qmax[i] - margin + 1e-9, "joint {} to {}", i, next);
+                prop_assert!(
+                    next >= qmin[i] + margin - 1e-9 && next <= qmax[i] - margin + 1e-9,
+                    "joint {} to {}",
+                    i,
+                    next
+                );
             }
         }
-        if matches!(outcome, Outcome::Qp | Outcome::ActiveSet | Outcome::FastPath) {
+        if matches!(
+            outcome,
+            Outcome::Qp | Outcome::ActiveSet | Outcome::FastPath
+        ) {
             let tx: f64 = jx.iter().zip(&out).map(|(a, b)| a * b).sum();
             let ty: f64 = jy.iter().zip(&out).map(|(a, b)| a * b).sum();
             let (mut aa, mut bb, mut cc) = (0.0, 0.0, 0.0);
-            for j in 0..n { aa += jx[j] * jx[j]; bb += jx[j] * jy[j]; cc += jy[j] * jy[j]; }
-            let sigma = (0.5 * (aa + cc) - (0.25 * (aa - cc) * (aa - cc) + bb * bb).sqrt()).max(0.0).sqrt();
+            for j in 0..n {
+                aa += jx[j] * jx[j];
+                bb += jx[j] * jy[j];
+                cc += jy[j] * jy[j];
+            }
+            let sigma = (0.5 * (aa + cc) - (0.25 * (aa - cc) * (aa - cc) + bb * bb).sqrt())
+                .max(0.0)
+                .sqrt();
             let reachable: f64 = (0..n).map(|j| (jx[j].abs() + jy[j].abs()) * 2.0).sum();
             let bound = settings.tip_speed_bound(sigma, reachable);
             // Box projection after the solve may move the tip by the joints' share of solver tolerance.
-            prop_assert!(tx.abs() <= bound + 1e-6 && ty.abs() <= bound + 1e-6, "tip ({}, {}) vs bound {}", tx, ty, bound);
+            prop_assert!(
+                tx.abs() <= bound + 1e-6 && ty.abs() <= bound + 1e-6,
+                "tip ({}, {}) vs bound {}",
+                tx,
+                ty,
+                bound
+            );
         }
-    }
+        prop_assert_ne!(outcome, Outcome::BadInput);
+        Ok(reached_solver(outcome))
+    });
 }
 
 proptest! {
