@@ -44,9 +44,10 @@ pub struct ChaosArgs {
     /// Links of the arm (default: the task's, else the config's).
     #[arg(long)]
     pub links: Option<usize>,
-    /// Task seconds per trial.
-    #[arg(long, default_value_t = 3.0)]
-    pub duration: f64,
+    /// Task seconds per trial (default: the task's own length; a repeating
+    /// task such as the circle needs it).
+    #[arg(long)]
+    pub duration: Option<f64>,
     /// Trials per process and fault kind (and per stall length given).
     #[arg(long, default_value_t = 20)]
     pub trials: usize,
@@ -102,9 +103,7 @@ pub fn run(args: ChaosArgs) -> anyhow::Result<std::process::ExitCode> {
             bail!("--processes: '{p}' is not one of {}", ROLES.join(", "));
         }
     }
-    if !(args.duration.is_finite() && args.duration > 0.0) {
-        bail!("--duration must be > 0");
-    }
+    let duration = task_seconds(&args)?;
     let mut rng = StdRng::seed_from_u64(args.seed);
     let mut trials = Vec::new();
     for process in &args.processes {
@@ -134,7 +133,7 @@ pub fn run(args: ChaosArgs) -> anyhow::Result<std::process::ExitCode> {
         "polyarm chaos: {} trials of {} ({} s each) into {}",
         trials.len(),
         args.task,
-        args.duration,
+        duration,
         dir.display()
     );
     let mut results = Vec::new();
@@ -142,7 +141,7 @@ pub fn run(args: ChaosArgs) -> anyhow::Result<std::process::ExitCode> {
         if crate::run_cmd::interrupted() {
             break;
         }
-        let r = run_trial(&args, t, i, &dir)?;
+        let r = run_trial(&args, duration, t, i, &dir)?;
         eprintln!(
             "  [{}/{}] {} {}{}: {}",
             i + 1,
@@ -161,7 +160,7 @@ pub fn run(args: ChaosArgs) -> anyhow::Result<std::process::ExitCode> {
     let table = aggregate(&results);
     let report = json!({
         "task": args.task,
-        "duration_s": args.duration,
+        "duration_s": duration,
         "trials_per_cell": args.trials,
         "seed": args.seed,
         "table": table,
@@ -214,7 +213,32 @@ fn signal(pid: u32, sig: libc::c_int) {
     unsafe { libc::kill(pid as i32, sig) };
 }
 
-fn run_trial(args: &ChaosArgs, t: &Trial, index: usize, dir: &Path) -> anyhow::Result<Value> {
+/// Task seconds of one trial: `--duration`, else the plan's length, found the
+/// way `polyarm run` finds it (the same config, links and task).
+fn task_seconds(args: &ChaosArgs) -> anyhow::Result<f64> {
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d > 0.0) {
+            bail!("--duration must be > 0");
+        }
+        return Ok(d);
+    }
+    let prepared = crate::run_cmd::prepare(&crate::run_cmd::RunArgs {
+        config: args.config.clone(),
+        task: args.task.clone(),
+        links: args.links,
+        set: args.set.clone(),
+        ..<crate::run_cmd::RunArgs as clap::Parser>::parse_from(["polyarm run"])
+    })?;
+    Ok(prepared.plan.duration_s())
+}
+
+fn run_trial(
+    args: &ChaosArgs,
+    duration: f64,
+    t: &Trial,
+    index: usize,
+    dir: &Path,
+) -> anyhow::Result<Value> {
     let label = format!(
         "{index:03}-{}-{}",
         t.fault.name().replace('+', "-"),
@@ -226,12 +250,11 @@ fn run_trial(args: &ChaosArgs, t: &Trial, index: usize, dir: &Path) -> anyhow::R
     let summary_path = out.join("summary.json");
     let exe = std::env::current_exe().context("locating the polyarm binary")?;
     let mut cmd = Command::new(exe);
-    cmd.arg("run")
-        .arg("--task")
-        .arg(&args.task)
-        .arg("--duration")
-        .arg(args.duration.to_string())
-        .arg("--out")
+    cmd.arg("run").arg("--task").arg(&args.task);
+    if let Some(d) = args.duration {
+        cmd.arg("--duration").arg(d.to_string());
+    }
+    cmd.arg("--out")
         .arg(&out)
         .arg("--summary")
         .arg(&summary_path)
@@ -269,7 +292,7 @@ fn run_trial(args: &ChaosArgs, t: &Trial, index: usize, dir: &Path) -> anyhow::R
     });
     let mut injected = false;
     if let (true, Some(f)) = (closed, &folder) {
-        std::thread::sleep(Duration::from_secs_f64(t.at_fraction * args.duration));
+        std::thread::sleep(Duration::from_secs_f64(t.at_fraction * duration));
         let pid = read_json(&f.join("pids.json"))
             .and_then(|p| p[&t.process].as_u64())
             .map(|p| p as u32);
