@@ -403,14 +403,7 @@ fn judge(
     if expect_completion && !completed {
         misses.push(format!(
             "not completed: {}",
-            s["problems"]
-                .as_array()
-                .map(|p| p
-                    .iter()
-                    .filter_map(|x| x.as_str())
-                    .collect::<Vec<_>>()
-                    .join("; "))
-                .unwrap_or_else(|| "no summary".into())
+            crate::summary::problems_text(s).unwrap_or_else(|| "no summary".into())
         ));
     }
     if violations > 0 {

@@ -238,6 +238,16 @@ fn e(v: &Value) -> String {
     v.as_f64().map_or("-".into(), |x| format!("{x:.3e}"))
 }
 
+/// A summary's problems on one line, `; `-separated (None without a summary).
+pub fn problems_text(s: &Value) -> Option<String> {
+    s["problems"].as_array().map(|p| {
+        p.iter()
+            .filter_map(|x| x.as_str())
+            .collect::<Vec<_>>()
+            .join("; ")
+    })
+}
+
 /// The summary for a person.
 pub fn human(s: &Value) -> String {
     let mut out = String::new();
@@ -252,17 +262,7 @@ pub fn human(s: &Value) -> String {
         if s["ok"].as_bool() == Some(true) {
             "ok".to_string()
         } else {
-            format!(
-                "NOT OK ({})",
-                s["problems"]
-                    .as_array()
-                    .map(|p| p
-                        .iter()
-                        .filter_map(|x| x.as_str())
-                        .collect::<Vec<_>>()
-                        .join("; "))
-                    .unwrap_or_default()
-            )
+            format!("NOT OK ({})", problems_text(s).unwrap_or_default())
         }
     );
     out += &format!(

@@ -90,6 +90,10 @@ pub struct FilterSettings {
     /// binding rows) before Clarabel (default true; false sends every active
     /// cycle through Clarabel, for comparison).
     pub active_set: bool,
+    /// Cycles the arm may go on with a command before anything brakes it (the
+    /// stack's `deadline_cycles`): position rows let a joint approach its
+    /// bound only as fast as it can hold that long, then brake, and stay inside.
+    pub hold_cycles: u32,
 }
 
 impl FilterSettings {
@@ -103,7 +107,20 @@ impl FilterSettings {
             max_tip_speed: f64::INFINITY,
             barrier_rows: 0,
             active_set: true,
+            hold_cycles: 0,
         }
+    }
+
+    /// The fastest a joint may move toward a bound `room` away (rad) and still
+    /// stop inside it: held for `hold_cycles` + 1 periods, then braked at `a`,
+    /// `(H+1)·dt·u + u²/(2a) ≤ room`. (Braking a·dt per tick covers less than
+    /// u²/(2a), so the discrete arm stops sooner.)
+    pub fn stopping_speed(&self, room: f64, acceleration: f64) -> f64 {
+        if room <= 0.0 {
+            return 0.0;
+        }
+        let h = f64::from(self.hold_cycles + 1) * self.period;
+        acceleration * (-h + (h * h + 2.0 * room / acceleration).sqrt())
     }
 
     /// Allowed tip speed per axis at σ_min, given the largest tip speed per axis
@@ -374,8 +391,19 @@ impl SafetyFilter {
                 let brake = previous[i] - da * previous[i].signum();
                 (lo, hi) = (brake, brake);
             }
-            let plo = (self.position_min[i] + m - joints[i]) / dt;
-            let phi = (self.position_max[i] - m - joints[i]) / dt;
+            let (low_room, high_room) = (
+                joints[i] - (self.position_min[i] + m),
+                self.position_max[i] - m - joints[i],
+            );
+            let plo = (-low_room / dt).max(
+                -self
+                    .settings
+                    .stopping_speed(low_room, self.acceleration_limits[i]),
+            );
+            let phi = (high_room / dt).min(
+                self.settings
+                    .stopping_speed(high_room, self.acceleration_limits[i]),
+            );
             if phi < lo {
                 hi = lo;
             } else if plo > hi {

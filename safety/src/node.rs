@@ -103,6 +103,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 config.safety.barrier_rows
             },
             active_set: config.safety.active_set,
+            hold_cycles: config.deadline_cycles,
             ..FilterSettings::new(dt, config.safety.tip_weight)
         },
     )?

@@ -226,7 +226,8 @@ proptest! {
 
 /// With position rows and the singularity row: velocity and acceleration rows
 /// always hold; the position rows hold to 1e-9 wherever they can be met within
-/// the acceleration window; the tip-speed rows hold to solver tolerance.
+/// the acceleration window, and then the joint, held for 3 more cycles and
+/// braked, stops inside them; the tip-speed rows hold to solver tolerance.
 #[test]
 fn position_and_singularity_rows_hold() {
     let strategy = (
@@ -255,6 +256,7 @@ fn position_and_singularity_rows_hold() {
         let settings = FilterSettings {
             singular_sigma: sigma_s,
             max_tip_speed: 1.0,
+            hold_cycles: 3,
             ..settings(10.0)
         };
         let mut f = SafetyFilter::new(&v, &a, settings)
@@ -269,9 +271,10 @@ fn position_and_singularity_rows_hold() {
                 (-v[i]).max(prev[i] - a[i] * DT),
                 v[i].min(prev[i] + a[i] * DT),
             );
+            let (low, high) = (q[i] - (qmin[i] + margin), qmax[i] - margin - q[i]);
             let (plo, phi) = (
-                (qmin[i] + margin - q[i]) / DT,
-                (qmax[i] - margin - q[i]) / DT,
+                (-low / DT).max(-settings.stopping_speed(low, a[i])),
+                (high / DT).min(settings.stopping_speed(high, a[i])),
             );
             if plo <= window.1 && phi >= window.0 {
                 let next = q[i] + out[i] * DT;
@@ -280,6 +283,19 @@ fn position_and_singularity_rows_hold() {
                     "joint {} to {}",
                     i,
                     next
+                );
+                // Held through a stall of `hold_cycles`, then braked at a·dt
+                // per tick, as arm_sim does: it stops inside the margin.
+                let (mut at, mut speed) = (q[i] + 4.0 * out[i] * DT, out[i]);
+                while speed != 0.0 {
+                    speed -= speed.clamp(-a[i] * DT, a[i] * DT);
+                    at += speed * DT;
+                }
+                prop_assert!(
+                    at >= qmin[i] + margin - 1e-9 && at <= qmax[i] - margin + 1e-9,
+                    "joint {} stops at {}",
+                    i,
+                    at
                 );
             }
         }
