@@ -16,6 +16,7 @@ mod footprint;
 mod ik_cmd;
 mod run_cmd;
 mod summary;
+mod supervisor;
 
 #[derive(Debug, Parser)]
 #[command(

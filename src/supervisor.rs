@@ -1,0 +1,174 @@
+//! Children of `polyarm run`: how a node role is started (and restarted under
+//! `--respawn`), how a stack is stopped in order, and how an exit is described.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use planner::ProfileName;
+
+pub fn describe(status: std::process::ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exited with status {c}"),
+        (None, Some(s)) => {
+            let name = match s {
+                libc::SIGKILL => " (SIGKILL)",
+                libc::SIGTERM => " (SIGTERM)",
+                libc::SIGSEGV => " (SIGSEGV)",
+                libc::SIGBUS => " (SIGBUS)",
+                libc::SIGABRT => " (SIGABRT)",
+                libc::SIGINT => " (SIGINT)",
+                _ => "",
+            };
+            format!("was killed by signal {s}{name}")
+        }
+        _ => "ended".into(),
+    }
+}
+
+/// How the launcher starts (and restarts) one node role.
+pub struct Spawner {
+    pub exe: PathBuf,
+    pub run_dir: PathBuf,
+    pub config_path: PathBuf,
+    pub task_path: PathBuf,
+    pub launch_ns: u64,
+    pub profile: Option<ProfileName>,
+    pub duration: Option<f64>,
+    pub floor: bool,
+}
+
+impl Spawner {
+    /// Starts `role` in process group `pgid` (0: a new one). A respawn (`attempt`
+    /// > 0) logs to `<role>.<attempt>.log` and reports to `<role>.json` as before.
+    pub fn spawn(&self, role: &str, pgid: i32, attempt: u32) -> anyhow::Result<Child> {
+        let dir = &self.run_dir;
+        let mut cmd = Command::new(&self.exe);
+        cmd.arg("node")
+            .arg(role)
+            .arg("--config")
+            .arg(&self.config_path);
+        cmd.arg("--report").arg(dir.join(format!("{role}.json")));
+        if self.floor {
+            cmd.arg("--floor");
+        }
+        match role {
+            "arm_sim" => {
+                cmd.arg("--task")
+                    .arg(&self.task_path)
+                    .arg("--record")
+                    .arg(dir.join("joints.csv"))
+                    .arg("--hgrm-dir")
+                    .arg(dir)
+                    .arg("--launch-ns")
+                    .arg(self.launch_ns.to_string());
+            }
+            "safety" => {
+                cmd.arg("--task").arg(&self.task_path);
+            }
+            "planner" => {
+                cmd.arg("--task").arg(&self.task_path);
+                if let Some(p) = self.profile {
+                    cmd.arg("--profile").arg(format!("{p:?}").to_lowercase());
+                }
+                if let Some(d) = self.duration {
+                    cmd.arg("--duration").arg(d.to_string());
+                }
+            }
+            _ => {}
+        }
+        let log_name = if attempt == 0 {
+            format!("{role}.log")
+        } else {
+            format!("{role}.{attempt}.log")
+        };
+        let log = std::fs::File::create(dir.join(log_name))?;
+        cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(log);
+        {
+            use std::os::unix::process::CommandExt;
+            cmd.process_group(pgid);
+        }
+        cmd.spawn().with_context(|| format!("starting {role}"))
+    }
+}
+
+pub fn write_pids(run_dir: &Path, children: &[(&str, Child)]) -> anyhow::Result<()> {
+    let pids: std::collections::BTreeMap<String, u32> = children
+        .iter()
+        .map(|(r, c)| (r.to_string(), c.id()))
+        .collect();
+    let tmp = run_dir.join("pids.json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(&pids)?)?;
+    std::fs::rename(&tmp, run_dir.join("pids.json"))?;
+    Ok(())
+}
+
+/// Stopping a stack in order: arm_sim first (SIGTERM is its controlled stop:
+/// it brakes the arm to rest within the limits, then exits), then safety, the
+/// IK and the planner. Whoever outlasts its grace is killed.
+pub struct OrderedStop {
+    since: Instant,
+    /// arm_sim may take the braking bound plus this long before it is killed.
+    clock_grace: Duration,
+    others_signalled: Option<Instant>,
+}
+
+impl OrderedStop {
+    pub fn begin(
+        children: &[(&str, Child)],
+        statuses: &[Option<std::process::ExitStatus>],
+        rest_bound_s: f64,
+    ) -> Self {
+        if statuses[0].is_none() {
+            signal(&children[0].1, libc::SIGTERM);
+        }
+        Self {
+            since: Instant::now(),
+            clock_grace: Duration::from_secs_f64(rest_bound_s + 3.0),
+            others_signalled: None,
+        }
+    }
+
+    pub fn advance(
+        &mut self,
+        children: &[(&str, Child)],
+        statuses: &[Option<std::process::ExitStatus>],
+        pgid: i32,
+    ) {
+        let clock_gone = statuses[0].is_some();
+        if !clock_gone && self.since.elapsed() > self.clock_grace {
+            signal(&children[0].1, libc::SIGKILL);
+        }
+        if clock_gone && self.others_signalled.is_none() {
+            for (i, (_, child)) in children.iter().enumerate().skip(1) {
+                if statuses[i].is_none() {
+                    signal(child, libc::SIGTERM);
+                }
+            }
+            self.others_signalled = Some(Instant::now());
+        }
+        if self
+            .others_signalled
+            .is_some_and(|t| t.elapsed() > Duration::from_secs(5))
+        {
+            // SAFETY: signals only the process group this launcher created.
+            unsafe { libc::kill(-pgid, libc::SIGKILL) };
+        }
+    }
+}
+
+/// Sends `sig` to one child by its PID.
+fn signal(child: &Child, sig: libc::c_int) {
+    // SAFETY: the PID is this launcher's own child, not yet reaped.
+    unsafe { libc::kill(child.id() as i32, sig) };
+}
+
+pub fn last_error_line(log: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(log).ok()?;
+    text.lines()
+        .rev()
+        .find(|l| l.starts_with("error:"))
+        .map(str::to_string)
+}
