@@ -571,7 +571,7 @@ impl Clock {
             }
             self.report.stale_command_cycles += u64::from(!fresh);
             for i in 0..n {
-                self.applied[i] = crate::sim::braked(sim.velocities()[i], self.amax_step[i]);
+                self.applied[i] = kinematics::braked(sim.velocities()[i], self.amax_step[i]);
             }
             self.braking = true;
         } else if valid {

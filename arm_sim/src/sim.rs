@@ -73,13 +73,6 @@ impl ArmDriver for SimArm {
     }
 }
 
-/// One brake step toward rest: the velocity after braking by at most `a·dt`.
-/// Shared by arm_sim's own stop and the safety filter's brake.
-pub fn braked(velocity: f64, max_step: f64) -> f64 {
-    let v = if velocity.is_finite() { velocity } else { 0.0 };
-    v - v.clamp(-max_step, max_step)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -94,12 +87,5 @@ mod tests {
         arm.command(&[f64::NAN, 1.0]);
         arm.step(0.001);
         assert_eq!(arm.velocities(), &[0.0, 1.0]);
-    }
-
-    #[test]
-    fn brake_reaches_zero_and_never_overshoots() {
-        assert_eq!(braked(0.05, 0.03), 0.05 - 0.03);
-        assert_eq!(braked(-0.02, 0.03), 0.0);
-        assert_eq!(braked(f64::NAN, 0.03), 0.0);
     }
 }

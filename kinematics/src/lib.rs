@@ -24,6 +24,7 @@
 //! ```
 
 pub mod arm;
+pub mod brake;
 pub mod change;
 pub mod collision;
 pub mod pinv;
@@ -33,6 +34,7 @@ pub mod shape;
 pub mod structure;
 
 pub use arm::{unwrap_angle, Arm, ArmError};
+pub use brake::braked;
 pub use change::{ChangeError, ChangeSample, StructureChange};
 pub use pinv::{Damping, PinvError, PositionSettings, PositionSolve, PseudoInverse};
 pub use profile::{shortest_duration, Profile};

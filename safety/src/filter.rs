@@ -437,13 +437,7 @@ impl SafetyFilter {
     fn brake_in_window(&self, previous: &[f64], out: &mut [f64]) {
         let dt = self.settings.period;
         for i in 0..self.links.min(out.len()).min(previous.len()) {
-            let p = if previous[i].is_finite() {
-                previous[i]
-            } else {
-                0.0
-            };
-            let da = self.acceleration_limits[i] * dt;
-            out[i] = p.clamp(-da, da).mul_add(-1.0, p);
+            out[i] = kinematics::braked(previous[i], self.acceleration_limits[i] * dt);
         }
     }
 
