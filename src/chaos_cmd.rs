@@ -375,9 +375,12 @@ fn judge(
             .map(|r| r.saturating_sub(fault_ns) as f64 * 1e-9),
         _ => None,
     };
-    let at_rest = s["final_velocities"]
-        .as_array()
-        .is_some_and(|v| v.iter().all(|x| x.as_f64() == Some(0.0)));
+    let at_rest = s["final_velocities"].as_array().is_some_and(|v| {
+        v.iter().all(|x| {
+            x.as_f64()
+                .is_some_and(|x| x.abs() <= arm_sim::node::REST_SPEED)
+        })
+    });
     let bound = s["rest_bound_s"].as_f64().unwrap_or(0.0);
     // After a stall: from SIGCONT to the first tick that applied a pipeline
     // command again, if the arm braked during the stall; 0 if it never had to.

@@ -222,10 +222,12 @@ fn sigkill_ik_brakes_to_rest_and_stale_files_are_cleaned() {
     }
     let a = p.report("arm_sim");
     let velocities = a["final_velocities"].as_array().unwrap();
+    // At rest as arm_sim defines it: every |q̇_i| ≤ 1e-9 rad/s.
     assert!(
-        velocities.iter().all(|v| v.as_f64().unwrap() == 0.0),
+        velocities.iter().all(|v| v.as_f64().unwrap().abs() <= 1e-9),
         "arm at rest: {velocities:?}"
     );
+    assert_eq!(a["limit_violations"]["acceleration"]["count"], 0);
     assert!(a["max_joint_accel_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
     assert!(a["max_joint_speed_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
     assert!(p.report("safety")["stale_stops"].as_u64().unwrap() >= 1);
@@ -501,8 +503,13 @@ fn launcher_reports_a_dead_child_and_stops_the_rest() {
         s["rest_bound_s"].as_f64().unwrap(),
     );
     assert!(rest <= bound, "at rest after {rest} s, bound {bound} s");
+    // At rest as arm_sim defines it: every |q̇_i| ≤ 1e-9 rad/s.
     for v in s["final_velocities"].as_array().unwrap() {
-        assert_eq!(v.as_f64(), Some(0.0), "{}", s["final_velocities"]);
+        assert!(
+            v.as_f64().unwrap().abs() <= 1e-9,
+            "{}",
+            s["final_velocities"]
+        );
     }
     for kind in ["velocity", "acceleration", "position"] {
         assert_eq!(s["limit_violations"][kind]["count"], 0, "{kind}");

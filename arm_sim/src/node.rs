@@ -142,8 +142,9 @@ pub struct Episode {
 /// Episodes kept in the report, the first ones of the run.
 const EPISODES_KEPT: usize = 64;
 
-/// The arm's own stop on a termination request ends at this speed, rad/s.
-const REST_SPEED: f64 = 1e-9;
+/// At rest: every |q̇_i| at most this, rad/s. The controlled stop ends there,
+/// and `polyarm chaos` judges "at rest" by it.
+pub const REST_SPEED: f64 = 1e-9;
 
 /// Runs the clock until the pipeline reports done, or until the arm is at rest
 /// after a termination request.

@@ -206,6 +206,12 @@ impl IkStage<'_> {
     fn solve(&mut self, m: &SetpointMsg, since: u64) -> anyhow::Result<Flow> {
         let n = self.measured.len();
         let started = now_ns();
+        // The time since the last solved setpoint: one period, or more when
+        // newer setpoints superseded older ones (q̈_ref is a difference over it).
+        let periods = self
+            .last_cycle
+            .map_or(1, |c| m.cycle.saturating_sub(c).max(1));
+        let elapsed = self.dt * periods as f64;
         // Start (or restart after a gap) from the arm's measured joints.
         if self
             .last_cycle
@@ -253,7 +259,7 @@ impl IkStage<'_> {
                 Ok(())
             }
             Active::Polygon(ik) => ik.solve_into(&sp, q, qd, qdd),
-            Active::Pinv(ik) => ik.solve_into(&sp, self.dt, q, qd, qdd),
+            Active::Pinv(ik) => ik.solve_into(&sp, elapsed, q, qd, qdd),
         };
         if let Err(e) = solved {
             self.report.failed_cycles += 1;
