@@ -37,7 +37,8 @@ struct Report {
     /// Time from a setpoint's arrival to its reference's send, ns.
     compute_ns: bus::stats::Percentiles,
     /// States or setpoints dropped as malformed (wrong length, non-finite,
-    /// going backwards), and setpoints superseded by a newer one in the same wake.
+    /// going backwards), and setpoints superseded by a newer one in the same
+    /// wake (solved in order, but not sent).
     bad_inputs: u64,
     superseded_setpoints: u64,
     runtime: bus::runtime::RuntimeReport,
@@ -98,6 +99,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         qd: vec![0.0; n],
         qdd: vec![0.0; n],
         failing: false,
+        pending: Vec::with_capacity(topics::BUFFER),
         hist: bus::stats::latency_histogram(),
         report: Report {
             solver: config.ik.solver.name(),
@@ -134,6 +136,8 @@ struct IkStage<'a> {
     qd: Vec<f64>,
     qdd: Vec<f64>,
     failing: bool,
+    /// The valid setpoints of one wake, oldest first (capacity: the buffer).
+    pending: Vec<SetpointMsg>,
     hist: bus::stats::Histogram<u64>,
     report: Report,
 }
@@ -163,8 +167,9 @@ impl Stage for IkStage<'_> {
             anyhow::bail!("the floor ik refuses to run beside a non-floor arm_sim");
         }
         let mut newest = Newest::default();
-        let mut latest: Option<SetpointMsg> = None;
         let mut mismatch = None;
+        let pending = &mut self.pending;
+        pending.clear();
         self.setpoints.drain(|m| {
             if m.config_hash != self.config_hash {
                 mismatch = Some(m.config_hash);
@@ -183,7 +188,10 @@ impl Stage for IkStage<'_> {
                 return;
             }
             newest.take(m.since_cycle);
-            latest = Some(*m);
+            // At most the subscriber's buffer arrives per wake; the capacity is that.
+            if pending.len() < pending.capacity() {
+                pending.push(*m);
+            }
         });
         if let Some(theirs) = mismatch {
             anyhow::bail!(
@@ -192,18 +200,27 @@ impl Stage for IkStage<'_> {
             );
         }
         self.report.superseded_setpoints += newest.superseded;
-        match latest {
-            Some(m) if self.have_state => {
-                let since = newest.since(m.cycle, self.last_cycle);
-                self.solve(&m, since)
-            }
-            _ => Ok(Flow::Continue),
+        let Some(last) = self.pending.last().copied() else {
+            return Ok(Flow::Continue);
+        };
+        if !self.have_state {
+            return Ok(Flow::Continue);
         }
+        // Every pending setpoint is solved in order, so that an IK that follows
+        // a path (the pseudo-inverse integrates along it) never jumps; only
+        // the newest is sent, answering for the rest.
+        let since = newest.since(last.cycle, self.last_cycle);
+        for i in 0..self.pending.len() - 1 {
+            let m = self.pending[i];
+            self.solve(&m, None)?;
+        }
+        self.solve(&last, Some(since))
     }
 }
 
 impl IkStage<'_> {
-    fn solve(&mut self, m: &SetpointMsg, since: u64) -> anyhow::Result<Flow> {
+    /// Solves `m`; sends the reference when `send` gives its `since_cycle`.
+    fn solve(&mut self, m: &SetpointMsg, send: Option<u64>) -> anyhow::Result<Flow> {
         let n = self.measured.len();
         let started = now_ns();
         // The time since the last solved setpoint: one period, or more when
@@ -273,6 +290,9 @@ impl IkStage<'_> {
             return Ok(Flow::Continue);
         }
         self.failing = false;
+        let Some(since) = send else {
+            return Ok(Flow::Continue);
+        };
         let compute_ns = now_ns().saturating_sub(started);
         self.report.max_compute_ns = self.report.max_compute_ns.max(compute_ns);
         let _ = self.hist.record(compute_ns.max(1));

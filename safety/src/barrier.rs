@@ -1,5 +1,7 @@
 //! Barrier rows from geometry: for the links nearest to an obstacle,
-//! `nᵀ·J_c·q̇ ≥ −γ·(d − d_safe)` (a control-barrier function), with c the point
+//! `nᵀ·J_c·q̇ ≥ −min(γ·(d − d_safe), s_stop(d − d_safe))` (a control-barrier
+//! function; s_stop is the approach speed the joints can still brake from in
+//! time, see `SafetyFilter::approach_cap`), with c the point
 //! of the link nearest the obstacle, n the unit normal from the obstacle to c
 //! and J_c that point's 2×n Jacobian. Links, not joints: a wall corner can
 //! come between two joints that are both far from it.
@@ -67,7 +69,16 @@ impl Barriers {
         let l = self.arm.link_length();
         for (row, &(d, normal, j, fraction)) in self.nearest.iter().enumerate() {
             link_point_row(q, l, j, fraction, normal, &mut self.coeffs);
-            filter.set_barrier(row, &self.coeffs, -self.rate * (d - self.clearance));
+            // Outside d_safe the approach speed is capped by γ·room and by the
+            // speed the joints can still brake to rest in `room`; inside, the
+            // row pushes the point out at γ·(d_safe − d).
+            let room = d - self.clearance;
+            let lower = if room > 0.0 {
+                -(self.rate * room).min(filter.approach_cap(&self.coeffs, room))
+            } else {
+                -self.rate * room
+            };
+            filter.set_barrier(row, &self.coeffs, lower);
         }
     }
 }

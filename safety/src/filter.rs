@@ -417,6 +417,24 @@ impl SafetyFilter {
         }
     }
 
+    /// The fastest a point may approach an obstacle `room` beyond d_safe along
+    /// a barrier row `coeffs` (c·q̇ is its separation speed) and still stop
+    /// short of it: held for `hold_cycles` + 1 periods, then braked by half the
+    /// deceleration the joint limits could give the row (Σ|c_j|·a_j; half,
+    /// because other rows and the tip term share the joints).
+    pub fn approach_cap(&self, coeffs: &[f64], room: f64) -> f64 {
+        let a_row: f64 = coeffs
+            .iter()
+            .zip(&self.acceleration_limits)
+            .map(|(c, a)| c.abs() * a)
+            .sum::<f64>()
+            * 0.5;
+        if !(a_row > 0.0 && a_row.is_finite()) {
+            return f64::INFINITY;
+        }
+        self.settings.stopping_speed(room, a_row)
+    }
+
     /// Brake toward zero: the point nearest zero inside every box row (velocity,
     /// acceleration, position) at `joints` and `previous`. With non-finite
     /// `joints`, inside the acceleration window alone (a NaN velocity counts as 0).

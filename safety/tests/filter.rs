@@ -796,3 +796,28 @@ fn binding_rows_are_solved_without_clarabel() {
         "{with_row_binding} of {ours} with a row binding"
     );
 }
+
+/// The barrier's braking cap: a point approaching at it, held for
+/// `hold_cycles` + 1 periods and then braked at half the row's deceleration,
+/// stops exactly at d_safe; a row with no lever is not capped.
+#[test]
+fn approach_cap_stops_in_the_room_left() {
+    let s = FilterSettings {
+        hold_cycles: 3,
+        ..settings(10.0)
+    };
+    let a = [30.0, 20.0, 10.0];
+    let f = SafetyFilter::new(&[3.0; 3], &a, s).unwrap();
+    let row = [0.5, -1.5, 2.0];
+    let a_row = 0.5 * (0.5 * 30.0 + 1.5 * 20.0 + 2.0 * 10.0);
+    for room in [1e-4, 0.01, 0.05, 0.4] {
+        let u = f.approach_cap(&row, room);
+        let used = 4.0 * DT * u + u * u / (2.0 * a_row);
+        assert!(
+            (used - room).abs() <= 1e-12 * (1.0 + room),
+            "room {room}: {used}"
+        );
+    }
+    assert_eq!(f.approach_cap(&row, 0.0), 0.0);
+    assert_eq!(f.approach_cap(&[0.0; 3], 0.1), f64::INFINITY);
+}
