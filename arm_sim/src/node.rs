@@ -139,8 +139,9 @@ pub struct Episode {
     pub gap_cycles: u64,
 }
 
-/// Episodes kept in the report, the first ones of the run.
-const EPISODES_KEPT: usize = 64;
+/// Episodes kept in the report, the first ones of the run: room for every
+/// VM stall of a long run, so `polyarm chaos` finds the one it caused.
+const EPISODES_KEPT: usize = 1024;
 
 /// At rest: every |q̇_i| at most this, rad/s. The controlled stop ends there,
 /// and `polyarm chaos` judges "at rest" by it.
@@ -212,6 +213,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             rate_hz: config.rate_hz,
             links: n,
             rest_bound_s,
+            // Allocated once: a tick never grows it.
+            episodes: Vec::with_capacity(EPISODES_KEPT),
             ..Default::default()
         },
         launch_ns: args.launch_ns,
