@@ -63,7 +63,9 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         .iter()
         .map(|k| violations[k]["count"].as_u64().unwrap_or(0))
         .sum();
-    if violations.is_null() || violation_count > 0 {
+    if violations.is_null() {
+        problems.push("limit violations unknown: no report from arm_sim".into());
+    } else if violation_count > 0 {
         problems.push(format!(
             "{violation_count} limit violations (velocity {}, acceleration {}, position {})",
             violations["velocity"]["count"],
