@@ -7,8 +7,8 @@
 //! - an interrupted wait (EINTR, e.g. the `SIGCONT` after a `SIGSTOP`) is not a
 //!   stop: the loop goes on. Treating it as one ended a stalled process with
 //!   status 0, and the loop never closed again;
-//! - every [`SILENCE`] the stage is called even without input, so it can brake
-//!   or notice that its inputs stopped;
+//! - every [`SILENCE`] without input the runtime checks the clock (the stage
+//!   is not called: a stage brakes on the clock's states, not on wall time);
 //! - a stage that is not the clock stops cleanly once the clock's node
 //!   (`arm_sim`) is gone from the namespace, and not while it is merely
 //!   stalled, nor before it ever came (a stage may start first);
@@ -27,7 +27,7 @@ use crate::timer::PeriodicTimer;
 use crate::topics::{self, BusError};
 use crate::wait::Waiter;
 
-/// How often a stage is called when no input comes.
+/// How long without input before the runtime checks that the clock is alive.
 pub const SILENCE: Duration = Duration::from_millis(100);
 
 /// Role name of the process that owns the clock.
@@ -56,8 +56,6 @@ pub enum Wake {
     Input,
     /// The clock's timer fired (only for a stage run with a timer).
     Tick,
-    /// No input for [`SILENCE`].
-    Silence,
 }
 
 /// A process's per-wake work; inlets and outlets live in the stage.
@@ -137,8 +135,9 @@ pub struct Runtime {
 }
 
 impl Runtime {
-    /// Calls `stage` on every input of `inputs`, every tick of `timer`, and
-    /// every [`SILENCE`], until it stops, fails, or a termination it accepts.
+    /// Calls `stage` on every input of `inputs` and every tick of `timer`, and
+    /// checks the clock every [`SILENCE`] without input, until the stage
+    /// stops, fails, or accepts a termination.
     ///
     /// # Errors
     /// The stage's error, or a WaitSet failure.
@@ -187,7 +186,8 @@ impl Runtime {
                         report.clock_gone = true;
                         return CallbackProgression::Stop;
                     }
-                    Wake::Silence
+                    // Silence is the runtime's business alone: no stage acts on it.
+                    return CallbackProgression::Continue;
                 } else {
                     last_input = Instant::now();
                     clock_seen = true;
@@ -235,8 +235,6 @@ impl Runtime {
 /// answer for: the message a stage publishes supersedes every one it dropped.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Newest {
-    /// Samples drained, valid or not.
-    pub drained: u64,
     /// Valid samples not processed because a newer one came in the same wake.
     pub superseded: u64,
     /// Oldest `since_cycle` among the valid samples drained.

@@ -143,10 +143,8 @@ struct IkStage<'a> {
 }
 
 impl Stage for IkStage<'_> {
-    fn process(&mut self, wake: Wake) -> anyhow::Result<Flow> {
-        if wake != Wake::Input {
-            return Ok(Flow::Continue);
-        }
+    /// Run without a timer, a wake is always an input.
+    fn process(&mut self, _: Wake) -> anyhow::Result<Flow> {
         let n = self.measured.len();
         let (measured, have_state, bad) = (
             &mut self.measured,

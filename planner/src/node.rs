@@ -159,7 +159,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         floor: args.floor,
         floor_sample,
         joints: vec![0.0; n],
-        latest: None,
         sum_sq: 0.0,
         hist: bus::stats::latency_histogram(),
         sent_done: false,
@@ -195,8 +194,6 @@ struct PlannerStage<'a> {
     floor: bool,
     floor_sample: crate::PlanSample,
     joints: Vec<f64>,
-    /// The newest valid state of this wake and the oldest cycle it answers for.
-    latest: Option<(StateHeader, u64)>,
     sum_sq: f64,
     hist: bus::stats::Histogram<u64>,
     sent_done: bool,
@@ -206,16 +203,13 @@ struct PlannerStage<'a> {
 }
 
 impl Stage for PlannerStage<'_> {
-    fn process(&mut self, wake: Wake) -> anyhow::Result<Flow> {
-        if wake != Wake::Input {
-            return Ok(Flow::Continue);
-        }
+    /// Run without a timer, a wake is always an input.
+    fn process(&mut self, _: Wake) -> anyhow::Result<Flow> {
         let n = self.joints.len();
         let mut newest = Newest::default();
         let mut mismatch = None;
-        self.latest = None;
+        let mut latest = None;
         let joints = &mut self.joints;
-        let latest = &mut self.latest;
         let bad = &mut self.report.bad_states;
         self.state.drain(|h, payload| {
             if h.config_hash != self.config_hash || h.links as usize != n {
@@ -238,13 +232,13 @@ impl Stage for PlannerStage<'_> {
             }
             newest.take(h.cycle);
             joints.copy_from_slice(&payload[..n]);
-            *latest = Some((*h, h.cycle));
+            latest = Some(*h);
         });
         if let Some(m) = mismatch {
             anyhow::bail!(m);
         }
         self.report.superseded_states += newest.superseded;
-        let Some((h, _)) = self.latest else {
+        let Some(h) = latest else {
             return Ok(Flow::Continue);
         };
         let since = newest.since(h.cycle, self.last_sent);

@@ -208,10 +208,8 @@ struct SafetyStage<'a> {
 }
 
 impl Stage for SafetyStage<'_> {
-    fn process(&mut self, wake: Wake) -> anyhow::Result<Flow> {
-        if wake != Wake::Input {
-            return Ok(Flow::Continue);
-        }
+    /// Run without a timer, a wake is always an input.
+    fn process(&mut self, _: Wake) -> anyhow::Result<Flow> {
         // States first, on every wake: a reference must meet the newest state,
         // even when both events arrive in one wake-up.
         if let Some(h) = self.take_states()? {
