@@ -39,8 +39,13 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 10.0)]
     pub duration: f64,
     /// Wait strategies of the processes.
-    #[arg(long, value_delimiter = ',', value_enum, default_value = "event")]
+    #[arg(long, value_delimiter = ',', value_enum, default_value = "hybrid")]
     pub wait: Vec<WaitStrategy>,
+    /// Leads (`lead_cycles`): 0 is lockstep, four hops per cycle; with a lead
+    /// the planner and the IK work ahead and the sense→act path is two hops.
+    /// The floor of each runs with the same lead.
+    #[arg(long, value_delimiter = ',', default_value = "0,1")]
+    pub lead: Vec<u32>,
     /// Best effort: pin each process to a CPU and ask for SCHED_FIFO (reported).
     #[arg(long)]
     pub pin: bool,
@@ -61,6 +66,7 @@ pub struct BenchArgs {
 struct Combo {
     kind: &'static str,
     wait: WaitStrategy,
+    lead: u32,
     rate: f64,
     links: usize,
     ik: SolverKind,
@@ -74,9 +80,10 @@ impl Combo {
             self.ik.name().to_string()
         };
         format!(
-            "{}-{}-{}hz-n{}-{ik}",
+            "{}-{}-lead{}-{}hz-n{}-{ik}",
             self.kind,
             self.wait.name(),
+            self.lead,
             self.rate,
             self.links
         )
@@ -99,9 +106,24 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         print!("{md}");
         return Ok(ExitCode::SUCCESS);
     }
-    if args.rates.is_empty() || args.links.is_empty() || args.ik.is_empty() || args.wait.is_empty()
+    if args.rates.is_empty()
+        || args.links.is_empty()
+        || args.ik.is_empty()
+        || args.wait.is_empty()
+        || args.lead.is_empty()
     {
-        eprintln!("error: --rates, --links, --ik and --wait each need at least one value");
+        eprintln!("error: --rates, --links, --ik, --wait and --lead each need at least one value");
+        return Ok(ExitCode::from(2));
+    }
+    if let Some(l) = args
+        .lead
+        .iter()
+        .find(|&&l| l > bus::config::MAX_LEAD_CYCLES)
+    {
+        eprintln!(
+            "error: --lead {l} is above {}",
+            bus::config::MAX_LEAD_CYCLES
+        );
         return Ok(ExitCode::from(2));
     }
     if !(args.duration.is_finite() && args.duration > 0.0) {
@@ -111,24 +133,28 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let dir = args.out.join(format!("bench-{}", run_cmd::timestamp()));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut combos = Vec::new();
-    for &wait in &args.wait {
-        for &rate in &args.rates {
-            for &links in &args.links {
-                combos.push(Combo {
-                    kind: "floor",
-                    wait,
-                    rate,
-                    links,
-                    ik: SolverKind::Polygon,
-                });
-                for &ik in &args.ik {
+    for &rate in &args.rates {
+        for &links in &args.links {
+            for &wait in &args.wait {
+                for &lead in &args.lead {
                     combos.push(Combo {
-                        kind: "stack",
+                        kind: "floor",
                         wait,
+                        lead,
                         rate,
                         links,
-                        ik,
+                        ik: SolverKind::Polygon,
                     });
+                    for &ik in &args.ik {
+                        combos.push(Combo {
+                            kind: "stack",
+                            wait,
+                            lead,
+                            rate,
+                            links,
+                            ik,
+                        });
+                    }
                 }
             }
         }
@@ -152,6 +178,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             set.push(format!("namespace=\"bench{}\"", std::process::id()));
         }
         set.push(format!("node.wait=\"{}\"", c.wait.name()));
+        set.push(format!("lead_cycles={}", c.lead));
         set.push(format!("node.realtime={}", args.pin));
         let run_args = RunArgs {
             config: None,
@@ -218,6 +245,7 @@ fn copy_hgrm(s: &Value, dir: &Path, label: &str) -> Vec<String> {
         "arm_sim-planner",
         "planner-ik",
         "ik-safety",
+        "arm_sim-safety",
         "safety-arm_sim",
     ] {
         let from = Path::new(run_dir).join(format!("{hop}.hgrm"));
@@ -239,6 +267,9 @@ fn entry(c: &Combo, s: &Value, hgrm: Vec<String>) -> Value {
         "links": c.links,
         "ik": if c.kind == "floor" { "copy" } else { c.ik.name() },
         "wait": c.wait.name(),
+        "lead_cycles": c.lead,
+        "lead_misses": num("lead_misses"),
+        "lead_margin_ns": num("lead_margin_ns"),
         // It ran and reported; lost and late cycles are data, not a failure.
         "completed": s["cycles"].as_u64().is_some_and(|c| c > 0),
         "ok": num("ok"),
@@ -261,7 +292,7 @@ fn entry(c: &Combo, s: &Value, hgrm: Vec<String>) -> Value {
 }
 
 /// For each stack entry, its p50 and p99 over the floor's of the same rate,
-/// links and wait strategy.
+/// links, wait strategy and lead.
 fn add_floor_ratios(runs: &mut [Value]) {
     let floors: Vec<Value> = runs
         .iter()
@@ -270,7 +301,10 @@ fn add_floor_ratios(runs: &mut [Value]) {
         .collect();
     for r in runs.iter_mut().filter(|r| r["kind"] == "stack") {
         let floor = floors.iter().find(|f| {
-            f["rate_hz"] == r["rate_hz"] && f["links"] == r["links"] && f["wait"] == r["wait"]
+            f["rate_hz"] == r["rate_hz"]
+                && f["links"] == r["links"]
+                && f["wait"] == r["wait"]
+                && f["lead_cycles"] == r["lead_cycles"]
         });
         let ratio = |q: &str| {
             let a = r["latency_ns"]["end_to_end"][q].as_f64()?;
@@ -281,16 +315,17 @@ fn add_floor_ratios(runs: &mut [Value]) {
     }
 }
 
-/// Per (kind, links, ik, wait): the highest rate with no lost cycle and fewer
-/// than 0.1 % late cycles.
+/// Per (kind, links, ik, wait, lead): the highest rate with no lost cycle and
+/// fewer than 0.1 % late cycles.
 fn max_rate_held(runs: &[Value]) -> Vec<Value> {
-    let mut groups: Vec<(Value, Value, Value, Value)> = Vec::new();
+    let mut groups: Vec<(Value, Value, Value, Value, Value)> = Vec::new();
     for r in runs {
         let key = (
             r["kind"].clone(),
             r["links"].clone(),
             r["ik"].clone(),
             r["wait"].clone(),
+            r["lead_cycles"].clone(),
         );
         if !groups.contains(&key) {
             groups.push(key);
@@ -298,11 +333,15 @@ fn max_rate_held(runs: &[Value]) -> Vec<Value> {
     }
     groups
         .into_iter()
-        .map(|(kind, links, ik, wait)| {
+        .map(|(kind, links, ik, wait, lead)| {
             let held = runs
                 .iter()
                 .filter(|r| {
-                    r["kind"] == kind && r["links"] == links && r["ik"] == ik && r["wait"] == wait
+                    r["kind"] == kind
+                        && r["links"] == links
+                        && r["ik"] == ik
+                        && r["wait"] == wait
+                        && r["lead_cycles"] == lead
                 })
                 .filter(|r| {
                     let cycles = r["cycles"].as_u64().unwrap_or(0);
@@ -313,7 +352,7 @@ fn max_rate_held(runs: &[Value]) -> Vec<Value> {
                 })
                 .filter_map(|r| r["rate_hz"].as_f64())
                 .fold(None, |m: Option<f64>, x| Some(m.map_or(x, |m| m.max(x))));
-            json!({"kind": kind, "links": links, "ik": ik, "wait": wait, "max_rate_hz": held})
+            json!({"kind": kind, "links": links, "ik": ik, "wait": wait, "lead_cycles": lead, "max_rate_hz": held})
         })
         .collect()
 }
@@ -348,43 +387,53 @@ pub fn markdown(report: &Value) -> String {
         "Machine: {} CPUs, {}; {}; {} s per run; latency µs, corrected for coordinated omission.\n\n",
         m["cpus"], m["cpu_model"].as_str().unwrap_or("?"), m["date_utc"].as_str().unwrap_or("?"), report["duration_s"]
     );
-    out += "| kind | wait | rate Hz | n | ik | cycles | late % | lost | achieved Hz | e2e p50 | p99 | p99.9 | max | p50 ×floor | p99 ×floor | IK p50 | filter p50 | CPU % (4 procs) |\n";
-    out += "| --- | --- | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n";
+    out += "| kind | wait | lead | rate Hz | n | ik | cycles | late % | lost | lead misses | e2e p50 | p99 | p99.9 | max | raw p50 | raw p99 | p50 ×floor | p99 ×floor | IK p50 | filter p50 | CPU % arm_sim / safety / planner / ik | CPU % all |\n";
+    out += "| --- | --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: |\n";
     for r in report["runs"].as_array().into_iter().flatten() {
         let e = &r["latency_ns"]["end_to_end"];
+        let raw = &r["latency_ns_raw"]["end_to_end"];
         let cycles = r["cycles"].as_f64().unwrap_or(0.0);
         let late = r["late_cycles"].as_f64().unwrap_or(0.0);
+        let share = |k: &str| r["cpu_share"][k].as_f64().unwrap_or(0.0) * 100.0;
         let cpu: f64 = r["cpu_share"]
             .as_object()
             .map_or(0.0, |c| c.values().filter_map(Value::as_f64).sum());
         out += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.0} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.0} / {:.0} / {:.0} / {:.0} | {:.0} |\n",
             r["kind"].as_str().unwrap_or("?"),
             r["wait"].as_str().unwrap_or("?"),
+            r["lead_cycles"],
             r["rate_hz"].as_f64().map_or("?".into(), |r| r.to_string()),
             r["links"],
             r["ik"].as_str().unwrap_or("?"),
             r["cycles"],
             if cycles > 0.0 { format!("{:.2}", 100.0 * late / cycles) } else { "-".into() },
             r["lost_cycles"],
-            r["achieved_rate_hz"].as_f64().map_or("-".into(), |a| format!("{a:.0}")),
+            if r["lead_cycles"].as_u64().unwrap_or(0) > 0 { r["lead_misses"].to_string() } else { "-".into() },
             us(&e["p50"]),
             us(&e["p99"]),
             us(&e["p999"]),
             us(&e["max"]),
+            us(&raw["p50"]),
+            us(&raw["p99"]),
             ratio(&r["vs_floor"]["p50"]),
             ratio(&r["vs_floor"]["p99"]),
             us(&r["compute_ns"]["ik"]["p50"]),
             us(&r["compute_ns"]["safety"]["p50"]),
+            share("arm_sim"),
+            share("safety"),
+            share("planner"),
+            share("ik"),
             100.0 * cpu
         );
     }
     out += "\nHighest rate held (no lost cycle, < 0.1 % late):\n\n";
     for h in report["max_rate_held"].as_array().into_iter().flatten() {
         out += &format!(
-            "- {} {} n = {} {}: {}\n",
+            "- {} {} lead {} n = {} {}: {}\n",
             h["kind"].as_str().unwrap_or("?"),
             h["wait"].as_str().unwrap_or("?"),
+            h["lead_cycles"],
             h["links"],
             h["ik"].as_str().unwrap_or("?"),
             h["max_rate_hz"]

@@ -563,7 +563,7 @@ fn read_hgrm(path: &Path) -> Vec<(f64, f64)> {
 
 /// The end-to-end latency distributions of the bench's runs on one chart:
 /// latency against 1/(1 − percentile), stack solid, floor dashed, one colour
-/// per wait strategy; for the first rate, n and IK of the bench.
+/// per wait strategy and lead; for the first rate, n and IK of the bench.
 pub fn draw_percentiles(path: &Path, runs: &[serde_json::Value], dir: &Path) -> anyhow::Result<()> {
     register_font();
     let Some(first) = runs.iter().find(|r| r["kind"] == "stack") else {
@@ -591,12 +591,13 @@ pub fn draw_percentiles(path: &Path, runs: &[serde_json::Value], dir: &Path) -> 
         };
         let points = read_hgrm(&dir.join(file));
         if !points.is_empty() {
-            let label = format!(
-                "{} {}",
-                r["kind"].as_str().unwrap_or("?"),
+            let mode = format!(
+                "{} lead {}",
                 r["wait"].as_str().unwrap_or("?"),
+                r["lead_cycles"].as_u64().unwrap_or(0)
             );
-            curves.push((r["kind"] == "floor", label, points, r["wait"].to_string()));
+            let label = format!("{} {mode}", r["kind"].as_str().unwrap_or("?"));
+            curves.push((r["kind"] == "floor", label, points, mode));
         }
     }
     if curves.is_empty() {

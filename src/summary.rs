@@ -155,6 +155,9 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "stale_stops": num(s, "stale_stops"),
         "command_timeouts": num(a, "command_timeouts"),
         "superseded_cycles": num(a, "superseded_cycles"),
+        "lead_cycles": num(s, "lead_cycles"),
+        "lead_misses": num(s, "lead_misses"),
+        "lead_margin_ns": num(s, "lead_margin_ns"),
         "limit_violations": num(a, "limit_violations"),
         "disturbance": json!({
             "stalls": num(a, "stalls"),
@@ -326,6 +329,19 @@ pub fn human(s: &Value) -> String {
         s["alpha_rate_max_per_s"].as_f64().unwrap_or(f64::NAN),
         s["alpha_rate_bound_by"].as_str().unwrap_or("-")
     );
+    if s["lead_cycles"].as_u64().is_some_and(|l| l > 0) {
+        let m = &s["lead_margin_ns"];
+        out += &format!(
+            "  lead {} cycles: misses {}  margin µs p50 {}  p1 {}  min {}\n",
+            s["lead_cycles"],
+            s["lead_misses"],
+            us(&m["p50"]),
+            us(&m["p1"]),
+            m["min"]
+                .as_i64()
+                .map_or("-".into(), |v| format!("{:.1}", v as f64 / 1000.0))
+        );
+    }
     out += &format!(
         "  latency end-to-end µs  p50 {}  p90 {}  p99 {}  p99.9 {}  max {}\n",
         us(&e2e["p50"]),

@@ -1,6 +1,7 @@
 //! A few seconds of `polyarm bench`: the report is produced and consistent
-//! (floor present, percentiles monotone, cycles = delivered + superseded + lost, every
-//! histogram file readable). No timing is asserted.
+//! (lockstep and pipelined side by side, each with its floor, percentiles
+//! monotone, cycles = delivered + superseded + lost, every histogram file
+//! readable, CPU per process). No timing is asserted.
 
 mod common;
 
@@ -36,6 +37,8 @@ fn short_bench_report_is_self_consistent() {
             "polygon",
             "--duration",
             "2",
+            "--lead",
+            "0,1",
         ])
         .args([
             "--set",
@@ -57,9 +60,20 @@ fn short_bench_report_is_self_consistent() {
     );
     let report: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let runs = report["runs"].as_array().unwrap();
-    assert_eq!(runs.len(), 2);
-    let kinds: Vec<&str> = runs.iter().map(|r| r["kind"].as_str().unwrap()).collect();
-    assert_eq!(kinds, ["floor", "stack"]);
+    assert_eq!(runs.len(), 4);
+    let kinds: Vec<(&str, u64)> = runs
+        .iter()
+        .map(|r| {
+            (
+                r["kind"].as_str().unwrap(),
+                r["lead_cycles"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        kinds,
+        [("floor", 0), ("stack", 0), ("floor", 1), ("stack", 1)]
+    );
     let bench_dir = std::fs::read_dir(&dir)
         .unwrap()
         .flatten()
@@ -76,7 +90,8 @@ fn short_bench_report_is_self_consistent() {
         let what = r["kind"].as_str().unwrap();
         assert_eq!(r["rate_hz"], 500.0);
         assert_eq!(r["links"], 6);
-        assert_eq!(r["wait"], "event");
+        assert_eq!(r["wait"], "hybrid");
+        let lead = r["lead_cycles"].as_u64().unwrap();
         let cycles = r["cycles"].as_u64().unwrap();
         assert!(cycles >= 900, "{what}: {cycles} cycles in 2 s at 500 Hz");
         let delivered = r["delivered_cycles"].as_u64().unwrap();
@@ -92,7 +107,17 @@ fn short_bench_report_is_self_consistent() {
             &format!("{what} end_to_end"),
         );
         let hops = r["latency_ns"]["hops"].as_object().unwrap();
-        assert_eq!(hops.len(), 4);
+        assert_eq!(hops.len(), 5);
+        if lead > 0 {
+            let margin = &r["lead_margin_ns"];
+            assert!(margin["count"].as_u64().unwrap() > 0, "{what}: {margin}");
+            assert!(
+                margin["p1"].as_u64().unwrap() <= margin["p50"].as_u64().unwrap()
+                    && margin["p50"].as_u64().unwrap() <= margin["p99"].as_u64().unwrap(),
+                "{what}: {margin}"
+            );
+            assert!(r["lead_misses"].as_u64().is_some(), "{what}");
+        }
         for (name, h) in hops {
             monotone(h, &format!("{what} {name}"));
         }
@@ -113,23 +138,27 @@ fn short_bench_report_is_self_consistent() {
             "{cpu:?}"
         );
         let files = r["hgrm"].as_array().unwrap();
-        assert_eq!(files.len(), 5, "{files:?}");
+        assert_eq!(files.len(), 6, "{files:?}");
         for f in files {
             let text = std::fs::read_to_string(bench_dir.join(f.as_str().unwrap())).unwrap();
             assert!(text.contains("Percentile") && text.contains("#[Max"), "{f}");
         }
     }
-    let stack = &runs[1];
-    assert!(stack["vs_floor"]["p50"].as_f64().unwrap() > 0.0);
-    monotone(&stack["compute_ns"]["ik"], "ik compute");
-    monotone(&stack["compute_ns"]["planner"], "planner compute");
-    assert_eq!(report["max_rate_held"].as_array().unwrap().len(), 2);
+    for stack in [&runs[1], &runs[3]] {
+        assert!(stack["vs_floor"]["p50"].as_f64().unwrap() > 0.0);
+        monotone(&stack["compute_ns"]["ik"], "ik compute");
+        monotone(&stack["compute_ns"]["planner"], "planner compute");
+    }
+    assert_eq!(report["max_rate_held"].as_array().unwrap().len(), 4);
     let md = std::fs::read_to_string(bench_dir.join("report.md")).unwrap();
-    assert!(
-        md.contains("| floor | event | 500 | 6 |")
-            && md.contains("| stack | event | 500 | 6 | polygon |"),
-        "{md}"
-    );
+    for row in [
+        "| floor | hybrid | 0 | 500 | 6 |",
+        "| stack | hybrid | 0 | 500 | 6 | polygon |",
+        "| floor | hybrid | 1 | 500 | 6 |",
+        "| stack | hybrid | 1 | 500 | 6 | polygon |",
+    ] {
+        assert!(md.contains(row), "{row} missing in {md}");
+    }
     let png = std::fs::read(bench_dir.join("percentiles.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 1000);
     assert_no_leftovers(&ns);
@@ -138,9 +167,9 @@ fn short_bench_report_is_self_consistent() {
 /// The other wait strategies run the same stack to the same end: ok, no lost
 /// cycle, every process reporting the CPU it used.
 #[test]
-fn spin_and_hybrid_waits_complete_the_task() {
+fn event_and_spin_waits_complete_the_task() {
     let _guard = serial();
-    for wait in ["spin", "hybrid"] {
+    for wait in ["event", "spin"] {
         let ns = namespace(wait);
         let (code, s, _) = run_stack(
             &ns,

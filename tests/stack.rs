@@ -44,7 +44,7 @@ fn check_tracking(task: &str, ik: &str) {
         err <= TIP_BOUND_M,
         "{task}/{ik}: tip error {err:e} m on undisturbed cycles"
     );
-    assert_eq!(s["latency_ns"]["hops"].as_object().unwrap().len(), 4);
+    assert_eq!(s["latency_ns"]["hops"].as_object().unwrap().len(), 5);
     assert!(s["latency_ns"]["end_to_end"]["p50"].as_u64().unwrap() > 0);
     assert_no_leftovers(&ns);
 }
@@ -92,74 +92,157 @@ fn structure_change_with_pinv_ik_holds_still() {
 
 /// Swap the IK while the task runs: SIGTERM the polygon IK, start the pinv one.
 /// Safety holds the arm meanwhile; the new IK starts from the measured joints,
-/// and the arm finishes the task on the path without exceeding any limit.
+/// and the arm finishes the task on the path without exceeding any limit. In
+/// lockstep and with the planner and the IK two cycles ahead: the new IK gets
+/// the window of setpoints safety still needs, because the planner sends it
+/// again while task time stands still.
 #[test]
 fn live_ik_swap_resumes_within_limits() {
     let _guard = serial();
-    let ns = namespace("swap");
+    for lead in ["lead_cycles=0", "lead_cycles=2"] {
+        let ns = namespace("swap");
+        let mut p = Procs::new(&ns);
+        let common = ["--set", "links=3", "--set", TEST_DEADLINE, "--set", lead];
+        p.start(
+            "arm_sim",
+            "arm_sim",
+            &[&common[..], &["--task", "circle"]].concat(),
+        );
+        p.start("safety", "safety", &common);
+        p.start(
+            "ik_polygon",
+            "ik",
+            &[&common[..], &["--solver", "polygon"]].concat(),
+        );
+        p.start(
+            "planner",
+            "planner",
+            &[&common[..], &["--task", "circle"]].concat(),
+        );
+        // Swap early in the circle, while the sinusoid profile is still slow: the
+        // hold then leaves the arm a short way behind, and the rest of the task is
+        // long enough to catch up within the limits.
+        std::thread::sleep(Duration::from_millis(400));
+        p.signal("ik_polygon", libc::SIGTERM);
+        assert!(
+            p.wait("ik_polygon", Duration::from_secs(5)).success(),
+            "{lead}: {}",
+            p.log("ik_polygon")
+        );
+        // A gap well past the 50-cycle deadline, so safety must hold the arm.
+        std::thread::sleep(Duration::from_millis(200));
+        p.start(
+            "ik_pinv",
+            "ik",
+            &[&common[..], &["--solver", "pinv"]].concat(),
+        );
+        let arm = p.wait("arm_sim", Duration::from_secs(30));
+        assert!(arm.success(), "{lead}: {}", p.log("arm_sim"));
+        for name in ["planner", "safety", "ik_pinv"] {
+            assert!(
+                p.wait(name, Duration::from_secs(10)).success(),
+                "{lead} {name}: {}",
+                p.log(name)
+            );
+        }
+        let a = p.report("arm_sim");
+        let planner = p.report("planner");
+        let safety = p.report("safety");
+        assert_eq!(a["completed"], true, "{lead}");
+        assert_no_violations(&a, lead);
+        assert!(
+            p.report("ik_pinv")["cycles"].as_u64().unwrap() > 500,
+            "{lead}: the new IK drove the arm"
+        );
+        assert!(
+            p.report("ik_polygon")["cycles"].as_u64().unwrap() > 100,
+            "{lead}: the old IK drove it first"
+        );
+        assert!(
+            safety["stale_stops"].as_u64().unwrap() >= 1,
+            "{lead}: safety held the arm during the gap"
+        );
+        assert!(
+            planner["resent_setpoints"].as_u64().unwrap() >= 1,
+            "{lead}: the planner sent its window again while the arm was held"
+        );
+        // Back on the path by the end (the settle hold is 0.1 s).
+        let end = planner["final_tip_error_m"].as_f64().unwrap();
+        assert!(end <= TIP_BOUND_M, "{lead}: final tip error {end:e} m");
+        p.clean();
+        assert_no_leftovers(&ns);
+    }
+}
+
+/// Zero limit violations of every kind, by arm_sim's own monitor.
+fn assert_no_violations(a: &serde_json::Value, what: &str) {
+    for kind in ["velocity", "acceleration", "position"] {
+        assert_eq!(
+            a["limit_violations"][kind]["count"], 0,
+            "{what}: {kind} violations {}",
+            a["limit_violations"]
+        );
+    }
+    assert!(a["max_joint_speed_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
+    assert!(a["max_joint_accel_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
+}
+
+/// A lead miss: with the planner and the IK two cycles ahead, SIGSTOP the IK
+/// for 150 ms. Safety uses the references it holds, then finds none for the
+/// state that comes (a lead miss), brakes within the limits after the
+/// default 3-cycle deadline, and resumes once the IK comes back with the
+/// window the planner sent again; the task completes on the path, no cycle
+/// lost.
+#[test]
+fn a_lead_miss_brakes_then_resumes() {
+    let _guard = serial();
+    let ns = namespace("leadmiss");
     let mut p = Procs::new(&ns);
-    let common = ["--set", "links=3", "--set", TEST_DEADLINE];
+    let common = ["--set", "links=3", "--set", "lead_cycles=2"];
     p.start(
         "arm_sim",
         "arm_sim",
         &[&common[..], &["--task", "circle"]].concat(),
     );
     p.start("safety", "safety", &common);
-    p.start(
-        "ik_polygon",
-        "ik",
-        &[&common[..], &["--solver", "polygon"]].concat(),
-    );
+    p.start("ik", "ik", &common);
     p.start(
         "planner",
         "planner",
         &[&common[..], &["--task", "circle"]].concat(),
     );
-    // Swap early in the circle, while the sinusoid profile is still slow: the
-    // hold then leaves the arm a short way behind, and the rest of the task is
-    // long enough to catch up within the limits.
-    std::thread::sleep(Duration::from_millis(400));
-    p.signal("ik_polygon", libc::SIGTERM);
-    assert!(
-        p.wait("ik_polygon", Duration::from_secs(5)).success(),
-        "{}",
-        p.log("ik_polygon")
-    );
-    // A gap well past the 50-cycle deadline, so safety must hold the arm.
-    std::thread::sleep(Duration::from_millis(200));
-    p.start(
-        "ik_pinv",
-        "ik",
-        &[&common[..], &["--solver", "pinv"]].concat(),
-    );
-    let arm = p.wait("arm_sim", Duration::from_secs(30));
-    assert!(arm.success(), "{}", p.log("arm_sim"));
-    for name in ["planner", "safety", "ik_pinv"] {
+    std::thread::sleep(Duration::from_millis(1200));
+    p.signal("ik", libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(150));
+    p.signal("ik", libc::SIGCONT);
+    for name in ["arm_sim", "planner", "safety", "ik"] {
         assert!(
-            p.wait(name, Duration::from_secs(10)).success(),
+            p.wait(name, Duration::from_secs(30)).success(),
             "{name}: {}",
             p.log(name)
         );
     }
-    let a = p.report("arm_sim");
-    let planner = p.report("planner");
-    let safety = p.report("safety");
+    let (a, s, planner, ik) = (
+        p.report("arm_sim"),
+        p.report("safety"),
+        p.report("planner"),
+        p.report("ik"),
+    );
     assert_eq!(a["completed"], true);
-    assert!(a["max_joint_speed_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
-    assert!(a["max_joint_accel_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
+    assert_eq!(a["lost_cycles"], 0, "{a:#}");
+    assert_no_violations(&a, "lead miss");
+    assert_eq!(s["lead_cycles"], 2);
+    assert!(s["lead_misses"].as_u64().unwrap() >= 1, "{s:#}");
     assert!(
-        p.report("ik_pinv")["cycles"].as_u64().unwrap() > 500,
-        "the new IK drove the arm"
+        s["stale_stops"].as_u64().unwrap() >= 1,
+        "safety braked: {s:#}"
     );
-    assert!(
-        p.report("ik_polygon")["cycles"].as_u64().unwrap() > 100,
-        "the old IK drove it first"
-    );
-    assert!(
-        safety["stale_stops"].as_u64().unwrap() >= 1,
-        "safety held the arm during the gap"
-    );
-    // Back on the path by the end (the settle hold is 0.1 s).
+    // 150 ms at 1 kHz, less the 2-cycle lead and the 3-cycle deadline (a
+    // loaded machine may tick fewer times while the IK is stopped).
+    assert!(s["stale_cycles"].as_u64().unwrap() >= 50, "{s:#}");
+    assert!(a["braking_cycles"].as_u64().unwrap() >= 50, "{a:#}");
+    assert!(planner["resent_setpoints"].as_u64().unwrap() >= 1);
+    assert!(ik["resent_references"].as_u64().unwrap() >= 1, "{ik:#}");
     let end = planner["final_tip_error_m"].as_f64().unwrap();
     assert!(end <= TIP_BOUND_M, "final tip error {end:e} m");
     p.clean();

@@ -5,11 +5,17 @@ use bus::stats::latency_histogram as histogram;
 pub use bus::stats::Percentiles;
 use hdrhistogram::Histogram;
 
-/// Names of the hops, in pipeline order, as they appear in the summary.
-pub const HOPS: [&str; 4] = [
+/// Names of the hops, as they appear in the summary. The lead path first:
+/// the state the planner started from → its setpoint → the reference → the
+/// command that used it (with a lead, the reference waits in safety for
+/// `lead_cycles` periods). Then the sense→act path: the state the command
+/// answers → safety's send → the arm. In lockstep the lead path ends at the
+/// same state, and `arm_sim->safety` spans its first three hops.
+pub const HOPS: [&str; 5] = [
     "arm_sim->planner",
     "planner->ik",
     "ik->safety",
+    "arm_sim->safety",
     "safety->arm_sim",
 ];
 
@@ -20,6 +26,8 @@ pub struct Returned {
     /// Oldest cycle the command answers for (see `CommandHeader::since_cycle`).
     pub since: u64,
     pub state_ns: u64,
+    /// The state the planner started from (`state_ns` in lockstep).
+    pub lead_state_ns: u64,
     pub planner_ns: u64,
     pub ik_ns: u64,
     pub safety_ns: u64,
@@ -35,11 +43,11 @@ pub const WINDOW: u64 = 4096;
 /// [`WINDOW`] cycles, or by the end, is lost. Histograms are allocated once.
 pub struct CycleBook {
     pub end_to_end: Histogram<u64>,
-    pub hops: [Histogram<u64>; 4],
+    pub hops: [Histogram<u64>; 5],
     /// The same, corrected for coordinated omission at the cycle period: a
     /// sample k periods long also stands for the k − 1 cycles it held up.
     pub end_to_end_corrected: Histogram<u64>,
-    pub hops_corrected: [Histogram<u64>; 4],
+    pub hops_corrected: [Histogram<u64>; 5],
     /// Cycle period for the correction, ns (0: none).
     pub period_ns: u64,
     pub on_time: u64,
@@ -58,9 +66,9 @@ impl Default for CycleBook {
     fn default() -> Self {
         Self {
             end_to_end: histogram(),
-            hops: [histogram(), histogram(), histogram(), histogram()],
+            hops: std::array::from_fn(|_| histogram()),
             end_to_end_corrected: histogram(),
-            hops_corrected: [histogram(), histogram(), histogram(), histogram()],
+            hops_corrected: std::array::from_fn(|_| histogram()),
             period_ns: 0,
             on_time: 0,
             late: 0,
@@ -147,14 +155,20 @@ impl CycleBook {
             r.arrival_ns,
             r.state_ns,
         );
-        let stamps = [r.state_ns, r.planner_ns, r.ik_ns, r.safety_ns, r.arrival_ns];
-        for (i, (h, c)) in self
+        let spans = [
+            (r.lead_state_ns, r.planner_ns),
+            (r.planner_ns, r.ik_ns),
+            (r.ik_ns, r.safety_ns),
+            (r.state_ns, r.safety_ns),
+            (r.safety_ns, r.arrival_ns),
+        ];
+        for ((h, c), (from, to)) in self
             .hops
             .iter_mut()
             .zip(&mut self.hops_corrected)
-            .enumerate()
+            .zip(spans)
         {
-            rec(h, c, stamps[i + 1], stamps[i]);
+            rec(h, c, to, from);
         }
     }
 
@@ -190,6 +204,7 @@ mod tests {
             cycle,
             since: cycle,
             state_ns: 10,
+            lead_state_ns: 10,
             planner_ns: 20,
             ik_ns: 30,
             safety_ns: 40,

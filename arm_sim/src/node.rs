@@ -6,7 +6,7 @@ use std::time::Duration;
 use anyhow::bail;
 use bus::messages::{flags, phase, state_flags, CommandHeader, Stamps, StateHeader};
 use bus::node::{finish, init_logging, CommonArgs};
-use bus::runtime::{Flow, RuntimeBuilder, Stage, Wake};
+use bus::runtime::{Due, Flow, RuntimeBuilder, Stage, Wake};
 use bus::time::now_ns;
 use bus::timer::PeriodicTimer;
 use bus::topics;
@@ -200,6 +200,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         task_cycle: 0,
         newest: vec![0.0; n],
         newest_cycle: None,
+        answered_cycle: None,
+        lead: config.lead_cycles,
+        defer_notify: config.lead_cycles > 0 && config.node.wait == bus::wait::WaitStrategy::Hybrid,
+        notify_pending: false,
         newest_state_cycle: 0,
         newest_pipeline: false,
         newest_flags: 0,
@@ -243,7 +247,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     clock.book.period_ns = (dt * 1e9).round() as u64;
     clock.report.realtime = bus::node::apply_realtime(&config, 0, 90);
-    clock.publish(&state, &sim)?;
+    clock.publish(&state, &sim, &timer)?;
 
     let mut stage = ArmSimStage {
         clock,
@@ -255,7 +259,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         startup_timeout_s: config.startup_timeout_s,
         namespace: ns.clone(),
     };
-    let result = runtime.run(&mut stage, &[&commands.listener], Some(&timer));
+    let result = runtime.run(&mut stage, &[&commands], Some(&timer));
     let ArmSimStage { clock, sim, .. } = stage;
     let Clock {
         mut book,
@@ -340,16 +344,21 @@ struct ArmSimStage<'a> {
 impl Stage for ArmSimStage<'_> {
     fn process(&mut self, wake: Wake) -> anyhow::Result<Flow> {
         // Commands first, so one that is already here counts for the tick below.
-        self.clock.take_commands(self.commands)?;
-        if wake != Wake::Tick {
-            return Ok(Flow::Continue);
+        self.clock
+            .take_commands(self.commands, wake == Wake::Polled)?;
+        let answered = self.clock.answered_cycle == Some(self.clock.cycle);
+        let tick = matches!(wake, Wake::Tick(_));
+        // The stages that work ahead wake once the command is back, or once
+        // arm_sim stops polling for it (a late one), or at the next tick.
+        if self.clock.notify_pending && (answered || tick || wake == Wake::Spent) {
+            self.clock.notify_pending = false;
+            self.state.notify()?;
         }
+        let Wake::Tick(expired) = wake else {
+            return Ok(Flow::Continue);
+        };
         // Periods that passed while this process was not running are not
         // simulated: the simulated world stops with its clock. They are counted.
-        let expired = self.timer.expirations();
-        if expired == 0 {
-            return Ok(Flow::Continue);
-        }
         let clock = &mut self.clock;
         clock.report.missed_ticks += expired - 1;
         if clock.cycle >= self.warmup_limit && clock.run_start.is_none() {
@@ -364,7 +373,7 @@ impl Stage for ArmSimStage<'_> {
         if at_rest {
             clock.done = true;
         }
-        clock.publish(self.state, &self.sim)?;
+        clock.publish(self.state, &self.sim, self.timer)?;
         clock.record(&self.sim);
         if at_rest {
             let (since, now) = (clock.stop_requested_ns.unwrap_or(0), now_ns());
@@ -378,6 +387,18 @@ impl Stage for ArmSimStage<'_> {
             return Ok(Flow::Stop);
         }
         Ok(Flow::Continue)
+    }
+
+    /// With a lead, the command of the state just published is two hops
+    /// away while the pipeline answered the one before: poll for it. In
+    /// lockstep it is four hops away, and polling would hold a core the
+    /// pipeline needs. The tick itself comes on the timerfd.
+    fn due(&self) -> Due {
+        let (published, answered) = (self.clock.cycle, self.clock.answered_cycle);
+        match answered {
+            Some(a) if a + 1 == published && self.clock.lead > 0 => Due::Now,
+            _ => Due::Idle,
+        }
     }
 
     /// A controlled stop: brake to rest within the limits, then exit.
@@ -423,6 +444,16 @@ struct Clock {
     newest: Vec<f64>,
     /// Pipeline cycle of the newest command.
     newest_cycle: Option<u64>,
+    /// The newest state cycle any valid command answered (a brake too).
+    answered_cycle: Option<u64>,
+    /// With a lead and a hybrid wait, a state is published without waking
+    /// anyone: `safety` polls for it, and the planner, which works ahead, is
+    /// woken once the state's command is back (or at the next tick), so that
+    /// its wake-up never competes with the sense→act path for a core.
+    defer_notify: bool,
+    notify_pending: bool,
+    /// `lead_cycles`.
+    lead: u32,
     /// The state the newest command's limit rows were built against.
     newest_state_cycle: u64,
     /// The newest command came through the whole pipeline (not a stale brake).
@@ -474,10 +505,19 @@ struct PendingRow {
 impl Clock {
     /// Books and keeps every pending command (arrival = now). Malformed ones
     /// are dropped and counted; they never become the newest.
-    fn take_commands(&mut self, commands: &SliceInlet<CommandHeader>) -> anyhow::Result<()> {
+    fn take_commands(
+        &mut self,
+        commands: &SliceInlet<CommandHeader>,
+        polled: bool,
+    ) -> anyhow::Result<()> {
         let arrival = now_ns();
         let mut mismatch = None;
-        commands.drain(|h, payload| {
+        let drain = if polled {
+            SliceInlet::drain_queue
+        } else {
+            SliceInlet::drain
+        };
+        drain(commands, |h: &CommandHeader, payload: &[f64]| {
             if h.config_hash != self.config_hash {
                 mismatch = Some(h.config_hash);
                 return;
@@ -492,6 +532,7 @@ impl Clock {
                 return;
             }
             let pipeline = h.flags & flags::STALE == 0;
+            self.answered_cycle = Some(self.answered_cycle.map_or(h.cycle, |a| a.max(h.cycle)));
             if self.newest_cycle.is_none() || h.state_cycle >= self.newest_state_cycle {
                 self.newest.copy_from_slice(payload);
                 self.newest_cycle = Some(h.cycle);
@@ -510,6 +551,7 @@ impl Clock {
                         cycle: h.cycle,
                         since: h.since_cycle,
                         state_ns: h.stamps.state_ns,
+                        lead_state_ns: h.stamps.lead_state_ns,
                         planner_ns: h.stamps.planner_ns,
                         ik_ns: h.stamps.ik_ns,
                         safety_ns: h.stamps.safety_ns,
@@ -699,7 +741,12 @@ impl Clock {
         &mut self,
         state: &SliceOutlet<StateHeader>,
         sim: &SimArm,
+        timer: &PeriodicTimer,
     ) -> Result<(), bus::BusError> {
+        let now = std::time::Instant::now();
+        let next_tick_ns = timer
+            .next_expiry(now)
+            .map_or(0, |t| now_ns() + (t - now).as_nanos() as u64);
         let n = self.n;
         self.book.published(self.cycle);
         let (run_cycle, ph) = match self.run_start {
@@ -712,7 +759,9 @@ impl Clock {
         } else {
             0
         } | if self.floor { state_flags::FLOOR } else { 0 };
-        state.send(2 * n, |p| {
+        let quiet = self.defer_notify;
+        self.notify_pending |= quiet;
+        let fill = |p: &mut [f64]| {
             p[..n].copy_from_slice(sim.joints());
             p[n..].copy_from_slice(sim.velocities());
             StateHeader {
@@ -724,11 +773,17 @@ impl Clock {
                 flags: state_flags,
                 config_hash: self.config_hash,
                 task_hash: self.task_hash,
+                next_tick_ns,
                 stamps: Stamps {
                     state_ns: now_ns(),
                     ..Stamps::default()
                 },
             }
-        })
+        };
+        if quiet {
+            state.send_quietly(2 * n, fill)
+        } else {
+            state.send(2 * n, fill)
+        }
     }
 }

@@ -36,6 +36,7 @@ fn a_clock_cycle_allocates_nothing() {
                 cycle: c,
                 since: c,
                 state_ns: base,
+                lead_state_ns: base,
                 planner_ns: base + 100,
                 ik_ns: base + 200,
                 safety_ns: base + 300,

@@ -172,11 +172,13 @@ pub struct NodeConfig {
     /// `event` (block), `spin` (poll with yield) or `hybrid` (block until the
     /// input is nearly due, then poll); see `bus::wait`.
     pub wait: crate::wait::WaitStrategy,
-    /// hybrid: wake this long before the input is due, µs (typical 50–300;
-    /// at most 40 % of the period is used).
+    /// hybrid: start polling this long before an input is due, µs: more than
+    /// the machine's wake-up latency (typical 50–300; at most 40 % of the
+    /// period is used).
     pub wake_early_us: u64,
-    /// hybrid: poll this long before blocking again, µs (typical 100–500; at
-    /// most 40 % of the period is used).
+    /// hybrid: poll until this long after the input was due (or, for an
+    /// answer in flight, after polling began), then block, µs (typical
+    /// 50–500; at most 40 % of the period is used).
     pub spin_budget_us: u64,
     /// Best effort: pin each process to a CPU and ask for SCHED_FIFO; a refusal
     /// is logged and reported, and the process carries on.
@@ -186,13 +188,22 @@ pub struct NodeConfig {
 impl Default for NodeConfig {
     fn default() -> Self {
         Self {
-            wait: crate::wait::WaitStrategy::Event,
-            wake_early_us: 200,
-            spin_budget_us: 400,
+            wait: crate::wait::WaitStrategy::Hybrid,
+            wake_early_us: 100,
+            spin_budget_us: 100,
             realtime: false,
         }
     }
 }
+
+/// The default lead, from the bench (README, "Latency"): one cycle gives the
+/// planner and the IK a whole period, which their two wake-ups and compute
+/// need far less than.
+pub const DEFAULT_LEAD_CYCLES: u32 = 1;
+
+/// The largest lead: the references ahead, plus a deadline's worth re-sent
+/// after a brake, stay well inside the 128-sample subscriber buffer.
+pub const MAX_LEAD_CYCLES: u32 = 64;
 
 /// The whole stack's configuration. Every process loads the same file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -209,6 +220,11 @@ pub struct StackConfig {
     pub namespace: String,
     /// Cycles without fresh input before `safety` brakes and `arm_sim` stops (1–100).
     pub deadline_cycles: u32,
+    /// How many cycles ahead the planner and the IK work (0–64): on a state of
+    /// task cycle r they produce the reference for r + lead, which `safety`
+    /// keeps until that state comes. Then the sense→act path is arm_sim →
+    /// safety → arm_sim, two hops; 0 is lockstep, four hops every cycle.
+    pub lead_cycles: u32,
     /// How long `arm_sim` waits for the loop to close before giving up, seconds.
     pub startup_timeout_s: f64,
     /// Shared memory the stack may take in /dev/shm, MiB; absent: what /dev/shm
@@ -230,6 +246,7 @@ impl Default for StackConfig {
             rate_hz: 1000.0,
             namespace: "main".to_string(),
             deadline_cycles: 3,
+            lead_cycles: DEFAULT_LEAD_CYCLES,
             startup_timeout_s: 20.0,
             shm_limit_mib: None,
             ik: IkConfig::default(),
@@ -351,6 +368,15 @@ impl StackConfig {
             return bad(
                 "deadline_cycles",
                 format!("= {} is outside 1..=100", self.deadline_cycles),
+            );
+        }
+        if self.lead_cycles > MAX_LEAD_CYCLES {
+            return bad(
+                "lead_cycles",
+                format!(
+                    "= {} is outside 0..={MAX_LEAD_CYCLES} (the references ahead must fit a subscriber's buffer)",
+                    self.lead_cycles
+                ),
             );
         }
         for (key, us) in [

@@ -8,6 +8,7 @@ pub mod alloc_count;
 pub mod config;
 pub mod messages;
 pub mod node;
+pub mod ring;
 pub mod runtime;
 pub mod stats;
 pub mod time;

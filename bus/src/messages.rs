@@ -11,10 +11,15 @@ use iceoryx2::prelude::ZeroCopySend;
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
 pub struct Stamps {
+    /// The state this message answers: in a command, the one `safety` filtered
+    /// against; upstream, the one the planner started from.
     pub state_ns: u64,
     pub planner_ns: u64,
     pub ik_ns: u64,
     pub safety_ns: u64,
+    /// In a command: the state the planner started the reference from, `lead`
+    /// cycles before `state_ns` (the same state in lockstep). 0 upstream.
+    pub lead_state_ns: u64,
 }
 
 /// Run phase, set by `arm_sim`, which owns the clock.
@@ -76,17 +81,24 @@ pub struct StateHeader {
     pub config_hash: u64,
     /// Hash of the task `arm_sim` started from, so the planner can refuse a mismatch.
     pub task_hash: u64,
+    /// When the clock's next tick is due, CLOCK_MONOTONIC ns (0: unknown).
+    /// The next state follows it at once: `safety` polls from shortly before.
+    pub next_tick_ns: u64,
     pub stamps: Stamps,
 }
 
-/// `planner/setpoint`: the tip setpoint for the cycle after `cycle`.
+/// `planner/setpoint`: the tip setpoint at task time (`run_cycle` + 1)·dt, the
+/// target of the tick that starts from a state of task cycle `run_cycle`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 pub struct SetpointMsg {
+    /// The pipeline cycle the planner expects this setpoint to be used at
+    /// (its state's cycle + the lead); the key is `run_cycle`.
     pub cycle: u64,
-    /// Oldest pipeline cycle this message answers for: the ones a stage dropped
-    /// because a newer input came in the same wake are superseded by it.
+    /// Equal to `cycle` (kept for the layout; the command's is the one counted).
     pub since_cycle: u64,
+    /// Task cycle r this setpoint is for (−1: the warm-up hold). The key every
+    /// stage downstream files it under: the state of task cycle r uses it.
     pub run_cycle: i64,
     pub config_hash: u64,
     pub stamps: Stamps,
@@ -113,10 +125,12 @@ pub struct SetpointMsg {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 pub struct ReferenceHeader {
+    /// The setpoint's `cycle`.
     pub cycle: u64,
-    /// Oldest pipeline cycle this message answers for: the ones a stage dropped
-    /// because a newer input came in the same wake are superseded by it.
+    /// The setpoint's `since_cycle`.
     pub since_cycle: u64,
+    /// Task cycle r this reference is for: `safety` keeps it until the state
+    /// of task cycle r comes, and filters it against that state.
     pub run_cycle: i64,
     pub config_hash: u64,
     pub stamps: Stamps,

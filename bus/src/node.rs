@@ -101,8 +101,33 @@ pub struct Realtime {
     pub cpu: Option<usize>,
     /// SCHED_FIFO priority granted.
     pub fifo_priority: Option<i32>,
+    /// Runs as SCHED_IDLE: a stage off the sense→act path (see [`apply_background`]).
+    pub background: bool,
     /// Why something was refused (e.g. EPERM without CAP_SYS_NICE).
     pub refused: Vec<String>,
+}
+
+/// For the planner and the IK when they work ahead (`lead_cycles` > 0) with
+/// a hybrid wait: SCHED_IDLE, so that their wake-up on a state never preempts
+/// `safety` or `arm_sim` while those two poll for each other; they run in
+/// the rest of the period, which the lead gives them. Best effort: a refusal
+/// is logged and reported. Any process may lower itself; none needs a privilege.
+pub fn apply_background(config: &StackConfig, granted: &mut Realtime) {
+    let wanted = config.lead_cycles > 0
+        && config.node.wait == crate::wait::WaitStrategy::Hybrid
+        && !config.node.realtime;
+    if !wanted {
+        return;
+    }
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: a plain syscall on this process with a valid param.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } == 0 {
+        granted.background = true;
+    } else {
+        let why = format!("SCHED_IDLE: {}", std::io::Error::last_os_error());
+        tracing::warn!("background scheduling refused, carrying on: {why}");
+        granted.refused.push(why);
+    }
 }
 
 /// Best effort when `node.realtime` is set: pin to CPU `slot % cpus` and ask

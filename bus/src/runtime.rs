@@ -17,15 +17,15 @@
 
 use std::time::{Duration, Instant};
 
-use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use serde::Serialize;
 
 use crate::config::StackConfig;
 use crate::timer::PeriodicTimer;
-use crate::topics::{self, BusError};
-use crate::wait::Waiter;
+use crate::topics::{self, BusError, Inlet};
+pub use crate::wait::Due;
+use crate::wait::{Waiter, Woken};
 
 /// How long without input before the runtime checks that the clock is alive.
 pub const SILENCE: Duration = Duration::from_millis(100);
@@ -54,8 +54,16 @@ impl Flow {
 pub enum Wake {
     /// An input was notified: drain the inlets.
     Input,
-    /// The clock's timer fired (only for a stage run with a timer).
-    Tick,
+    /// A polling wait saw a sample in a queue, before its notification:
+    /// drain the queues ([`crate::topics::SliceInlet::drain_queue`]); the
+    /// notification wakes the stage once more later, off the critical path.
+    Polled,
+    /// The clock's timer fired this many periods since the last tick (only
+    /// for a stage run with a timer; at least 1).
+    Tick(u64),
+    /// A hybrid wait polled for the input [`Stage::due`] announced, for its
+    /// whole budget, in vain; it now blocks until the next input.
+    Spent,
 }
 
 /// A process's per-wake work; inlets and outlets live in the stage.
@@ -69,6 +77,12 @@ pub trait Stage {
     /// SIGINT or SIGTERM arrived. The default stops at once.
     fn terminate(&mut self) -> Flow {
         Flow::Stop
+    }
+
+    /// After a wake: when the next input on the sense→act path is due, for a
+    /// hybrid wait. The default, [`Due::Idle`], blocks.
+    fn due(&self) -> Due {
+        Due::Idle
     }
 }
 
@@ -85,6 +99,8 @@ pub struct RuntimeReport {
     pub termination_requests: u64,
     /// The stage stopped because the clock's node was gone.
     pub clock_gone: bool,
+    /// What a hybrid wait polled.
+    pub polls: crate::wait::PollReport,
 }
 
 /// Builder of a [`Runtime`].
@@ -144,15 +160,17 @@ impl Runtime {
     pub fn run<S: Stage>(
         &mut self,
         stage: &mut S,
-        inputs: &[&Listener<ipc::Service>],
+        inputs: &[&dyn Inlet],
         timer: Option<&PeriodicTimer>,
     ) -> anyhow::Result<RuntimeReport> {
         let ws = &self.waitset;
         let attach_err = |e| anyhow::anyhow!("{}: waitset: {e:?}", self.role);
         let mut guards = Vec::with_capacity(inputs.len());
         for l in inputs {
-            guards.push(ws.attach_notification(*l).map_err(attach_err)?);
+            guards.push(ws.attach_notification(l.listener()).map_err(attach_err)?);
         }
+        // A polling wait looks at the queues without a syscall.
+        let ready = || inputs.iter().any(|i| i.has_samples());
         let tick_guard = match timer {
             Some(t) => Some(ws.attach_notification(t).map_err(attach_err)?),
             None => None,
@@ -164,11 +182,42 @@ impl Runtime {
         let mut clock_seen = false;
         let (role, namespace, watch_clock) = (self.role, self.namespace.clone(), self.watch_clock);
         let report = &mut self.report;
+        let due = std::cell::Cell::new(Due::Idle);
         loop {
-            let result = self.waiter.run(ws, |id| {
-                let wake = if tick_guard.as_ref().is_some_and(|g| id.has_event_from(g)) {
-                    Wake::Tick
-                } else if id.has_event_from(&silence_guard) {
+            let result = self.waiter.run(ws, &due, &ready, |woken| {
+                let id = match woken {
+                    Woken::Attachment(id) => Some(id),
+                    Woken::Polled => None,
+                    Woken::Spent => {
+                        let flow = stage.process(Wake::Spent);
+                        due.set(stage.due());
+                        return match flow {
+                            Ok(flow) => flow.progression(),
+                            Err(e) => {
+                                failure = Some(e);
+                                CallbackProgression::Stop
+                            }
+                        };
+                    }
+                };
+                let wake = if tick_guard
+                    .as_ref()
+                    .is_some_and(|g| id.as_ref().is_some_and(|id| id.has_event_from(g)))
+                {
+                    let expired = timer.map_or(0, PeriodicTimer::expirations);
+                    if expired == 0 {
+                        return CallbackProgression::Continue;
+                    }
+                    Wake::Tick(expired)
+                } else if id.is_none() {
+                    // A polling wait saw a sample before its notification.
+                    last_input = Instant::now();
+                    clock_seen = true;
+                    Wake::Polled
+                } else if id
+                    .as_ref()
+                    .is_some_and(|id| id.has_event_from(&silence_guard))
+                {
                     let quiet = last_input.elapsed();
                     if quiet < SILENCE {
                         return CallbackProgression::Continue;
@@ -193,7 +242,9 @@ impl Runtime {
                     clock_seen = true;
                     Wake::Input
                 };
-                match stage.process(wake) {
+                let flow = stage.process(wake);
+                due.set(stage.due());
+                match flow {
                     Ok(flow) => flow.progression(),
                     Err(e) => {
                         failure = Some(e);
@@ -219,6 +270,7 @@ impl Runtime {
                 }
             }
         }
+        report.polls = self.waiter.polls;
         match failure {
             Some(e) => Err(e),
             None => Ok(report.clone()),

@@ -5,7 +5,7 @@
 //! schedule wakes on time, and reports how many periods passed, so a late wake-up
 //! is caught up rather than silently lost.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::{FileDescriptor, FileDescriptorBased, SynchronousMultiplexing};
 
@@ -13,14 +13,19 @@ use iceoryx2::prelude::{FileDescriptor, FileDescriptorBased, SynchronousMultiple
 #[derive(Debug)]
 pub struct PeriodicTimer {
     fd: FileDescriptor,
+    /// (first expiry, period) of a periodic timer: the kernel keeps this
+    /// absolute schedule, so the next expiry can be computed without a syscall.
+    schedule: Option<(Instant, Duration)>,
 }
 
 impl PeriodicTimer {
     /// # Errors
     /// The OS error from `timerfd_create` / `timerfd_settime`.
     pub fn new(period: Duration) -> std::io::Result<Self> {
-        let timer = Self::disarmed()?;
+        let mut timer = Self::disarmed()?;
+        let start = Instant::now();
         timer.set(period, period)?;
+        timer.schedule = (!period.is_zero()).then_some((start + period, period));
         Ok(timer)
     }
 
@@ -41,7 +46,7 @@ impl PeriodicTimer {
         }
         let fd = FileDescriptor::new(raw)
             .ok_or_else(|| std::io::Error::other("timerfd is not a valid descriptor"))?;
-        Ok(Self { fd })
+        Ok(Self { fd, schedule: None })
     }
 
     /// Fires once, `after` from now (at least 1 ns: zero would disarm it).
@@ -67,6 +72,18 @@ impl PeriodicTimer {
             return Err(std::io::Error::last_os_error());
         }
         Ok(())
+    }
+
+    /// The first expiry of a periodic timer after `now` (None: not periodic).
+    /// Taken just before the kernel's own, whose clock read comes a little
+    /// after the one `new` made: a poller on it waits the difference.
+    pub fn next_expiry(&self, now: Instant) -> Option<Instant> {
+        let (first, period) = self.schedule?;
+        if now < first {
+            return Some(first);
+        }
+        let periods = (now - first).as_nanos() / period.as_nanos() + 1;
+        Some(first + period * u32::try_from(periods).ok()?)
     }
 
     /// Periods that have elapsed since the last call (0 if none).

@@ -318,6 +318,32 @@ impl<H: std::fmt::Debug + ZeroCopySend + Default + Copy + 'static> SliceOutlet<H
     /// # Errors
     /// [`BusError::Send`] when loaning or sending fails.
     pub fn send(&self, len: usize, fill: impl FnOnce(&mut [f64]) -> H) -> Result<(), BusError> {
+        self.send_quietly(len, fill)?;
+        self.notify()
+    }
+
+    /// Wakes the subscribers that block: one syscall per listener.
+    ///
+    /// # Errors
+    /// [`BusError::Send`] when notifying fails.
+    pub fn notify(&self) -> Result<(), BusError> {
+        self.notifier.notify().map_err(|e| BusError::Send {
+            service: self.service.clone(),
+            reason: format!("notify: {e:?}"),
+        })?;
+        Ok(())
+    }
+
+    /// Like [`SliceOutlet::send`] without the notification: subscribers that
+    /// poll see the sample at once, blocked ones at the next [`SliceOutlet::notify`].
+    ///
+    /// # Errors
+    /// [`BusError::Send`] when loaning or sending fails.
+    pub fn send_quietly(
+        &self,
+        len: usize,
+        fill: impl FnOnce(&mut [f64]) -> H,
+    ) -> Result<(), BusError> {
         let err = |reason: String| BusError::Send {
             service: self.service.clone(),
             reason,
@@ -331,10 +357,34 @@ impl<H: std::fmt::Debug + ZeroCopySend + Default + Copy + 'static> SliceOutlet<H
         let header = fill(sample.payload_mut());
         *sample.user_header_mut() = header;
         sample.send().map_err(|e| err(format!("{e:?}")))?;
-        self.notifier
-            .notify()
-            .map_err(|e| err(format!("notify: {e:?}")))?;
         Ok(())
+    }
+}
+
+/// An input a stage waits on: its listener for the WaitSet, and a look at
+/// the subscriber's queue, which a polling wait reads without a syscall (the
+/// publisher's notify comes after its send, one syscall per listener).
+pub trait Inlet {
+    fn listener(&self) -> &Listener<ipc::Service>;
+    /// Whether a sample is waiting (false if the queue cannot be read).
+    fn has_samples(&self) -> bool;
+}
+
+impl<H: std::fmt::Debug + ZeroCopySend + 'static> Inlet for SliceInlet<H> {
+    fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+    fn has_samples(&self) -> bool {
+        self.subscriber.has_samples().unwrap_or(false)
+    }
+}
+
+impl Inlet for SetpointInlet {
+    fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+    fn has_samples(&self) -> bool {
+        self.subscriber.has_samples().unwrap_or(false)
     }
 }
 
@@ -347,8 +397,15 @@ pub struct SliceInlet<H: std::fmt::Debug + ZeroCopySend + 'static> {
 impl<H: std::fmt::Debug + ZeroCopySend + 'static> SliceInlet<H> {
     /// Drains pending events and hands every pending sample to `each`, oldest first.
     /// Returns how many samples there were.
-    pub fn drain(&self, mut each: impl FnMut(&H, &[f64])) -> usize {
+    pub fn drain(&self, each: impl FnMut(&H, &[f64])) -> usize {
         let _ = self.listener.try_wait(|_| {});
+        self.drain_queue(each)
+    }
+
+    /// Hands every pending sample to `each`, oldest first, and leaves the
+    /// events: no syscall, for a stage that saw the samples by polling. The
+    /// events wake it once more, and a [`SliceInlet::drain`] then clears them.
+    pub fn drain_queue(&self, mut each: impl FnMut(&H, &[f64])) -> usize {
         let mut count = 0;
         while let Ok(Some(sample)) = self.subscriber.receive() {
             each(sample.user_header(), sample.payload());

@@ -1,10 +1,12 @@
 //! How a process waits for its input. `event` blocks in the WaitSet and costs
-//! no CPU while idle, but every input pays the kernel's wake-up. `spin` polls
-//! the WaitSet with a zero timeout and yields between polls: the lowest
-//! latency, one core per process. `hybrid` uses the cycle being periodic: it
-//! blocks until `wake_early_us` before the next input is due (one period
-//! after the last), polls for at most `spin_budget_us`, then blocks again. An
-//! input that comes while it blocks still wakes it at once.
+//! no CPU while idle, but every input pays the kernel's wake-up (30–40 µs on
+//! the VM this was built on). `spin` polls the WaitSet with a zero timeout and
+//! yields between polls: the lowest latency, one core per process. `hybrid`
+//! polls only where an input is about to come, as the stage says after each
+//! wake ([`Due`]): `arm_sim` between publishing a state and receiving its
+//! command, `safety` from `wake_early_us` before the next state is due. The
+//! planner and the IK, off the sense→act path once they work ahead, block.
+//! An input that comes while a process blocks still wakes it at once.
 
 use std::cell::Cell;
 use std::time::{Duration, Instant};
@@ -23,12 +25,26 @@ use crate::timer::PeriodicTimer;
 #[serde(rename_all = "lowercase")]
 pub enum WaitStrategy {
     /// Block in the WaitSet.
-    #[default]
     Event,
     /// Poll with yield, for machines with a spare core per process.
     Spin,
-    /// Block until shortly before the input is due, then poll for a bounded time.
+    /// Poll only where the stage expects an input soon ([`Due`]), for a bounded time.
+    #[default]
     Hybrid,
+}
+
+/// When a stage expects its next input on the sense→act path, for a hybrid
+/// wait. Told by the stage after each wake; the other strategies ignore it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Due {
+    /// Nothing soon: block until an input comes.
+    #[default]
+    Idle,
+    /// Any moment (an answer is in flight): poll for up to `spin_budget_us`.
+    Now,
+    /// At this time (the next state of a periodic clock): block until
+    /// `wake_early_us` before it, then poll for up to `spin_budget_us`.
+    At(Instant),
 }
 
 impl WaitStrategy {
@@ -41,10 +57,31 @@ impl WaitStrategy {
     }
 }
 
+/// Why a waiter calls back.
+pub enum Woken {
+    /// An attachment of the WaitSet fired.
+    Attachment(WaitSetAttachmentId<ipc::Service>),
+    /// A polling wait saw `ready()` before any notification.
+    Polled,
+    /// A polling window's budget ran out before the stage's `due` changed.
+    Spent,
+}
+
+/// What a hybrid wait did, for the process's report.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize, PartialEq, Eq)]
+pub struct PollReport {
+    /// Polling windows opened, and those whose budget ran out before the
+    /// stage got what it waited for (it then blocked until the next input).
+    pub windows: u64,
+    pub windows_spent: u64,
+    /// Time spent polling, µs.
+    pub polled_us: u64,
+}
+
 /// Runs a WaitSet's callback loop with a [`WaitStrategy`].
 pub struct Waiter {
+    pub polls: PollReport,
     strategy: WaitStrategy,
-    period: Duration,
     wake_early: Duration,
     spin_budget: Duration,
 }
@@ -54,8 +91,8 @@ type RunResult = Result<WaitSetRunResult, WaitSetRunError>;
 impl Waiter {
     pub fn new(config: &StackConfig) -> Self {
         Self {
+            polls: PollReport::default(),
             strategy: config.node.wait,
-            period: Duration::from_secs_f64(config.period_s()),
             // At most 40 % of the period each, so fast rates keep some idle time.
             wake_early: Duration::from_micros(config.node.wake_early_us)
                 .min(Duration::from_secs_f64(0.4 * config.period_s())),
@@ -64,22 +101,32 @@ impl Waiter {
         }
     }
 
-    /// Like `WaitSet::wait_and_process`: until the callback stops or a signal comes.
+    /// Like `WaitSet::wait_and_process`: until the callback stops or a signal
+    /// comes. The callback keeps `due` up to date for a hybrid wait.
     ///
     /// # Errors
     /// The WaitSet's own.
-    pub fn run<F>(&mut self, ws: &WaitSet<ipc::Service>, mut f: F) -> RunResult
+    /// `f` gets the attachment that fired, [`Woken::Polled`] when a polling
+    /// wait saw `ready()` before any notification, [`Woken::Spent`] when a
+    /// polling window ran out.
+    pub fn run<F>(
+        &mut self,
+        ws: &WaitSet<ipc::Service>,
+        due: &Cell<Due>,
+        ready: &dyn Fn() -> bool,
+        mut f: F,
+    ) -> RunResult
     where
-        F: FnMut(WaitSetAttachmentId<ipc::Service>) -> CallbackProgression,
+        F: FnMut(Woken) -> CallbackProgression,
     {
         match self.strategy {
-            WaitStrategy::Event => ws.wait_and_process(f),
+            WaitStrategy::Event => ws.wait_and_process(|id| f(Woken::Attachment(id))),
             WaitStrategy::Spin => loop {
                 let got = Cell::new(false);
                 let r = ws.wait_and_process_once_with_timeout(
                     |id| {
                         got.set(true);
-                        f(id)
+                        f(Woken::Attachment(id))
                     },
                     Duration::ZERO,
                 )?;
@@ -91,91 +138,127 @@ impl Waiter {
                 }
             },
             WaitStrategy::Hybrid => match PeriodicTimer::disarmed() {
-                Ok(timer) => self.hybrid(ws, &timer, f),
+                Ok(timer) => self.hybrid(ws, &timer, due, ready, f),
                 Err(e) => {
                     tracing::warn!("hybrid wait needs a timerfd ({e}): waiting on events instead");
-                    ws.wait_and_process(f)
+                    ws.wait_and_process(|id| f(Woken::Attachment(id)))
                 }
             },
         }
     }
 
-    /// Blocks (inputs still wake it) until `wake_early` before one period after
-    /// the first input of the last cycle, on a timerfd: the WaitSet's own
-    /// timeouts are whole milliseconds. Then polls for `spin_budget`, handling
-    /// every input that comes in that window, and blocks again.
+    /// Blocks until the stage's [`Due`] says an input is near: at once for
+    /// [`Due::Now`], or `wake_early` before [`Due::At`] on a timerfd (the
+    /// WaitSet's own timeouts are whole milliseconds). Then polls until the
+    /// stage's `due` changes (it got what it waited for) or until
+    /// `spin_budget` after the due time; after that it blocks until an input
+    /// comes.
     fn hybrid<F>(
         &mut self,
         ws: &WaitSet<ipc::Service>,
         timer: &PeriodicTimer,
+        due: &Cell<Due>,
+        ready: &dyn Fn() -> bool,
         mut f: F,
     ) -> RunResult
     where
-        F: FnMut(WaitSetAttachmentId<ipc::Service>) -> CallbackProgression,
+        F: FnMut(Woken) -> CallbackProgression,
     {
         let Ok(guard) = ws.attach_notification(timer) else {
             tracing::warn!("hybrid wait cannot attach its timer: waiting on events instead");
-            return ws.wait_and_process(f);
+            return ws.wait_and_process(|id| f(Woken::Attachment(id)));
         };
-        let (period, early, budget) = (self.period, self.wake_early, self.spin_budget);
-        // The first input of a cycle anchors the next wake; inputs within half a
-        // period of it (safety's reference after the state) belong to the same cycle.
-        let anchor: Cell<Option<Instant>> = Cell::new(None);
-        let last_input: Cell<Option<Instant>> = Cell::new(None);
-        let fired = Cell::new(false);
-        let mut handle = |id: WaitSetAttachmentId<ipc::Service>| {
-            if id.has_event_from(&guard) {
+        let (early, budget) = (self.wake_early, self.spin_budget);
+        let woke = Cell::new(false);
+        let mut handle = |w: Woken| {
+            if matches!(&w, Woken::Attachment(id) if id.has_event_from(&guard)) {
                 timer.expirations();
-                fired.set(true);
                 return CallbackProgression::Continue;
             }
-            let now = Instant::now();
-            last_input.set(Some(now));
-            if anchor
-                .get()
-                .is_none_or(|a| now.duration_since(a) > period / 2)
-            {
-                anchor.set(Some(now));
-            }
-            f(id)
+            woke.set(!matches!(w, Woken::Spent));
+            f(w)
         };
+        // The due whose polling budget ran out: block until the next input.
+        let mut spent: Option<Due> = None;
         loop {
-            if let Some(a) = anchor.get() {
-                let wake = a + period - early.min(period);
-                let now = Instant::now();
-                if wake > now {
-                    let _ = timer.fire_in(wake - now);
-                } else {
-                    fired.set(true);
+            let d = due.get();
+            let now = Instant::now();
+            let poll_from = match d {
+                _ if spent == Some(d) => None,
+                Due::Idle => None,
+                Due::Now => Some(now),
+                Due::At(t) => Some(t.checked_sub(early).unwrap_or(t)),
+            };
+            let Some(_) = poll_from.filter(|&from| from <= now) else {
+                if let Some(from) = poll_from {
+                    let _ = timer.fire_in(from - now);
                 }
-            }
-            if !fired.get() {
-                let r = ws.wait_and_process_once(&mut handle)?;
+                let r = ws.wait_and_process_once(|id| handle(Woken::Attachment(id)))?;
                 if r != WaitSetRunResult::AllEventsHandled {
                     return Ok(r);
                 }
-            }
-            if fired.replace(false) {
-                let before = anchor.get();
-                let spin_end = Instant::now() + budget;
-                while Instant::now() < spin_end {
-                    let r = ws.wait_and_process_once_with_timeout(&mut handle, Duration::ZERO)?;
+                if woke.replace(false) {
+                    spent = None;
+                }
+                continue;
+            };
+            spent = None;
+            self.polls.windows += 1;
+            let opened = Instant::now();
+            // Until `spin_budget` after the due time (after now for `Now`).
+            let end = match d {
+                Due::At(t) => t.max(now),
+                _ => now,
+            } + budget;
+            let mut next_check = Instant::now();
+            let mut next_yield = next_check;
+            loop {
+                // The queue, without a syscall: a sample is there before its
+                // notification, which costs the publisher one syscall per listener.
+                if ready() && handle(Woken::Polled) == CallbackProgression::Stop {
+                    return Ok(WaitSetRunResult::StopRequest);
+                }
+                let now = Instant::now();
+                if now >= next_check || due.get() != d {
+                    // The WaitSet now and then: signals, timers, drained notifications.
+                    let r = ws.wait_and_process_once_with_timeout(
+                        |id| handle(Woken::Attachment(id)),
+                        Duration::ZERO,
+                    )?;
                     if r != WaitSetRunResult::AllEventsHandled {
                         return Ok(r);
                     }
-                    // Yield, not spin_loop: on 2 cores four pollers would
-                    // otherwise hold the CPUs the stage with work needs.
+                    next_check = now + WAITSET_CHECK;
+                }
+                if due.get() != d {
+                    break;
+                }
+                if now >= end {
+                    spent = Some(d);
+                    self.polls.windows_spent += 1;
+                    if handle(Woken::Spent) == CallbackProgression::Stop {
+                        return Ok(WaitSetRunResult::StopRequest);
+                    }
+                    break;
+                }
+                // Yield now and then: a process woken on this CPU (arm_sim on
+                // its timer) would otherwise wait for this one's time slice
+                // to end, which is milliseconds. Yielding at every poll costs
+                // a syscall each, which a sample then waits out.
+                if now >= next_yield {
                     std::thread::yield_now();
-                }
-                // No input in the window: keep the schedule one period on, and
-                // after ten quiet periods block until an input comes.
-                if anchor.get() == before {
-                    anchor.set(before.map(|a| a + period));
-                }
-                if last_input.get().is_none_or(|t| t.elapsed() > 10 * period) {
-                    anchor.set(None);
+                    next_yield = now + YIELD_EVERY;
+                } else {
+                    std::hint::spin_loop();
                 }
             }
+            self.polls.polled_us += opened.elapsed().as_micros() as u64;
         }
     }
 }
+
+/// How often a polling wait yields the CPU.
+const YIELD_EVERY: Duration = Duration::from_micros(20);
+
+/// How often a polling wait also asks the WaitSet (signals, timer, events).
+const WAITSET_CHECK: Duration = Duration::from_micros(20);

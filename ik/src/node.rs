@@ -1,8 +1,15 @@
 //! The IK process: wakes on each setpoint and publishes the joint reference.
+//!
+//! Setpoints are keyed by task cycle. Each new one is solved in order and its
+//! reference sent, so a path-following IK (the pseudo-inverse) never jumps and
+//! `safety` gets every reference it will need. One the IK has already solved
+//! (the planner repeats its window while task time stands still) is sent again
+//! as it was, from a ring: a repeat changes nothing.
 
 use bus::messages::{flags, state_flags, ReferenceHeader, SetpointMsg, StateHeader};
 use bus::node::{finish, init_logging, CommonArgs};
-use bus::runtime::{Flow, Newest, RuntimeBuilder, Stage, Wake};
+use bus::ring::KeyedRing;
+use bus::runtime::{Flow, RuntimeBuilder, Stage, Wake};
 use bus::time::now_ns;
 use bus::topics::{SetpointInlet, SliceInlet, SliceOutlet};
 use bus::{topics, IkSolver};
@@ -36,11 +43,13 @@ struct Report {
     max_compute_ns: u64,
     /// Time from a setpoint's arrival to its reference's send, ns.
     compute_ns: bus::stats::Percentiles,
-    /// States or setpoints dropped as malformed (wrong length, non-finite,
-    /// going backwards), and setpoints superseded by a newer one in the same
-    /// wake (solved in order, but not sent).
+    /// States or setpoints dropped as malformed (wrong length, non-finite).
     bad_inputs: u64,
-    superseded_setpoints: u64,
+    /// Setpoints of a task cycle already solved: their reference went out again.
+    resent_references: u64,
+    /// Setpoints of a task cycle never solved, older than the newest solved
+    /// (a buffer overflowed while the IK was stopped): the IK restarted there.
+    old_setpoints: u64,
     runtime: bus::runtime::RuntimeReport,
     realtime: bus::node::Realtime,
 }
@@ -94,7 +103,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         floor: args.floor,
         measured: vec![0.0; n],
         have_state: false,
-        last_cycle: None,
+        last_run_cycle: None,
+        sent: KeyedRing::new(3 * n, topics::BUFFER),
         q: vec![0.0; n],
         qd: vec![0.0; n],
         qdd: vec![0.0; n],
@@ -103,11 +113,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         hist: bus::stats::latency_histogram(),
         report: Report {
             solver: config.ik.solver.name(),
-            realtime: bus::node::apply_realtime(&config, 0, 80),
+            realtime: {
+                let mut r = bus::node::apply_realtime(&config, 0, 80);
+                bus::node::apply_background(&config, &mut r);
+                r
+            },
             ..Default::default()
         },
     };
-    let result = runtime.run(&mut stage, &[&setpoints.listener, &state.listener], None);
+    // Only setpoints wake the IK: it reads the measured joints (for a reset)
+    // when one comes, so the states, one per cycle, cost it no wake-up.
+    let result = runtime.run(&mut stage, &[&setpoints], None);
     let mut report = stage.report;
     report.compute_ns = bus::stats::Percentiles::of(&stage.hist);
     report.runtime = runtime.report().clone();
@@ -131,7 +147,10 @@ struct IkStage<'a> {
     floor: bool,
     measured: Vec<f64>,
     have_state: bool,
-    last_cycle: Option<u64>,
+    /// Task cycle of the newest setpoint solved.
+    last_run_cycle: Option<i64>,
+    /// The references sent, by task cycle, to send again on a repeat.
+    sent: KeyedRing<ReferenceHeader>,
     q: Vec<f64>,
     qd: Vec<f64>,
     qdd: Vec<f64>,
@@ -164,7 +183,6 @@ impl Stage for IkStage<'_> {
         if self.floor && *have_state && !floor_ok {
             anyhow::bail!("the floor ik refuses to run beside a non-floor arm_sim");
         }
-        let mut newest = Newest::default();
         let mut mismatch = None;
         let pending = &mut self.pending;
         pending.clear();
@@ -181,11 +199,10 @@ impl Stage for IkStage<'_> {
                 .chain(&m.line)
                 .chain(&m.bend)
                 .all(|v| v.is_finite());
-            if !finite || self.last_cycle.is_some_and(|c| m.cycle < c) {
+            if !finite {
                 *bad += 1;
                 return;
             }
-            newest.take(m.since_cycle);
             // At most the subscriber's buffer arrives per wake; the capacity is that.
             if pending.len() < pending.capacity() {
                 pending.push(*m);
@@ -197,40 +214,68 @@ impl Stage for IkStage<'_> {
                 self.config_hash
             );
         }
-        self.report.superseded_setpoints += newest.superseded;
-        let Some(last) = self.pending.last().copied() else {
-            return Ok(Flow::Continue);
-        };
         if !self.have_state {
             return Ok(Flow::Continue);
         }
-        // Every pending setpoint is solved in order, so that an IK that follows
-        // a path (the pseudo-inverse integrates along it) never jumps; only
-        // the newest is sent, answering for the rest.
-        let since = newest.since(last.cycle, self.last_cycle);
-        for i in 0..self.pending.len() - 1 {
+        // In task order: a buffer that overflowed while this IK was stopped
+        // may start in the middle of a window the planner sent again.
+        self.pending.sort_by_key(|m| m.run_cycle);
+        let mut flow = Flow::Continue;
+        for i in 0..self.pending.len() {
             let m = self.pending[i];
-            self.solve(&m, None)?;
+            let solved_before = self.last_run_cycle.is_some_and(|l| m.run_cycle <= l);
+            let step = if solved_before && self.sent.get(m.run_cycle).is_some() {
+                self.resend(&m)?
+            } else {
+                if solved_before {
+                    // A task cycle this IK never solved, older than the newest
+                    // it did: restart the chain there, from the measured joints.
+                    self.report.old_setpoints += 1;
+                    self.last_run_cycle = None;
+                }
+                self.solve(&m)?
+            };
+            if step == Flow::Stop {
+                flow = Flow::Stop;
+            }
         }
-        self.solve(&last, Some(since))
+        Ok(flow)
     }
 }
 
 impl IkStage<'_> {
-    /// Solves `m`; sends the reference when `send` gives its `since_cycle`.
-    fn solve(&mut self, m: &SetpointMsg, send: Option<u64>) -> anyhow::Result<Flow> {
+    /// Sends again the reference of a task cycle already solved, with the
+    /// repeat's stamps.
+    fn resend(&mut self, m: &SetpointMsg) -> anyhow::Result<Flow> {
+        let n = self.measured.len();
+        let Some((h, values)) = self.sent.get(m.run_cycle) else {
+            return Ok(Flow::Continue);
+        };
+        let mut header = *h;
+        header.stamps = m.stamps;
+        header.stamps.ik_ns = now_ns();
+        header.cycle = m.cycle;
+        header.since_cycle = m.since_cycle;
+        self.reference.send(3 * n, |payload| {
+            payload.copy_from_slice(values);
+            header
+        })?;
+        self.report.resent_references += 1;
+        Ok(Flow::Continue)
+    }
+
+    /// Solves `m`, a task cycle after the last one solved, and sends its reference.
+    fn solve(&mut self, m: &SetpointMsg) -> anyhow::Result<Flow> {
         let n = self.measured.len();
         let started = now_ns();
-        // The time since the last solved setpoint: one period, or more when
-        // newer setpoints superseded older ones (q̈_ref is a difference over it).
-        let periods = self
-            .last_cycle
-            .map_or(1, |c| m.cycle.saturating_sub(c).max(1));
+        // The task time since the last solved setpoint: one period, or more
+        // after a gap (q̈_ref is a difference over it).
+        let periods = self.last_run_cycle.map_or(1, |c| (m.run_cycle - c).max(1));
         let elapsed = self.dt * periods as f64;
         // Start (or restart after a gap) from the arm's measured joints.
         if self
-            .last_cycle
-            .is_none_or(|c| m.cycle > c + self.gap_cycles)
+            .last_run_cycle
+            .is_none_or(|c| m.run_cycle > c + self.gap_cycles as i64)
         {
             self.report.resets += 1;
             match &mut self.active {
@@ -238,7 +283,7 @@ impl IkStage<'_> {
                 Active::Pinv(ik) => ik.reset_to(&self.measured),
             }
         }
-        self.last_cycle = Some(m.cycle);
+        self.last_run_cycle = Some(m.run_cycle);
         let structure = if m.flags & flags::HAS_SHAPE != 0 {
             let order = if m.order == 1 {
                 Order::LineFirst
@@ -288,31 +333,30 @@ impl IkStage<'_> {
             return Ok(Flow::Continue);
         }
         self.failing = false;
-        let Some(since) = send else {
-            return Ok(Flow::Continue);
-        };
         let compute_ns = now_ns().saturating_sub(started);
         self.report.max_compute_ns = self.report.max_compute_ns.max(compute_ns);
         let _ = self.hist.record(compute_ns.max(1));
         let (config_hash, solver) = (self.config_hash, self.solver.code());
+        let mut header = ReferenceHeader {
+            cycle: m.cycle,
+            since_cycle: m.since_cycle,
+            run_cycle: m.run_cycle,
+            config_hash,
+            stamps: m.stamps,
+            links: n as u32,
+            flags: m.flags & flags::DONE,
+            solver,
+            _reserved: 0,
+            compute_ns,
+        };
+        let (sent, q, qd, qdd) = (&mut self.sent, &self.q, &self.qd, &self.qdd);
         self.reference.send(3 * n, |payload| {
-            payload[..n].copy_from_slice(&self.q);
-            payload[n..2 * n].copy_from_slice(&self.qd);
-            payload[2 * n..].copy_from_slice(&self.qdd);
-            let mut stamps = m.stamps;
-            stamps.ik_ns = now_ns();
-            ReferenceHeader {
-                cycle: m.cycle,
-                since_cycle: since,
-                run_cycle: m.run_cycle,
-                config_hash,
-                stamps,
-                links: n as u32,
-                flags: m.flags & flags::DONE,
-                solver,
-                _reserved: 0,
-                compute_ns,
-            }
+            payload[..n].copy_from_slice(q);
+            payload[n..2 * n].copy_from_slice(qd);
+            payload[2 * n..].copy_from_slice(qdd);
+            header.stamps.ik_ns = now_ns();
+            sent.insert(m.run_cycle, header, payload);
+            header
         })?;
         self.report.cycles += 1;
         Ok(if m.flags & flags::DONE != 0 {

@@ -1,9 +1,14 @@
-//! The planner process: wakes on each arm state and publishes the next setpoint.
+//! The planner process: wakes on each arm state and publishes the setpoint
+//! `lead_cycles` ahead. Its setpoints depend on task time alone, so it can
+//! work ahead of the arm: on a state of task cycle r it sends the one for
+//! r + lead, and when r stands still (warm-up, braking) it sends the whole
+//! window r..=r + lead again, so that an IK that has just started (a swap, a
+//! respawn) gets every setpoint `safety` still needs.
 
 use anyhow::bail;
 use bus::messages::{flags, phase, state_flags, SetpointMsg, Stamps, StateHeader};
 use bus::node::{finish, init_logging, CommonArgs};
-use bus::runtime::{Flow, Newest, RuntimeBuilder, Stage, Wake};
+use bus::runtime::{Flow, RuntimeBuilder, Stage, Wake};
 use bus::time::now_ns;
 use bus::topics;
 use bus::topics::{SetpointOutlet, SliceInlet};
@@ -60,8 +65,11 @@ struct Report {
     /// superseded by a newer state in the same wake.
     bad_states: u64,
     superseded_states: u64,
-    /// States on which the arm braked: the setpoint was held still.
+    /// States on which the arm braked (task time stood still).
     held_cycles: u64,
+    /// Setpoints sent again because task time stood still (warm-up, braking).
+    resent_setpoints: u64,
+    lead_cycles: u32,
     runtime: bus::runtime::RuntimeReport,
     realtime: bus::node::Realtime,
     completed: bool,
@@ -141,7 +149,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 end_structure: s.end_structure.to_string(),
             })
             .collect(),
-        realtime: bus::node::apply_realtime(&config, 1, 80),
+        realtime: {
+            let mut r = bus::node::apply_realtime(&config, 1, 80);
+            bus::node::apply_background(&config, &mut r);
+            r
+        },
+        lead_cycles: config.lead_cycles,
         ..Default::default()
     };
     // The floor copies its input forward: this sample, with the state's first joints.
@@ -162,10 +175,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         sum_sq: 0.0,
         hist: bus::stats::latency_histogram(),
         sent_done: false,
-        last_sent: None,
+        lead: i64::from(config.lead_cycles),
+        last_run_cycle: None,
+        next_emit: -1,
         report,
     };
-    let result = runtime.run(&mut stage, &[&state.listener], None);
+    let result = runtime.run(&mut stage, &[&state], None);
     let PlannerStage {
         mut report,
         sum_sq,
@@ -197,8 +212,12 @@ struct PlannerStage<'a> {
     sum_sq: f64,
     hist: bus::stats::Histogram<u64>,
     sent_done: bool,
-    /// Cycle of the last setpoint sent.
-    last_sent: Option<u64>,
+    /// `lead_cycles`: setpoints go out this many task cycles ahead.
+    lead: i64,
+    /// Task cycle of the last state handled.
+    last_run_cycle: Option<i64>,
+    /// The next task cycle not yet sent.
+    next_emit: i64,
     report: Report,
 }
 
@@ -206,7 +225,7 @@ impl Stage for PlannerStage<'_> {
     /// Run without a timer, a wake is always an input.
     fn process(&mut self, _: Wake) -> anyhow::Result<Flow> {
         let n = self.joints.len();
-        let mut newest = Newest::default();
+        let mut superseded = 0;
         let mut mismatch = None;
         let mut latest = None;
         let joints = &mut self.joints;
@@ -230,37 +249,34 @@ impl Stage for PlannerStage<'_> {
                 *bad += 1;
                 return;
             }
-            newest.take(h.cycle);
+            superseded += u64::from(latest.is_some());
             joints.copy_from_slice(&payload[..n]);
             latest = Some(*h);
         });
         if let Some(m) = mismatch {
             anyhow::bail!(m);
         }
-        self.report.superseded_states += newest.superseded;
+        self.report.superseded_states += superseded;
         let Some(h) = latest else {
             return Ok(Flow::Continue);
         };
-        let since = newest.since(h.cycle, self.last_sent);
-        self.last_sent = Some(h.cycle);
         if self.floor && h.flags & state_flags::FLOOR == 0 {
             anyhow::bail!("the floor planner refuses to run beside a non-floor arm_sim");
         }
         if h.phase == phase::DONE {
             return Ok(Flow::Stop);
         }
-        self.step(&h, since)?;
+        self.step(&h)?;
         Ok(Flow::Continue)
     }
 }
 
 impl PlannerStage<'_> {
-    /// Tracks the state's tip against the plan, and sends the setpoint for the
-    /// next cycle. Task time comes from the clock (`run_cycle`), which holds it
-    /// while the arm brakes: then the setpoint stands still.
-    fn step(&mut self, h: &StateHeader, since: u64) -> anyhow::Result<()> {
-        let started = now_ns();
-        let (dt, end_s) = (self.dt, self.end_s);
+    /// Tracks the state's tip against the plan, and sends the setpoints up to
+    /// task cycle r + lead. Task time comes from the clock (`run_cycle`),
+    /// which holds it while the arm brakes; then the window goes out again.
+    fn step(&mut self, h: &StateHeader) -> anyhow::Result<()> {
+        let dt = self.dt;
         let now_s = h.run_cycle as f64 * dt;
         let report = &mut self.report;
         if h.run_cycle >= 0 && !self.sent_done && !self.floor {
@@ -284,7 +300,35 @@ impl PlannerStage<'_> {
         }
         let braking = h.flags & state_flags::BRAKING != 0;
         report.held_cycles += u64::from(braking && h.run_cycle >= 0);
-        let next_s = if h.run_cycle < 0 { 0.0 } else { now_s + dt };
+        let r = h.run_cycle.max(-1);
+        let last = r + self.lead;
+        // Task time stood still (or this planner is new): whoever needs the
+        // window may have missed it, so all of it goes out again.
+        let first = if self.last_run_cycle.is_some_and(|p| r > p) {
+            self.next_emit.max(r)
+        } else {
+            report.resent_setpoints += (r..self.next_emit.min(last + 1)).count() as u64;
+            r
+        };
+        for run_cycle in first..=last {
+            let cycle = h.cycle + (run_cycle - r) as u64;
+            self.send(h, cycle, run_cycle)?;
+        }
+        self.last_run_cycle = Some(r);
+        self.next_emit = self.next_emit.max(last + 1);
+        Ok(())
+    }
+
+    /// Sends the setpoint of task cycle `run_cycle`: the plan at
+    /// (run_cycle + 1)·dt, or the warm-up hold at t = 0 for −1.
+    fn send(&mut self, h: &StateHeader, cycle: u64, run_cycle: i64) -> anyhow::Result<()> {
+        let started = now_ns();
+        let (dt, end_s) = (self.dt, self.end_s);
+        let next_s = if run_cycle < 0 {
+            0.0
+        } else {
+            (run_cycle + 1) as f64 * dt
+        };
         let done = next_s > end_s;
         let sample = if self.floor {
             crate::PlanSample {
@@ -296,13 +340,13 @@ impl PlannerStage<'_> {
                 .sample(next_s.min(end_s))
                 .map_err(|e| anyhow::anyhow!("plan sample at t = {next_s:.3} s: {e}"))?
         };
-        let hold = h.run_cycle < 0 || done || braking;
+        let hold = run_cycle < 0 || done;
         let v = |x: f64| if hold { 0.0 } else { x };
         let s = sample.structure;
         let msg = SetpointMsg {
-            cycle: h.cycle,
-            since_cycle: since,
-            run_cycle: h.run_cycle,
+            cycle,
+            since_cycle: cycle,
+            run_cycle,
             config_hash: self.config_hash,
             stamps: Stamps {
                 state_ns: h.stamps.state_ns,

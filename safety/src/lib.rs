@@ -11,7 +11,6 @@
 pub mod barrier;
 pub mod dual;
 pub mod filter;
-pub mod history;
 pub mod node;
 
 pub use filter::{FilterError, FilterSettings, Outcome, SafetyFilter};

@@ -1,11 +1,17 @@
-//! The safety process: wakes on each joint reference (and on each arm state, to
-//! brake in step with the clock when references stop) and publishes the command.
+//! The safety process: on each arm state, the reference of that state's task
+//! cycle, filtered against it, is the command. References come `lead_cycles`
+//! ahead and wait in a ring by task cycle, so with a lead the command goes
+//! out on the state's own wake-up: arm_sim → safety → arm_sim, two hops. In
+//! lockstep (lead 0) it goes out when the reference comes. Without a command
+//! for `deadline_cycles` states, safety brakes in step with the clock until
+//! a reference comes again.
 
 use bus::messages::{
     flags, phase, state_flags, CommandHeader, ReferenceHeader, Stamps, StateHeader,
 };
 use bus::node::{finish, init_logging, CommonArgs};
-use bus::runtime::{Flow, Newest, RuntimeBuilder, Stage, Wake};
+use bus::ring::KeyedRing;
+use bus::runtime::{Due, Flow, RuntimeBuilder, Stage, Wake};
 use bus::time::now_ns;
 use bus::topics;
 use bus::topics::{SliceInlet, SliceOutlet};
@@ -33,6 +39,25 @@ pub struct Args {
     pub floor: bool,
 }
 
+/// How long before its state each reference was published, ns. `p1`: 99 %
+/// of the references came at least this early; `min` may be negative (a miss).
+#[derive(Debug, Default, Serialize, Clone, Copy)]
+struct LeadMargin {
+    p50: u64,
+    p99: u64,
+    p1: u64,
+    min: Option<i64>,
+    count: u64,
+}
+
+/// A state as safety keeps it, with when it came.
+#[derive(Debug, Default, Clone, Copy)]
+struct SeenState {
+    header: StateHeader,
+    /// The wake it came in (a reference already there then was on time).
+    wake: u64,
+}
+
 #[derive(Debug, Default, Serialize)]
 struct Report {
     cycles: u64,
@@ -56,8 +81,16 @@ struct Report {
     /// States dropped as malformed (wrong length, non-finite): they never
     /// become the arm's state.
     bad_states: u64,
-    /// Valid references superseded by a newer one in the same wake.
-    superseded_references: u64,
+    /// States not answered by a pipeline command: a newer state came first
+    /// (its command answers for them).
+    superseded_states: u64,
+    /// References for a task cycle the arm had already passed.
+    stale_references: u64,
+    lead_cycles: u32,
+    /// States whose reference was not there when they came (lead > 0), and
+    /// how long before its state each reference was published.
+    lead_misses: u64,
+    lead_margin_ns: LeadMargin,
     realtime: bus::node::Realtime,
     runtime: bus::runtime::RuntimeReport,
 }
@@ -129,7 +162,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let mut stage = SafetyStage {
         state: &state,
-        references: &references,
+        reference_inlet: &references,
         command: &command,
         filter,
         barriers,
@@ -141,41 +174,57 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         gain,
         deadline_cycles: u64::from(config.deadline_cycles),
         floor: args.floor,
+        lead: config.lead_cycles,
+        period_ns: (dt * 1e9).round() as u64,
+        tick_lateness_ns: 0,
+        announced_tick_ns: 0,
         q: vec![0.0; n],
         qd_arm: vec![0.0; n],
         newest_state: None,
-        history: crate::history::StateHistory::new(n, topics::BUFFER),
-        q_ref: vec![0.0; n],
-        qd_ref: vec![0.0; n],
-        qdd_ref: vec![0.0; n],
+        states: KeyedRing::new(2 * n, topics::BUFFER),
+        references: KeyedRing::new(3 * n, topics::BUFFER),
         jx: vec![0.0; n],
         jy: vec![0.0; n],
         nominal: vec![0.0; n],
         out: vec![0.0; n],
-        last_ref_cycle: None,
+        answered: None,
+        braked: None,
+        missed: None,
+        wakes: 0,
+        started: false,
         stale: false,
+        margins: bus::stats::latency_histogram(),
         fallback_episode: false,
         hist: bus::stats::latency_histogram(),
         report: Report {
             alpha_rate_max_per_s: alpha_bound.0,
             alpha_rate_bound_by: alpha_bound.1,
             realtime: bus::node::apply_realtime(&config, 1, 80),
+            lead_cycles: config.lead_cycles,
             ..Default::default()
         },
     };
-    let result = runtime.run(&mut stage, &[&state.listener, &references.listener], None);
+    let result = runtime.run(&mut stage, &[&state, &references], None);
     let mut report = stage.report;
     report.filter_time_ns = bus::stats::Percentiles::of(&stage.hist);
+    if !stage.margins.is_empty() {
+        let m = &stage.margins;
+        report.lead_margin_ns.p50 = m.value_at_quantile(0.5);
+        report.lead_margin_ns.p99 = m.value_at_quantile(0.99);
+        report.lead_margin_ns.p1 = m.value_at_quantile(0.01);
+        report.lead_margin_ns.count = m.len();
+    }
     report.fast_path_misses = stage.filter.fast_path_misses();
     report.runtime = runtime.report().clone();
     finish(args.common.report.as_deref(), &report, result.err())
 }
 
-/// Safety's per-wake step: the newest states in (kept by cycle), then the
-/// newest valid reference filtered against the newest state.
+/// Safety's per-wake step: the states in (kept by cycle), the references in
+/// (kept by task cycle), then the newest state answered if its reference is
+/// there, or braked on if none came for `deadline_cycles`.
 struct SafetyStage<'a> {
     state: &'a SliceInlet<StateHeader>,
-    references: &'a SliceInlet<ReferenceHeader>,
+    reference_inlet: &'a SliceInlet<ReferenceHeader>,
     command: &'a SliceOutlet<CommandHeader>,
     filter: SafetyFilter,
     barriers: crate::barrier::Barriers,
@@ -187,55 +236,121 @@ struct SafetyStage<'a> {
     gain: f64,
     deadline_cycles: u64,
     floor: bool,
+    /// `lead_cycles`: 0 is lockstep.
+    lead: u32,
+    period_ns: u64,
+    /// How long after its tick a state is published, at least: a floor that
+    /// follows the smallest lateness seen and rises 1 µs per state (the
+    /// timer interrupt alone took 25–40 µs on the VM this was built on).
+    tick_lateness_ns: u64,
+    /// The tick the newest state announced as next.
+    announced_tick_ns: u64,
     /// The newest valid state: every limit row is built against it.
     q: Vec<f64>,
     qd_arm: Vec<f64>,
-    newest_state: Option<StateHeader>,
-    /// Recent states by cycle, for the tracking term of an older reference.
-    history: crate::history::StateHistory,
-    q_ref: Vec<f64>,
-    qd_ref: Vec<f64>,
-    qdd_ref: Vec<f64>,
+    newest_state: Option<SeenState>,
+    /// Recent states by cycle: the tracking term of an older state's answer.
+    states: KeyedRing<SeenState>,
+    /// References by task cycle, `[q_ref, q̇_ref, q̈_ref]`: the ones ahead wait here.
+    references: KeyedRing<ReferenceHeader>,
     jx: Vec<f64>,
     jy: Vec<f64>,
     nominal: Vec<f64>,
     out: Vec<f64>,
-    last_ref_cycle: Option<u64>,
+    /// The newest state answered by a pipeline command.
+    answered: Option<u64>,
+    /// The newest state answered by a stale brake.
+    braked: Option<u64>,
+    /// The newest state counted as a lead miss.
+    missed: Option<u64>,
+    wakes: u64,
+    /// A reference has been filtered: from now on a gap is stale input.
+    started: bool,
     stale: bool,
     fallback_episode: bool,
     hist: bus::stats::Histogram<u64>,
+    margins: bus::stats::Histogram<u64>,
     report: Report,
 }
 
 impl Stage for SafetyStage<'_> {
     /// Run without a timer, a wake is always an input.
-    fn process(&mut self, _: Wake) -> anyhow::Result<Flow> {
-        // States first, on every wake: a reference must meet the newest state,
-        // even when both events arrive in one wake-up.
-        if let Some(h) = self.take_states()? {
-            if h.phase == phase::DONE {
-                return Ok(Flow::Stop);
-            }
-            self.brake_if_stale(&h)?;
+    fn process(&mut self, wake: Wake) -> anyhow::Result<Flow> {
+        self.wakes += 1;
+        let polled = wake == Wake::Polled;
+        let newest = self.take_states(polled)?;
+        self.take_references(polled);
+        let Some(newest) = newest.or(self.newest_state) else {
+            return Ok(Flow::Continue);
+        };
+        if newest.header.phase == phase::DONE {
+            return Ok(Flow::Stop);
         }
-        self.take_reference()
+        let k = newest.header.cycle;
+        if self.answered.is_some_and(|a| a >= k) {
+            return Ok(Flow::Continue);
+        }
+        let have = self.references.get(newest.header.run_cycle).is_some();
+        if self.lead > 0 && !have && newest.wake == self.wakes && self.missed != Some(k) {
+            self.report.lead_misses += 1;
+            self.missed = Some(k);
+        }
+        if let Some(s) = self.answerable(k) {
+            return self.answer(s);
+        }
+        let fresh = self.answered.is_some_and(|a| a + self.deadline_cycles >= k);
+        if !fresh && self.braked != Some(k) {
+            self.brake(&newest.header)?;
+        }
+        Ok(Flow::Continue)
+    }
+
+    /// With a lead, the next state is due one period after the newest, and
+    /// the command is sent on it: poll from shortly before. After a miss the
+    /// late reference wakes safety. In lockstep the reference comes three
+    /// hops after the state, and polling would hold a core the pipeline needs.
+    fn due(&self) -> Due {
+        let Some(newest) = self.newest_state else {
+            return Due::Idle;
+        };
+        let answered = self.answered.is_some_and(|a| a >= newest.header.cycle);
+        if self.lead == 0 || !answered {
+            return Due::Idle;
+        }
+        // The clock says when its next tick is (a clock that does not: a
+        // period after this state); its state follows by the lateness seen.
+        let due_ns = match newest.header.next_tick_ns {
+            0 => newest.header.stamps.state_ns + self.period_ns,
+            t => t + self.tick_lateness_ns,
+        };
+        std::time::Instant::now()
+            .checked_add(std::time::Duration::from_nanos(
+                due_ns.saturating_sub(now_ns()),
+            ))
+            .map_or(Due::Idle, Due::At)
     }
 }
 
 impl SafetyStage<'_> {
-    /// Drains the states: valid ones go to the history and the newest becomes
+    /// Drains the states: valid ones are kept by cycle and the newest becomes
     /// the arm's state; malformed ones are counted and change nothing.
-    fn take_states(&mut self) -> anyhow::Result<Option<StateHeader>> {
+    fn take_states(&mut self, polled: bool) -> anyhow::Result<Option<SeenState>> {
         let n = self.q.len();
         let mut latest = None;
         let mut mismatch = None;
-        let (q, qd, history, bad) = (
+        let wake = self.wakes;
+        let (q, qd, states, bad) = (
             &mut self.q,
             &mut self.qd_arm,
-            &mut self.history,
+            &mut self.states,
             &mut self.report.bad_states,
         );
-        self.state.drain(|h, payload| {
+        let drain = if polled {
+            SliceInlet::drain_queue
+        } else {
+            SliceInlet::drain
+        };
+        drain(self.state, |h: &StateHeader, payload: &[f64]| {
             if h.config_hash != self.config_hash {
                 mismatch = Some(format!(
                     "config mismatch: arm_sim runs stack hash {:016x}, safety {:016x}",
@@ -259,38 +374,84 @@ impl SafetyStage<'_> {
             }
             q.copy_from_slice(&payload[..n]);
             qd.copy_from_slice(&payload[n..]);
-            history.push(h.cycle, &payload[..n], &payload[n..]);
-            latest = Some(*h);
+            let seen = SeenState { header: *h, wake };
+            states.insert(h.cycle as i64, seen, payload);
+            latest = Some(seen);
         });
         if let Some(m) = mismatch {
             anyhow::bail!(m);
         }
-        if let Some(h) = latest {
-            if self.floor && h.flags & state_flags::FLOOR == 0 {
+        if let Some(s) = latest {
+            if self.floor && s.header.flags & state_flags::FLOOR == 0 {
                 anyhow::bail!(
                     "the floor safety forwards references unfiltered and refuses to run beside a non-floor arm_sim"
                 );
             }
-            self.newest_state = Some(h);
+            if self.announced_tick_ns > 0 && s.header.stamps.state_ns > self.announced_tick_ns {
+                let late = s.header.stamps.state_ns - self.announced_tick_ns;
+                self.tick_lateness_ns = (self.tick_lateness_ns + 1000).min(late);
+            }
+            self.announced_tick_ns = s.header.next_tick_ns;
+            self.newest_state = Some(s);
         }
         Ok(latest)
     }
 
-    /// Brakes in step with the clock when the reference has gone stale.
-    fn brake_if_stale(&mut self, h: &StateHeader) -> anyhow::Result<()> {
-        let fresh = self
-            .last_ref_cycle
-            .is_some_and(|c| c + self.deadline_cycles >= h.cycle);
-        if fresh {
-            return Ok(());
-        }
-        let started = self.last_ref_cycle.is_some();
-        if !self.stale && started {
+    /// Drains the references into the ring by task cycle; malformed ones are
+    /// counted and never kept.
+    fn take_references(&mut self, polled: bool) {
+        let n = self.q.len();
+        let passed = self.newest_state.map(|s| s.header.run_cycle);
+        let (references, report) = (&mut self.references, &mut self.report);
+        let drain = if polled {
+            SliceInlet::drain_queue
+        } else {
+            SliceInlet::drain
+        };
+        drain(
+            self.reference_inlet,
+            |h: &ReferenceHeader, payload: &[f64]| {
+                let valid = h.config_hash == self.config_hash
+                    && h.links as usize == n
+                    && payload.len() == 3 * n
+                    && payload.iter().all(|v| v.is_finite());
+                if !valid {
+                    report.bad_input_cycles += 1;
+                    tracing::debug!(
+                        run_cycle = h.run_cycle,
+                        "dropped invalid reference (NaN, wrong n or config)"
+                    );
+                    return;
+                }
+                if passed.is_some_and(|r| h.run_cycle < r) {
+                    report.stale_references += 1;
+                }
+                references.insert(h.run_cycle, *h, payload);
+            },
+        );
+    }
+
+    /// The newest unanswered state whose reference is here: normally the
+    /// newest state; in lockstep under load an older one (answered late).
+    fn answerable(&self, newest: u64) -> Option<u64> {
+        let oldest = self.answered.map_or(0, |a| a + 1);
+        let depth = (topics::BUFFER as u64).min(newest + 1 - oldest.min(newest + 1));
+        (0..depth).map(|d| newest - d).find(|&c| {
+            self.states
+                .get(c as i64)
+                .is_some_and(|(s, _)| self.references.get(s.header.run_cycle).is_some())
+        })
+    }
+
+    /// Brakes in step with the clock: no command came for the deadline.
+    fn brake(&mut self, h: &StateHeader) -> anyhow::Result<()> {
+        if !self.stale && self.started {
             tracing::warn!(cycle = h.cycle, "no fresh joint reference: braking to rest");
             self.report.stale_stops += 1;
         }
-        self.stale |= started;
-        self.report.stale_cycles += u64::from(started);
+        self.stale |= self.started;
+        self.report.stale_cycles += u64::from(self.started);
+        self.braked = Some(h.cycle);
         self.filter.brake_into(&self.q, &self.qd_arm, &mut self.out);
         let stamps = Stamps {
             state_ns: h.stamps.state_ns,
@@ -300,61 +461,49 @@ impl SafetyStage<'_> {
         self.send(h.cycle, h.cycle, h.run_cycle, stamps, flags::STALE, 0)
     }
 
-    /// The newest valid reference of this wake, filtered into one command.
-    fn take_reference(&mut self) -> anyhow::Result<Flow> {
+    /// Filters the reference of state `s`'s task cycle into its command.
+    fn answer(&mut self, s: u64) -> anyhow::Result<Flow> {
         let n = self.q.len();
-        let mut newest = Newest::default();
-        let mut latest: Option<ReferenceHeader> = None;
-        let (q_ref, qd_ref, qdd_ref, bad) = (
-            &mut self.q_ref,
-            &mut self.qd_ref,
-            &mut self.qdd_ref,
-            &mut self.report.bad_input_cycles,
-        );
-        let last = self.last_ref_cycle;
-        self.references.drain(|h, payload| {
-            let valid = h.config_hash == self.config_hash
-                && h.links as usize == n
-                && payload.len() == 3 * n
-                && payload.iter().all(|v| v.is_finite())
-                && last.is_none_or(|c| h.cycle >= c);
-            if !valid {
-                *bad += 1;
-                tracing::debug!(
-                    cycle = h.cycle,
-                    "dropped invalid reference (NaN, wrong n, config or seq going backwards)"
-                );
-                return;
-            }
-            newest.take(h.since_cycle);
-            q_ref.copy_from_slice(&payload[..n]);
-            qd_ref.copy_from_slice(&payload[n..2 * n]);
-            qdd_ref.copy_from_slice(&payload[2 * n..]);
-            latest = Some(*h);
-        });
-        self.report.superseded_references += newest.superseded;
-        let (Some(h), Some(_)) = (latest, self.newest_state) else {
+        let started = now_ns();
+        let (seen, q_own) = match self.states.get(s as i64) {
+            Some((seen, values)) => (*seen, &values[..n]),
+            None => return Ok(Flow::Continue),
+        };
+        let Some((h, r)) = self.references.get(seen.header.run_cycle) else {
             return Ok(Flow::Continue);
         };
+        let h = *h;
         if self.stale {
-            tracing::info!(cycle = h.cycle, "fresh joint reference again: resuming");
+            tracing::info!(cycle = s, "fresh joint reference again: resuming");
             self.stale = false;
         }
-        let since = newest.since(h.cycle, self.last_ref_cycle);
-        self.last_ref_cycle = Some(h.cycle);
-        let started = now_ns();
+        if self.lead > 0 && seen.wake == self.wakes {
+            let margin = seen.header.stamps.state_ns as i64 - h.stamps.ik_ns as i64;
+            let lm = &mut self.report.lead_margin_ns;
+            lm.min = Some(lm.min.map_or(margin, |m| m.min(margin)));
+            if margin >= 0 {
+                let _ = self.margins.record((margin as u64).max(1));
+            } else if self.missed != Some(s) {
+                self.report.lead_misses += 1;
+                self.missed = Some(s);
+            }
+        }
+        let since = self.answered.map_or(s, |a| (a + 1).min(s));
+        self.report.superseded_states += s - since;
+        self.answered = Some(s);
+        self.started = true;
         let (dt, gain) = (self.dt, self.gain);
-        // Tracking: the error against the state this reference was computed
-        // from (the newest if it is gone), u = (1 − g)·q̄̇ + g·(q_ref − q)/dt.
-        let (q_own, _) = self.history.get(h.cycle).unwrap_or((&self.q, &self.qd_arm));
+        let (q_ref, qd_ref, qdd_ref) = (&r[..n], &r[n..2 * n], &r[2 * n..]);
+        // Tracking: the error against the state this command answers,
+        // u = (1 − g)·q̄̇ + g·(q_ref − q)/dt.
         for i in 0..n {
-            let mean = self.qd_ref[i] - 0.5 * self.qdd_ref[i] * dt;
-            self.nominal[i] = (1.0 - gain) * mean + gain * (self.q_ref[i] - q_own[i]) / dt;
+            let mean = qd_ref[i] - 0.5 * qdd_ref[i] * dt;
+            self.nominal[i] = (1.0 - gain) * mean + gain * (q_ref[i] - q_own[i]) / dt;
         }
         // Every limit row: against the newest state, the one the command acts on.
         let outcome = if self.floor {
             // The floor copies its input forward: q̇_ref, unfiltered.
-            self.out.copy_from_slice(&self.qd_ref);
+            self.out.copy_from_slice(qd_ref);
             Outcome::FastPath
         } else {
             self.arm.jacobian_into(&self.q, &mut self.jx, &mut self.jy);
@@ -386,11 +535,7 @@ impl SafetyStage<'_> {
                 report.fallback_cycles += 1;
                 cmd_flags |= flags::FALLBACK;
                 if !self.fallback_episode {
-                    tracing::warn!(
-                        cycle = h.cycle,
-                        ?status,
-                        "QP failed: braking inside the limits"
-                    );
+                    tracing::warn!(cycle = s, ?status, "QP failed: braking inside the limits");
                     self.fallback_episode = true;
                 }
             }
@@ -401,9 +546,13 @@ impl SafetyStage<'_> {
         }
         let compute_ns = now_ns().saturating_sub(started);
         let _ = self.hist.record(compute_ns.max(1));
-        let mut stamps = h.stamps;
-        stamps.safety_ns = now_ns();
-        self.send(h.cycle, since, h.run_cycle, stamps, cmd_flags, compute_ns)?;
+        let stamps = Stamps {
+            state_ns: seen.header.stamps.state_ns,
+            lead_state_ns: h.stamps.state_ns,
+            safety_ns: now_ns(),
+            ..h.stamps
+        };
+        self.send(s, since, h.run_cycle, stamps, cmd_flags, compute_ns)?;
         self.report.cycles += 1;
         Ok(if h.flags & flags::DONE != 0 {
             Flow::Stop
@@ -423,7 +572,7 @@ impl SafetyStage<'_> {
         compute_ns: u64,
     ) -> anyhow::Result<()> {
         let n = self.out.len();
-        let state_cycle = self.newest_state.map_or(cycle, |s| s.cycle);
+        let state_cycle = self.newest_state.map_or(cycle, |s| s.header.cycle);
         self.command.send(n, |p| {
             p.copy_from_slice(&self.out);
             CommandHeader {

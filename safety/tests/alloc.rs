@@ -1,4 +1,4 @@
-//! The safety cycle (state history, barrier rows from geometry, the filter on
+//! The safety cycle (the ring of recent states, barrier rows from geometry, the filter on
 //! its fast path, its active-set solve and through Clarabel, the latency
 //! histogram) makes no heap allocation after warm-up, except one inside each
 //! Clarabel solve: 0.11's
@@ -7,11 +7,11 @@
 //! (`timers/timers.rs`). That one is counted exactly, so any other shows.
 
 use bus::alloc_count::{count, Counting};
+use bus::ring::KeyedRing;
 use bus::StackConfig;
 use kinematics::Arm;
 use nalgebra::Vector2;
 use safety::barrier::Barriers;
-use safety::history::StateHistory;
 use safety::{FilterSettings, Outcome, SafetyFilter};
 
 #[global_allocator]
@@ -42,7 +42,8 @@ fn a_safety_cycle_allocates_nothing() {
         .unwrap()
     });
     let mut barriers = Barriers::new(&arm, &config.safety);
-    let mut history = StateHistory::new(n, bus::topics::BUFFER);
+    let mut history: KeyedRing<u64> = KeyedRing::new(2 * n, bus::topics::BUFFER);
+    let mut row = vec![0.0; 2 * n];
     let mut hist = bus::stats::latency_histogram();
     let wall = vec![vec![Vector2::new(-5.0, 2.2), Vector2::new(5.0, 2.2)]];
     let (mut jx, mut jy) = (vec![0.0; n], vec![0.0; n]);
@@ -52,8 +53,11 @@ fn a_safety_cycle_allocates_nothing() {
     let mut outcomes = [0u64; 4];
     let mut cycle = |c: u64, outcomes: &mut [u64; 4]| -> u64 {
         let before = bus::alloc_count::allocations();
-        history.push(c, &q, &qd);
-        let (qh, qdh) = history.get(c).unwrap();
+        row[..n].copy_from_slice(&q);
+        row[n..].copy_from_slice(&qd);
+        history.insert(c as i64, c, &row);
+        let (_, kept) = history.get(c as i64).unwrap();
+        let (qh, qdh) = kept.split_at(n);
         // Alternate gentle references (fast path) with ones beyond the
         // velocity limits and into the wall (QP), and the two filters.
         let push = if c.is_multiple_of(3) { 5.0 } else { 0.2 };
