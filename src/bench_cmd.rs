@@ -387,19 +387,20 @@ pub fn markdown(report: &Value) -> String {
         "Machine: {} CPUs, {}; {}; {} s per run; latency µs, corrected for coordinated omission.\n\n",
         m["cpus"], m["cpu_model"].as_str().unwrap_or("?"), m["date_utc"].as_str().unwrap_or("?"), report["duration_s"]
     );
-    out += "| kind | wait | lead | rate Hz | n | ik | cycles | late % | lost | lead misses | e2e p50 | p99 | p99.9 | max | raw p50 | raw p99 | p50 ×floor | p99 ×floor | IK p50 | filter p50 | CPU % arm_sim / safety / planner / ik | CPU % all |\n";
-    out += "| --- | --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: |\n";
+    out += "| kind | wait | lead | rate Hz | n | ik | cycles | late % | lost | lead misses | lead margin p50 / p1 / min | e2e p50 | p99 | p99.9 | max | raw p50 | raw p99 | p50 ×floor | p99 ×floor | IK p50 | filter p50 | CPU % arm_sim / safety / planner / ik | CPU % all |\n";
+    out += "| --- | --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: |\n";
     for r in report["runs"].as_array().into_iter().flatten() {
         let e = &r["latency_ns"]["end_to_end"];
         let raw = &r["latency_ns_raw"]["end_to_end"];
         let cycles = r["cycles"].as_f64().unwrap_or(0.0);
         let late = r["late_cycles"].as_f64().unwrap_or(0.0);
         let share = |k: &str| r["cpu_share"][k].as_f64().unwrap_or(0.0) * 100.0;
+        let lead = r["lead_cycles"].as_u64().unwrap_or(0) > 0;
         let cpu: f64 = r["cpu_share"]
             .as_object()
             .map_or(0.0, |c| c.values().filter_map(Value::as_f64).sum());
         out += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.0} / {:.0} / {:.0} / {:.0} | {:.0} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.0} / {:.0} / {:.0} / {:.0} | {:.0} |\n",
             r["kind"].as_str().unwrap_or("?"),
             r["wait"].as_str().unwrap_or("?"),
             r["lead_cycles"],
@@ -409,7 +410,18 @@ pub fn markdown(report: &Value) -> String {
             r["cycles"],
             if cycles > 0.0 { format!("{:.2}", 100.0 * late / cycles) } else { "-".into() },
             r["lost_cycles"],
-            if r["lead_cycles"].as_u64().unwrap_or(0) > 0 { r["lead_misses"].to_string() } else { "-".into() },
+            if lead { r["lead_misses"].to_string() } else { "-".into() },
+            if lead {
+                let m = &r["lead_margin_ns"];
+                format!(
+                    "{} / {} / {}",
+                    us(&m["p50"]),
+                    us(&m["p1"]),
+                    m["min"].as_f64().map_or("-".into(), |v| format!("{:.1}", v / 1000.0))
+                )
+            } else {
+                "-".into()
+            },
             us(&e["p50"]),
             us(&e["p99"]),
             us(&e["p999"]),

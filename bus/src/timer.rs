@@ -112,3 +112,31 @@ impl FileDescriptorBased for PeriodicTimer {
 }
 
 impl SynchronousMultiplexing for PeriodicTimer {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_next_expiry_follows_the_kernels_schedule() {
+        let period = Duration::from_millis(2);
+        let before = Instant::now();
+        let t = PeriodicTimer::new(period).unwrap();
+        let after = Instant::now();
+        let (first, p) = t.schedule.unwrap();
+        assert_eq!(p, period);
+        assert!(first >= before + period && first <= after + period);
+        assert_eq!(t.next_expiry(before), Some(first));
+        assert_eq!(t.next_expiry(first), Some(first + period), "strictly after");
+        assert_eq!(
+            t.next_expiry(first + period * 5 / 2),
+            Some(first + period * 3)
+        );
+        assert_eq!(PeriodicTimer::disarmed().unwrap().next_expiry(after), None);
+        // The kernel fires on that schedule: by a period after the first
+        // expiry, at least one has passed.
+        std::thread::sleep((first + period).saturating_duration_since(Instant::now()));
+        std::thread::sleep(Duration::from_millis(1));
+        assert!(t.expirations() >= 1);
+    }
+}
