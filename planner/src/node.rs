@@ -178,6 +178,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         lead: i64::from(config.lead_cycles),
         last_run_cycle: None,
         next_emit: -1,
+        held_states: 0,
+        resend_every: u64::from(config.deadline_cycles.max(1)),
         report,
     };
     let result = runtime.run(&mut stage, &[&state], None);
@@ -218,6 +220,10 @@ struct PlannerStage<'a> {
     last_run_cycle: Option<i64>,
     /// The next task cycle not yet sent.
     next_emit: i64,
+    /// States in a row on which task time stood still.
+    held_states: u64,
+    /// While it stands still, the window goes out again every this many states.
+    resend_every: u64,
     report: Report,
 }
 
@@ -303,12 +309,18 @@ impl PlannerStage<'_> {
         let r = h.run_cycle.max(-1);
         let last = r + self.lead;
         // Task time stood still (or this planner is new): whoever needs the
-        // window may have missed it, so all of it goes out again.
-        let first = if self.last_run_cycle.is_some_and(|p| r > p) {
-            self.next_emit.max(r)
-        } else {
+        // window may have missed it (an IK that just started), so all of it
+        // goes out again, every `deadline_cycles` states: each state would
+        // multiply the traffic by the window just when a machine is behind.
+        let advanced = self.last_run_cycle.is_some_and(|p| r > p);
+        self.held_states = if advanced { 0 } else { self.held_states + 1 };
+        let resend = self.last_run_cycle.is_none()
+            || (!advanced && (self.held_states - 1).is_multiple_of(self.resend_every));
+        let first = if resend {
             report.resent_setpoints += (r..self.next_emit.min(last + 1)).count() as u64;
             r
+        } else {
+            self.next_emit.max(r)
         };
         for run_cycle in first..=last {
             let cycle = h.cycle + (run_cycle - r) as u64;
