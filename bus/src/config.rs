@@ -196,10 +196,11 @@ impl Default for NodeConfig {
     }
 }
 
-/// The default lead, from the bench (README, "Latency"): one cycle gives the
-/// planner and the IK a whole period, which their two wake-ups and compute
-/// need far less than.
-pub const DEFAULT_LEAD_CYCLES: u32 = 1;
+/// The default lead, from the bench (README, "Latency"): at 1 kHz on a
+/// 2-core VM, 2 cycles gave the lowest p99 and the fewest lead misses of
+/// 1, 2 and 4, at the same CPU; the planner's and the IK's two wake-ups
+/// and compute need far less than one period, but this VM stalls them.
+pub const DEFAULT_LEAD_CYCLES: u32 = 2;
 
 /// The largest lead: the references ahead, plus a deadline's worth re-sent
 /// after a brake, stay well inside the 128-sample subscriber buffer.
