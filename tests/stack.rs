@@ -103,22 +103,7 @@ fn live_ik_swap_resumes_within_limits() {
         let ns = namespace("swap");
         let mut p = Procs::new(&ns);
         let common = ["--set", "links=3", "--set", TEST_DEADLINE, "--set", lead];
-        p.start(
-            "arm_sim",
-            "arm_sim",
-            &[&common[..], &["--task", "circle"]].concat(),
-        );
-        p.start("safety", "safety", &common);
-        p.start(
-            "ik_polygon",
-            "ik",
-            &[&common[..], &["--solver", "polygon"]].concat(),
-        );
-        p.start(
-            "planner",
-            "planner",
-            &[&common[..], &["--task", "circle"]].concat(),
-        );
+        start_circle(&mut p, &common, "ik_polygon", &["--solver", "polygon"]);
         // Swap early in the circle, while the sinusoid profile is still slow: the
         // hold then leaves the arm a short way behind, and the rest of the task is
         // long enough to catch up within the limits.
@@ -174,6 +159,15 @@ fn live_ik_swap_resumes_within_limits() {
     }
 }
 
+/// The four processes on the circle, the IK as `ik_name` with `ik_args`.
+fn start_circle(p: &mut Procs, common: &[&str], ik_name: &str, ik_args: &[&str]) {
+    let on_circle = [common, &["--task", "circle"]].concat();
+    p.start("arm_sim", "arm_sim", &on_circle);
+    p.start("safety", "safety", common);
+    p.start(ik_name, "ik", &[common, ik_args].concat());
+    p.start("planner", "planner", &on_circle);
+}
+
 /// Zero limit violations of every kind, by arm_sim's own monitor.
 fn assert_no_violations(a: &serde_json::Value, what: &str) {
     for kind in ["velocity", "acceleration", "position"] {
@@ -199,18 +193,7 @@ fn a_lead_miss_brakes_then_resumes() {
     let ns = namespace("leadmiss");
     let mut p = Procs::new(&ns);
     let common = ["--set", "links=3", "--set", "lead_cycles=2"];
-    p.start(
-        "arm_sim",
-        "arm_sim",
-        &[&common[..], &["--task", "circle"]].concat(),
-    );
-    p.start("safety", "safety", &common);
-    p.start("ik", "ik", &common);
-    p.start(
-        "planner",
-        "planner",
-        &[&common[..], &["--task", "circle"]].concat(),
-    );
+    start_circle(&mut p, &common, "ik", &[]);
     std::thread::sleep(Duration::from_millis(1200));
     p.signal("ik", libc::SIGSTOP);
     std::thread::sleep(Duration::from_millis(150));
@@ -258,18 +241,7 @@ fn sigkill_ik_brakes_to_rest_and_stale_files_are_cleaned() {
     let ns = namespace("kill");
     let mut p = Procs::new(&ns);
     let common = ["--set", "links=3"];
-    p.start(
-        "arm_sim",
-        "arm_sim",
-        &[&common[..], &["--task", "circle"]].concat(),
-    );
-    p.start("safety", "safety", &common);
-    p.start("ik", "ik", &common);
-    p.start(
-        "planner",
-        "planner",
-        &[&common[..], &["--task", "circle"]].concat(),
-    );
+    start_circle(&mut p, &common, "ik", &[]);
     std::thread::sleep(Duration::from_millis(1500));
     p.signal("ik", libc::SIGKILL);
     let killed = p.wait("ik", Duration::from_secs(5));
