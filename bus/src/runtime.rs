@@ -188,17 +188,7 @@ impl Runtime {
                 let id = match woken {
                     Woken::Attachment(id) => Some(id),
                     Woken::Polled => None,
-                    Woken::Spent => {
-                        let flow = stage.process(Wake::Spent);
-                        due.set(stage.due());
-                        return match flow {
-                            Ok(flow) => flow.progression(),
-                            Err(e) => {
-                                failure = Some(e);
-                                CallbackProgression::Stop
-                            }
-                        };
-                    }
+                    Woken::Spent => return step(stage, &due, &mut failure, Wake::Spent),
                 };
                 let wake = if tick_guard
                     .as_ref()
@@ -242,15 +232,7 @@ impl Runtime {
                     clock_seen = true;
                     Wake::Input
                 };
-                let flow = stage.process(wake);
-                due.set(stage.due());
-                match flow {
-                    Ok(flow) => flow.progression(),
-                    Err(e) => {
-                        failure = Some(e);
-                        CallbackProgression::Stop
-                    }
-                }
+                step(stage, &due, &mut failure, wake)
             });
             match result {
                 Ok(WaitSetRunResult::Interrupt) => {
@@ -280,5 +262,24 @@ impl Runtime {
     /// What the runtime saw so far (also after a failed `run`).
     pub fn report(&self) -> &RuntimeReport {
         &self.report
+    }
+}
+
+/// One call of the stage: its flow for the WaitSet, its next due for the
+/// waiter, its error kept for the caller.
+fn step<S: Stage>(
+    stage: &mut S,
+    due: &std::cell::Cell<Due>,
+    failure: &mut Option<anyhow::Error>,
+    wake: Wake,
+) -> CallbackProgression {
+    let flow = stage.process(wake);
+    due.set(stage.due());
+    match flow {
+        Ok(flow) => flow.progression(),
+        Err(e) => {
+            *failure = Some(e);
+            CallbackProgression::Stop
+        }
     }
 }

@@ -43,7 +43,8 @@ pub enum Due {
     /// Any moment (an answer is in flight): poll for up to `spin_budget_us`.
     Now,
     /// At this time (the next state of a periodic clock): block until
-    /// `wake_early_us` before it, then poll for up to `spin_budget_us`.
+    /// `wake_early_us` before it, then poll until `spin_budget_us` after it.
+    /// A stage fixes it once per input, so that polling ends when it changes.
     At(Instant),
 }
 
@@ -102,13 +103,13 @@ impl Waiter {
     }
 
     /// Like `WaitSet::wait_and_process`: until the callback stops or a signal
-    /// comes. The callback keeps `due` up to date for a hybrid wait.
+    /// comes. The callback keeps `due` up to date for a hybrid wait. `f` gets
+    /// the attachment that fired, [`Woken::Polled`] when a polling wait saw
+    /// `ready()` before any notification, [`Woken::Spent`] when a polling
+    /// window ran out.
     ///
     /// # Errors
     /// The WaitSet's own.
-    /// `f` gets the attachment that fired, [`Woken::Polled`] when a polling
-    /// wait saw `ready()` before any notification, [`Woken::Spent`] when a
-    /// polling window ran out.
     pub fn run<F>(
         &mut self,
         ws: &WaitSet<ipc::Service>,
@@ -189,7 +190,7 @@ impl Waiter {
                 Due::Now => Some(now),
                 Due::At(t) => Some(t.checked_sub(early).unwrap_or(t)),
             };
-            let Some(_) = poll_from.filter(|&from| from <= now) else {
+            if poll_from.is_none_or(|from| from > now) {
                 if let Some(from) = poll_from {
                     let _ = timer.fire_in(from - now);
                 }
@@ -201,7 +202,7 @@ impl Waiter {
                     spent = None;
                 }
                 continue;
-            };
+            }
             spent = None;
             self.polls.windows += 1;
             let opened = Instant::now();
@@ -241,10 +242,10 @@ impl Waiter {
                     }
                     break;
                 }
-                // Yield now and then: a process woken on this CPU (arm_sim on
-                // its timer) would otherwise wait for this one's time slice
-                // to end, which is milliseconds. Yielding at every poll costs
-                // a syscall each, which a sample then waits out.
+                // Yield now and then (every 20 µs): a process woken on this
+                // CPU (arm_sim on its timer) would otherwise wait for this
+                // one's time slice to end, which is milliseconds. Yielding at
+                // every poll costs a syscall each, which a sample then waits out.
                 if now >= next_yield {
                     std::thread::yield_now();
                     next_yield = now + YIELD_EVERY;

@@ -178,6 +178,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         period_ns: (dt * 1e9).round() as u64,
         tick_lateness_ns: 0,
         announced_tick_ns: 0,
+        next_due: None,
         q: vec![0.0; n],
         qd_arm: vec![0.0; n],
         newest_state: None,
@@ -241,10 +242,12 @@ struct SafetyStage<'a> {
     period_ns: u64,
     /// How long after its tick a state is published, at least: a floor that
     /// follows the smallest lateness seen and rises 1 µs per state (the
-    /// timer interrupt alone took 25–40 µs on the VM this was built on).
+    /// timerfd became readable 20–60 µs late on the VM this was built on).
     tick_lateness_ns: u64,
     /// The tick the newest state announced as next.
     announced_tick_ns: u64,
+    /// When the state after the newest is due.
+    next_due: Option<std::time::Instant>,
     /// The newest valid state: every limit row is built against it.
     q: Vec<f64>,
     qd_arm: Vec<f64>,
@@ -317,17 +320,7 @@ impl Stage for SafetyStage<'_> {
         if self.lead == 0 || !answered {
             return Due::Idle;
         }
-        // The clock says when its next tick is (a clock that does not: a
-        // period after this state); its state follows by the lateness seen.
-        let due_ns = match newest.header.next_tick_ns {
-            0 => newest.header.stamps.state_ns + self.period_ns,
-            t => t + self.tick_lateness_ns,
-        };
-        std::time::Instant::now()
-            .checked_add(std::time::Duration::from_nanos(
-                due_ns.saturating_sub(now_ns()),
-            ))
-            .map_or(Due::Idle, Due::At)
+        self.next_due.map_or(Due::Idle, Due::At)
     }
 }
 
@@ -392,6 +385,16 @@ impl SafetyStage<'_> {
                 self.tick_lateness_ns = (self.tick_lateness_ns + 1000).min(late);
             }
             self.announced_tick_ns = s.header.next_tick_ns;
+            // When the next state is due, fixed once per state: the clock says
+            // when its next tick is (a clock that does not: a period after this
+            // state), and its state follows by the lateness seen.
+            let due_ns = match s.header.next_tick_ns {
+                0 => s.header.stamps.state_ns + self.period_ns,
+                t => t + self.tick_lateness_ns,
+            };
+            self.next_due = std::time::Instant::now().checked_add(std::time::Duration::from_nanos(
+                due_ns.saturating_sub(now_ns()),
+            ));
             self.newest_state = Some(s);
         }
         Ok(latest)
