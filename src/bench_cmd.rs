@@ -15,8 +15,7 @@ use serde_json::{json, Value};
 
 use crate::run_cmd::{self, RunArgs};
 
-/// Late cycles a held rate may have, as a fraction of all cycles.
-const HELD_LATE_FRACTION: f64 = 0.001;
+use crate::bench_report::{add_floor_ratios, markdown, max_rate_held, versus_baseline};
 
 #[derive(Debug, clap::Parser)]
 #[command(name = "polyarm bench")]
@@ -61,10 +60,37 @@ pub struct BenchArgs {
     /// Run nothing: redraw `report.md` and `percentiles.png` of an earlier bench folder.
     #[arg(long, value_name = "BENCH_DIR")]
     pub redraw: Option<PathBuf>,
+    /// Another build's `polyarm` binary: every stack run is made with it too,
+    /// alternating with this build's, and the report compares the two
+    /// (before and after a change, in one run on one machine).
+    #[arg(long, value_name = "POLYARM")]
+    pub baseline: Option<PathBuf>,
+    /// Runs of every combination (with `--baseline`, of each build); the
+    /// comparison quotes the median over them.
+    #[arg(long, default_value_t = 1)]
+    pub rounds: u32,
+}
+
+/// Which build a run used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Build {
+    This,
+    Baseline,
+}
+
+impl Build {
+    fn name(self) -> &'static str {
+        match self {
+            Build::This => "this",
+            Build::Baseline => "baseline",
+        }
+    }
 }
 
 struct Combo {
     kind: &'static str,
+    build: Build,
+    round: u32,
     wait: WaitStrategy,
     lead: u32,
     rate: f64,
@@ -79,8 +105,17 @@ impl Combo {
         } else {
             self.ik.name().to_string()
         };
+        let build = match self.build {
+            Build::This => String::new(),
+            Build::Baseline => "-baseline".into(),
+        };
+        let round = if self.round > 0 {
+            format!("-r{}", self.round + 1)
+        } else {
+            String::new()
+        };
         format!(
-            "{}-{}-lead{}-{}hz-n{}-{ik}",
+            "{}{build}-{}-lead{}-{}hz-n{}-{ik}{round}",
             self.kind,
             self.wait.name(),
             self.lead,
@@ -130,30 +165,52 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         eprintln!("error: --duration {} must be > 0", args.duration);
         return Ok(ExitCode::from(2));
     }
+    if args.rounds == 0 {
+        eprintln!("error: --rounds must be at least 1");
+        return Ok(ExitCode::from(2));
+    }
+    if let Some(b) = &args.baseline {
+        if !b.is_file() {
+            eprintln!("error: --baseline {}: no such binary", b.display());
+            return Ok(ExitCode::from(2));
+        }
+    }
     let dir = args.out.join(format!("bench-{}", run_cmd::timestamp()));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut combos = Vec::new();
-    for &rate in &args.rates {
-        for &links in &args.links {
-            for &wait in &args.wait {
-                for &lead in &args.lead {
-                    combos.push(Combo {
-                        kind: "floor",
-                        wait,
-                        lead,
-                        rate,
-                        links,
-                        ik: SolverKind::Polygon,
-                    });
-                    for &ik in &args.ik {
-                        combos.push(Combo {
-                            kind: "stack",
+    for round in 0..args.rounds {
+        // Stack combinations of this round so far.
+        let mut pairs = 0u32;
+        for &rate in &args.rates {
+            for &links in &args.links {
+                for &wait in &args.wait {
+                    for &lead in &args.lead {
+                        let combo = |kind, build, ik| Combo {
+                            kind,
+                            build,
+                            round,
                             wait,
                             lead,
                             rate,
                             links,
                             ik,
-                        });
+                        };
+                        combos.push(combo("floor", Build::This, SolverKind::Polygon));
+                        for &ik in &args.ik {
+                            // Alternate which build goes first, so that a
+                            // drift of the machine falls on both alike.
+                            let mut pair = vec![combo("stack", Build::This, ik)];
+                            if args.baseline.is_some() {
+                                pair.push(combo("stack", Build::Baseline, ik));
+                                // Per combination, round by round; and between
+                                // neighbouring combinations of one round.
+                                if (pairs + round) % 2 == 1 {
+                                    pair.reverse();
+                                }
+                            }
+                            pairs += 1;
+                            combos.extend(pair);
+                        }
                     }
                 }
             }
@@ -183,7 +240,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         let run_args = RunArgs {
             config: None,
             task: "point".into(),
-            ik: Some(c.ik),
+            ik: Some(c.ik.into()),
+            ik_timeout: 60.0,
             links: Some(c.links),
             rate: Some(c.rate),
             duration: Some(args.duration),
@@ -198,7 +256,12 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             respawn: false,
             floor: c.kind == "floor",
         };
-        run_cmd::run(run_args)?;
+        match (c.build, &args.baseline) {
+            (Build::Baseline, Some(exe)) => run_baseline(exe, &run_args)?,
+            _ => {
+                run_cmd::run(run_args)?;
+            }
+        }
         let s: Value = std::fs::read_to_string(&summary_path)
             .ok()
             .and_then(|t| serde_json::from_str(&t).ok())
@@ -213,6 +276,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         "latency_note": "ns, corrected for coordinated omission at the cycle period; latency_ns_raw is uncorrected",
         "runs": runs,
         "max_rate_held": max_rate_held(&runs),
+        "baseline": args.baseline.as_ref().map(|b| b.display().to_string()),
+        "rounds": args.rounds,
+        "versus_baseline": versus_baseline(&runs),
     });
     let text = serde_json::to_string_pretty(&report)?;
     std::fs::write(dir.join("report.json"), &text)?;
@@ -232,6 +298,49 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::FAILURE
     })
+}
+
+/// Runs `polyarm run` of another build with the same arguments (that build
+/// prints nothing here: its summary is read from `--summary`).
+fn run_baseline(exe: &Path, a: &RunArgs) -> anyhow::Result<()> {
+    let mut cmd = std::process::Command::new(exe);
+    cmd.arg("run")
+        .arg("--task")
+        .arg(&a.task)
+        .arg("--no-figures");
+    if let Some(ik) = a.ik {
+        cmd.arg("--ik").arg(ik.name());
+    }
+    for (flag, v) in [
+        ("--links", a.links.map(|n| n as f64)),
+        ("--rate", a.rate),
+        ("--duration", a.duration),
+    ] {
+        if let Some(v) = v {
+            cmd.arg(flag).arg(v.to_string());
+        }
+    }
+    for kv in &a.set {
+        cmd.arg("--set").arg(kv);
+    }
+    if let Some(p) = &a.summary {
+        cmd.arg("--summary").arg(p);
+    }
+    cmd.arg("--out").arg(&a.out).arg("--json");
+    let out = cmd
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .with_context(|| format!("running the baseline {}", exe.display()))?;
+    if !out.status.success() {
+        let text = String::from_utf8_lossy(&out.stderr);
+        eprintln!(
+            "  baseline run failed ({}): {}",
+            out.status,
+            text.lines().last().unwrap_or("")
+        );
+    }
+    Ok(())
 }
 
 /// Copies the run's corrected `.hgrm` files next to the report, prefixed by `label`.
@@ -263,6 +372,8 @@ fn entry(c: &Combo, s: &Value, hgrm: Vec<String>) -> Value {
     let late = s["late_cycles"].as_u64().unwrap_or(0);
     json!({
         "kind": c.kind,
+        "build": c.build.name(),
+        "round": c.round + 1,
         "rate_hz": c.rate,
         "links": c.links,
         "ik": if c.kind == "floor" { "copy" } else { c.ik.name() },
@@ -291,72 +402,6 @@ fn entry(c: &Combo, s: &Value, hgrm: Vec<String>) -> Value {
     })
 }
 
-/// For each stack entry, its p50 and p99 over the floor's of the same rate,
-/// links, wait strategy and lead.
-fn add_floor_ratios(runs: &mut [Value]) {
-    let floors: Vec<Value> = runs
-        .iter()
-        .filter(|r| r["kind"] == "floor")
-        .cloned()
-        .collect();
-    for r in runs.iter_mut().filter(|r| r["kind"] == "stack") {
-        let floor = floors.iter().find(|f| {
-            f["rate_hz"] == r["rate_hz"]
-                && f["links"] == r["links"]
-                && f["wait"] == r["wait"]
-                && f["lead_cycles"] == r["lead_cycles"]
-        });
-        let ratio = |q: &str| {
-            let a = r["latency_ns"]["end_to_end"][q].as_f64()?;
-            let b = floor?["latency_ns"]["end_to_end"][q].as_f64()?;
-            (b > 0.0).then_some(a / b)
-        };
-        r["vs_floor"] = json!({"p50": ratio("p50"), "p99": ratio("p99")});
-    }
-}
-
-/// Per (kind, links, ik, wait, lead): the highest rate with no lost cycle and
-/// fewer than 0.1 % late cycles.
-fn max_rate_held(runs: &[Value]) -> Vec<Value> {
-    let mut groups: Vec<(Value, Value, Value, Value, Value)> = Vec::new();
-    for r in runs {
-        let key = (
-            r["kind"].clone(),
-            r["links"].clone(),
-            r["ik"].clone(),
-            r["wait"].clone(),
-            r["lead_cycles"].clone(),
-        );
-        if !groups.contains(&key) {
-            groups.push(key);
-        }
-    }
-    groups
-        .into_iter()
-        .map(|(kind, links, ik, wait, lead)| {
-            let held = runs
-                .iter()
-                .filter(|r| {
-                    r["kind"] == kind
-                        && r["links"] == links
-                        && r["ik"] == ik
-                        && r["wait"] == wait
-                        && r["lead_cycles"] == lead
-                })
-                .filter(|r| {
-                    let cycles = r["cycles"].as_u64().unwrap_or(0);
-                    let late = r["late_cycles"].as_u64().unwrap_or(u64::MAX);
-                    cycles > 0
-                        && r["lost_cycles"] == 0
-                        && (late as f64) < HELD_LATE_FRACTION * cycles as f64
-                })
-                .filter_map(|r| r["rate_hz"].as_f64())
-                .fold(None, |m: Option<f64>, x| Some(m.map_or(x, |m| m.max(x))));
-            json!({"kind": kind, "links": links, "ik": ik, "wait": wait, "lead_cycles": lead, "max_rate_hz": held})
-        })
-        .collect()
-}
-
 fn machine() -> Value {
     let cpus = std::thread::available_parallelism().map_or(0, |n| n.get());
     let model = std::fs::read_to_string("/proc/cpuinfo")
@@ -369,89 +414,4 @@ fn machine() -> Value {
         })
         .unwrap_or_default();
     json!({"cpus": cpus, "cpu_model": model, "date_utc": run_cmd::timestamp()})
-}
-
-fn us(v: &Value) -> String {
-    v.as_f64()
-        .map_or("-".into(), |ns| format!("{:.1}", ns / 1000.0))
-}
-
-fn ratio(v: &Value) -> String {
-    v.as_f64().map_or("-".into(), |r| format!("{r:.2}"))
-}
-
-/// The report as a markdown table.
-pub fn markdown(report: &Value) -> String {
-    let m = &report["machine"];
-    let mut out = format!(
-        "Machine: {} CPUs, {}; {}; {} s per run; latency µs, corrected for coordinated omission.\n\n",
-        m["cpus"], m["cpu_model"].as_str().unwrap_or("?"), m["date_utc"].as_str().unwrap_or("?"), report["duration_s"]
-    );
-    out += "| kind | wait | lead | rate Hz | n | ik | cycles | late % | lost | lead misses | lead margin p50 / p1 / min | e2e p50 | p99 | p99.9 | max | raw p50 | raw p99 | p50 ×floor | p99 ×floor | IK p50 | filter p50 | CPU % arm_sim / safety / planner / ik | CPU % all |\n";
-    out += "| --- | --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: |\n";
-    for r in report["runs"].as_array().into_iter().flatten() {
-        let e = &r["latency_ns"]["end_to_end"];
-        let raw = &r["latency_ns_raw"]["end_to_end"];
-        let cycles = r["cycles"].as_f64().unwrap_or(0.0);
-        let late = r["late_cycles"].as_f64().unwrap_or(0.0);
-        let share = |k: &str| r["cpu_share"][k].as_f64().unwrap_or(0.0) * 100.0;
-        let lead = r["lead_cycles"].as_u64().unwrap_or(0) > 0;
-        let cpu: f64 = r["cpu_share"]
-            .as_object()
-            .map_or(0.0, |c| c.values().filter_map(Value::as_f64).sum());
-        out += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.0} / {:.0} / {:.0} / {:.0} | {:.0} |\n",
-            r["kind"].as_str().unwrap_or("?"),
-            r["wait"].as_str().unwrap_or("?"),
-            r["lead_cycles"],
-            r["rate_hz"].as_f64().map_or("?".into(), |r| r.to_string()),
-            r["links"],
-            r["ik"].as_str().unwrap_or("?"),
-            r["cycles"],
-            if cycles > 0.0 { format!("{:.2}", 100.0 * late / cycles) } else { "-".into() },
-            r["lost_cycles"],
-            if lead { r["lead_misses"].to_string() } else { "-".into() },
-            if lead {
-                let m = &r["lead_margin_ns"];
-                format!(
-                    "{} / {} / {}",
-                    us(&m["p50"]),
-                    us(&m["p1"]),
-                    m["min"].as_f64().map_or("-".into(), |v| format!("{:.1}", v / 1000.0))
-                )
-            } else {
-                "-".into()
-            },
-            us(&e["p50"]),
-            us(&e["p99"]),
-            us(&e["p999"]),
-            us(&e["max"]),
-            us(&raw["p50"]),
-            us(&raw["p99"]),
-            ratio(&r["vs_floor"]["p50"]),
-            ratio(&r["vs_floor"]["p99"]),
-            us(&r["compute_ns"]["ik"]["p50"]),
-            us(&r["compute_ns"]["safety"]["p50"]),
-            share("arm_sim"),
-            share("safety"),
-            share("planner"),
-            share("ik"),
-            100.0 * cpu
-        );
-    }
-    out += "\nHighest rate held (no lost cycle, < 0.1 % late):\n\n";
-    for h in report["max_rate_held"].as_array().into_iter().flatten() {
-        out += &format!(
-            "- {} {} lead {} n = {} {}: {}\n",
-            h["kind"].as_str().unwrap_or("?"),
-            h["wait"].as_str().unwrap_or("?"),
-            h["lead_cycles"],
-            h["links"],
-            h["ik"].as_str().unwrap_or("?"),
-            h["max_rate_hz"]
-                .as_f64()
-                .map_or("none of the rates tried".into(), |r| format!("{r} Hz"))
-        );
-    }
-    out
 }

@@ -378,7 +378,7 @@ fn judge(
     let at_rest = s["final_velocities"].as_array().is_some_and(|v| {
         v.iter().all(|x| {
             x.as_f64()
-                .is_some_and(|x| x.abs() <= arm_sim::node::REST_SPEED)
+                .is_some_and(|x| x.abs() <= arm_sim::tick::REST_SPEED)
         })
     });
     let bound = s["rest_bound_s"].as_f64().unwrap_or(0.0);

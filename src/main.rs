@@ -10,6 +10,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand, ValueEnum};
 
 mod bench_cmd;
+mod bench_report;
 mod chaos_cmd;
 mod figures;
 mod footprint;

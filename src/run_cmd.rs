@@ -25,9 +25,14 @@ pub struct RunArgs {
     /// Built-in task (bottle, point, circle, structure-change) or a task file.
     #[arg(long, default_value = DEFAULT_TASK)]
     pub task: String,
-    /// IK process to run (overrides `ik.solver`).
+    /// IK process to run (overrides `ik.solver`); `external` starts every
+    /// process but the IK and waits for one of your own to connect (a node
+    /// named `ik` in the namespace, see docs/protocol.md).
     #[arg(long, value_enum)]
-    pub ik: Option<ik::SolverKind>,
+    pub ik: Option<IkChoice>,
+    /// With `--ik external`: seconds to wait for the external IK to connect.
+    #[arg(long, default_value_t = 60.0)]
+    pub ik_timeout: f64,
     /// Number of links (a task written for another n is refused).
     #[arg(long)]
     pub links: Option<usize>,
@@ -69,6 +74,34 @@ pub struct RunArgs {
     /// config key or command-line flag of `polyarm run` reaches it.
     #[arg(skip)]
     pub floor: bool,
+}
+
+/// The IK `polyarm run` starts: a built-in one, or none (`external`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum IkChoice {
+    Polygon,
+    Pinv,
+    /// Start every process but the IK; wait for one started by hand.
+    External,
+}
+
+impl IkChoice {
+    pub fn name(self) -> &'static str {
+        match self {
+            IkChoice::Polygon => "polygon",
+            IkChoice::Pinv => "pinv",
+            IkChoice::External => "external",
+        }
+    }
+}
+
+impl From<ik::SolverKind> for IkChoice {
+    fn from(k: ik::SolverKind) -> Self {
+        match k {
+            ik::SolverKind::Polygon => IkChoice::Polygon,
+            ik::SolverKind::Pinv => IkChoice::Pinv,
+        }
+    }
 }
 
 /// Respawns of one role under `--respawn`.
@@ -122,8 +155,25 @@ pub fn prepare(args: &RunArgs) -> anyhow::Result<Prepared> {
     if let Some(r) = args.rate {
         overrides.push(format!("rate_hz={r}"));
     }
-    if let Some(ik) = args.ik {
-        overrides.push(format!("ik.solver=\"{}\"", ik.name()));
+    match args.ik {
+        Some(ik @ (IkChoice::Polygon | IkChoice::Pinv)) => {
+            overrides.push(format!("ik.solver=\"{}\"", ik.name()));
+        }
+        Some(IkChoice::External) => {
+            if !(args.ik_timeout.is_finite() && args.ik_timeout > 0.0) {
+                bail!("--ik-timeout {} must be > 0 s", args.ik_timeout);
+            }
+            // arm_sim waits for the loop to close as long as the launcher
+            // waits for the IK, and then some for its start-up.
+            if !args
+                .set
+                .iter()
+                .any(|s| s.trim_start().starts_with("startup_timeout_s"))
+            {
+                overrides.push(format!("startup_timeout_s={}", args.ik_timeout + 10.0));
+            }
+        }
+        None => {}
     }
     if let Some(want) = task.links {
         if !explicit_links {
@@ -240,9 +290,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         duration: args.duration,
         floor: args.floor,
     };
+    let external_ik = args.ik == Some(IkChoice::External);
+    let ik_name = if external_ik {
+        "external"
+    } else {
+        config.ik.solver.name()
+    };
     let mut children: Vec<(&str, Child)> = Vec::new();
     let mut pgid: i32 = 0;
-    for role in ROLES {
+    for role in ROLES.into_iter().filter(|r| !(external_ik && *r == "ik")) {
         let child = spawner.spawn(role, pgid, 0)?;
         if pgid == 0 {
             pgid = child.id() as i32;
@@ -267,7 +323,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             task.name,
             config.links,
             config.rate_hz,
-            config.ik.solver.name(),
+            ik_name,
             config.namespace,
             run_dir.display()
         );
@@ -300,7 +356,28 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         .map(|(v, a)| v / a)
         .fold(0.0, f64::max)
         + f64::from(config.deadline_cycles) * config.period_s();
+    // With --ik external: until a node `ik` shows up in the namespace.
+    let mut awaiting_ik = external_ik.then(|| started + Duration::from_secs_f64(args.ik_timeout));
+    if external_ik && !args.quiet {
+        eprintln!(
+            "polyarm: waiting up to {:.0} s for an external IK (a node named 'ik' in namespace '{}'), e.g. the Python one (examples/python-ik/README.md):\n  target/python-ik-venv/bin/python examples/python-ik/ik.py --namespace {}",
+            args.ik_timeout, config.namespace, config.namespace
+        );
+    }
     loop {
+        if let Some(deadline) = awaiting_ik {
+            if bus::topics::find_node(&config.namespace, "ik") == Some(true) {
+                awaiting_ik = None;
+                if !args.quiet {
+                    eprintln!("polyarm: external IK connected");
+                }
+            } else if Instant::now() > deadline && failure.is_none() {
+                failure = Some(format!(
+                    "no external IK connected within {:.0} s (no node 'ik' in namespace '{}')",
+                    args.ik_timeout, config.namespace
+                ));
+            }
+        }
         if Instant::now() >= next_endurance && statuses_all_running(&statuses) {
             footprint.sample_endurance(
                 &roles_pids,
@@ -429,7 +506,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         floor: args.floor,
         search: plan.search.as_ref(),
         task: &task.name,
-        ik: config.ik.solver,
+        ik: ik_name,
         links: config.links,
         rate_hz: config.rate_hz,
         namespace: &config.namespace,

@@ -2,7 +2,6 @@
 
 use std::path::Path;
 
-use bus::IkSolver;
 use planner::ProfileName;
 use serde_json::{json, Value};
 
@@ -18,7 +17,8 @@ pub struct RunInfo<'a> {
     /// What the launcher's stage search did (the processes load its result).
     pub search: Option<&'a planner::SearchReport>,
     pub task: &'a str,
-    pub ik: IkSolver,
+    /// The IK that ran: `polygon`, `pinv`, or `external`.
+    pub ik: &'a str,
     pub links: usize,
     pub rate_hz: f64,
     pub namespace: &'a str,
@@ -127,7 +127,7 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
     let ok = problems.is_empty();
     json!({
         "task": info.task,
-        "ik": info.ik.name(),
+        "ik": info.ik,
         "links": info.links,
         "rate_hz": info.rate_hz,
         "namespace": info.namespace,
@@ -150,7 +150,8 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "alpha_rate_bound_by": num(s, "alpha_rate_bound_by"),
         "latency_ns": num(a, "latency_ns"),
         "qp_active_cycles": num(s, "qp_active_cycles"),
-        "active_set_cycles": num(s, "active_set_cycles"),
+        "box_active_set_cycles": num(s, "box_active_set_cycles"),
+        "row_dual_cycles": num(s, "row_dual_cycles"),
         "fallback_cycles": num(s, "fallback_cycles"),
         "stale_stops": num(s, "stale_stops"),
         "command_timeouts": num(a, "command_timeouts"),
@@ -323,9 +324,9 @@ pub fn human(s: &Value) -> String {
         s["undisturbed_cycles"]
     );
     out += &format!(
-        "  max |q̇|/limit {:.3}  QP active {} cycles ({} by active set)  fallbacks {}  stale stops {}  α̇_max {:.3} /s (set by {})\n",
+        "  max |q̇|/limit {:.3}  QP active {} cycles ({} by box active set, {} by row dual)  fallbacks {}  stale stops {}  α̇_max {:.3} /s (set by {})\n",
         s["max_joint_speed_ratio"].as_f64().unwrap_or(f64::NAN),
-        s["qp_active_cycles"], s["active_set_cycles"], s["fallback_cycles"], s["stale_stops"],
+        s["qp_active_cycles"], s["box_active_set_cycles"], s["row_dual_cycles"], s["fallback_cycles"], s["stale_stops"],
         s["alpha_rate_max_per_s"].as_f64().unwrap_or(f64::NAN),
         s["alpha_rate_bound_by"].as_str().unwrap_or("-")
     );

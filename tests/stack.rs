@@ -159,28 +159,6 @@ fn live_ik_swap_resumes_within_limits() {
     }
 }
 
-/// The four processes on the circle, the IK as `ik_name` with `ik_args`.
-fn start_circle(p: &mut Procs, common: &[&str], ik_name: &str, ik_args: &[&str]) {
-    let on_circle = [common, &["--task", "circle"]].concat();
-    p.start("arm_sim", "arm_sim", &on_circle);
-    p.start("safety", "safety", common);
-    p.start(ik_name, "ik", &[common, ik_args].concat());
-    p.start("planner", "planner", &on_circle);
-}
-
-/// Zero limit violations of every kind, by arm_sim's own monitor.
-fn assert_no_violations(a: &serde_json::Value, what: &str) {
-    for kind in ["velocity", "acceleration", "position"] {
-        assert_eq!(
-            a["limit_violations"][kind]["count"], 0,
-            "{what}: {kind} violations {}",
-            a["limit_violations"]
-        );
-    }
-    assert!(a["max_joint_speed_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
-    assert!(a["max_joint_accel_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
-}
-
 /// A lead miss: with the planner and the IK two cycles ahead, SIGSTOP the IK
 /// for 150 ms. Safety uses the references it holds, then finds none for the
 /// state that comes (a lead miss), brakes within the limits after the

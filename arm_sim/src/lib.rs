@@ -2,8 +2,9 @@
 //! it applies the newest command, integrates, publishes the state, and books how
 //! every cycle's command came back (on time, late, lost) and how long each hop took.
 //!
-//! [`sim`], [`clock`] and [`monitor`] never touch transport; [`node`] is the
-//! only module that talks to the bus. The arm never moves on a stale or
+//! [`sim`], [`clock`], [`monitor`] and [`report`] never touch transport;
+//! [`tick`] steps the clock over the bus ports it is handed, and [`node`] is
+//! the only module that opens them. The arm never moves on a stale or
 //! non-finite command: it brakes to rest within the acceleration limit. It must
 //! never clamp or correct a command to hide a limit violation: [`monitor`]
 //! reports every one.
@@ -12,6 +13,8 @@ pub mod clock;
 pub mod monitor;
 pub mod node;
 pub mod record;
+pub mod report;
 pub mod sim;
+pub mod tick;
 
 pub use sim::{ArmDriver, SimArm};

@@ -497,10 +497,13 @@ impl StackConfig {
     }
 
     /// FNV-1a over the canonical TOML of everything that must agree across the
-    /// stack. `ik.solver` is left out: it is the one thing a live swap changes.
+    /// stack. `ik.solver` is left out: it is the one thing a live swap changes;
+    /// so is `startup_timeout_s`, which only arm_sim reads (`polyarm run --ik
+    /// external` raises it, and an IK started by hand need not know).
     pub fn stack_hash(&self) -> u64 {
         let mut shared = self.clone();
         shared.ik = IkConfig::default();
+        shared.startup_timeout_s = Self::default().startup_timeout_s;
         fnv1a(shared.to_toml().as_bytes())
     }
 }

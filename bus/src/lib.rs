@@ -1,6 +1,10 @@
 //! Everything the polyarm processes share: message types, topic names and QoS,
 //! the stack configuration, monotonic stamps, and the node helpers.
 //!
+//! A stage loans its output sample ([`ports::SliceOutlet::loan`]), computes
+//! into it in place and sends it; receivers read each sample in place
+//! ([`ports::SliceInlet::drain`]).
+//!
 //! This is the only crate that touches iceoryx2. It holds no control logic and
 //! must never decide what the arm does; it only carries what others decided.
 
@@ -8,6 +12,7 @@ pub mod alloc_count;
 pub mod config;
 pub mod messages;
 pub mod node;
+pub mod ports;
 pub mod ring;
 pub mod runtime;
 pub mod stats;

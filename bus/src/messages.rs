@@ -1,15 +1,23 @@
-//! Message types. Each is `#[repr(C)]` and `ZeroCopySend`, defined here only:
-//! iceoryx2 compares type names and layouts, so a second definition elsewhere
-//! would be refused as IncompatibleTypes.
+//! Message types. Each is `#[repr(C)]` and `ZeroCopySend`, defined here only,
+//! with a type name that carries the protocol version: iceoryx2 compares type
+//! names and layouts, so a definition that differs is refused as
+//! IncompatibleTypes. `docs/protocol.md` lists every field, and
+//! `bus/tests/protocol.rs` checks the two against each other.
 //!
 //! Joint data travels as `[f64]` slices sized by n, with these types as the
 //! iceoryx2 user header; the setpoint does not scale with n and is a plain struct.
 
 use iceoryx2::prelude::ZeroCopySend;
 
+/// Version of the wire protocol (`docs/protocol.md`). It is part of every
+/// type name iceoryx2 compares (`polyarm::v1::StateHeader`, …), so a process
+/// built for another version is refused when it opens a service.
+pub const PROTOCOL_VERSION: u32 = 1;
+
 /// Publication stamps (CLOCK_MONOTONIC ns) of each stage a cycle passed; 0 = not yet.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("polyarm::v1::Stamps")]
 pub struct Stamps {
     /// The state this message answers: in a command, the one `safety` filtered
     /// against; upstream, the one the planner started from.
@@ -65,6 +73,7 @@ pub const SETTLE_CYCLES: u32 = 50;
 /// Header of `arm/state`; payload `[q (n), q̇ (n)]`, rad and rad/s.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("polyarm::v1::StateHeader")]
 pub struct StateHeader {
     /// Tick counter of `arm_sim`, from 0 at its start.
     pub cycle: u64,
@@ -91,6 +100,7 @@ pub struct StateHeader {
 /// target of the tick that starts from a state of task cycle `run_cycle`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("polyarm::v1::SetpointMsg")]
 pub struct SetpointMsg {
     /// The pipeline cycle the planner expects this setpoint to be used at
     /// (its state's cycle + the lead); the key is `run_cycle`.
@@ -124,6 +134,7 @@ pub struct SetpointMsg {
 /// Header of `ik/reference`; payload `[q_ref, q̇_ref, q̈_ref]`, 3n values.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("polyarm::v1::ReferenceHeader")]
 pub struct ReferenceHeader {
     /// The setpoint's `cycle`.
     pub cycle: u64,
@@ -145,6 +156,7 @@ pub struct ReferenceHeader {
 /// Header of `safety/command`; payload q̇_cmd, n values in rad/s.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("polyarm::v1::CommandHeader")]
 pub struct CommandHeader {
     /// The pipeline cycle: the state the planner started this command from.
     pub cycle: u64,

@@ -16,17 +16,16 @@
 //! - `history_size = 0`: a late joiner must not act on an old cycle.
 //! - `max_subscribers`: the real consumers plus one spare for an observer
 //!   (the `iox2` tool or a test).
-//! - `max_loaned_samples = 1`: each stage loans, writes and sends one sample per cycle.
+//! - `max_loaned_samples = 1`: each stage loans one sample per cycle,
+//!   computes its payload in place ([`SliceOutlet::loan`]) and sends it.
 
 use iceoryx2::node::NodeView;
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
-use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::publisher::PublisherCreateError;
 use iceoryx2::prelude::*;
 use thiserror::Error;
 
 use crate::messages::{CommandHeader, ReferenceHeader, SetpointMsg, StateHeader};
+pub use crate::ports::{Inlet, SetpointInlet, SetpointOutlet, SliceInlet, SliceLoan, SliceOutlet};
 
 /// A topic's name below `polyarm/<namespace>/` and its fan-out.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -200,11 +199,15 @@ pub fn clean_namespace(namespace: &str) -> Result<Cleanup, BusError> {
 /// process is alive; a killed one is not. Unreadable lists count as alive, so
 /// that a transient error never ends a stage.
 pub fn node_alive(namespace: &str, role: &str) -> bool {
-    let Ok(config) = namespace_config(namespace) else {
-        return true;
-    };
+    find_node(namespace, role).unwrap_or(true)
+}
+
+/// Whether a node named `role` of `namespace` is listed alive; `None` when
+/// the node list cannot be read.
+pub fn find_node(namespace: &str, role: &str) -> Option<bool> {
+    let config = namespace_config(namespace).ok()?;
     let mut alive = false;
-    let listed = Node::<ipc::Service>::list(&config, |state| {
+    Node::<ipc::Service>::list(&config, |state| {
         if let NodeState::Alive(view) = &state {
             if view
                 .details()
@@ -216,8 +219,9 @@ pub fn node_alive(namespace: &str, role: &str) -> bool {
             }
         }
         CallbackProgression::Continue
-    });
-    alive || listed.is_err()
+    })
+    .ok()?;
+    Some(alive)
 }
 
 /// Creates this process's node, with files under the namespace's prefix.
@@ -302,161 +306,6 @@ macro_rules! open_pubsub {
                 ),
             })
     }};
-}
-
-/// Publisher + notifier of one slice topic.
-pub struct SliceOutlet<H: std::fmt::Debug + ZeroCopySend + Default + Copy + 'static> {
-    service: String,
-    publisher: Publisher<ipc::Service, [f64], H>,
-    notifier: Notifier<ipc::Service>,
-}
-
-impl<H: std::fmt::Debug + ZeroCopySend + Default + Copy + 'static> SliceOutlet<H> {
-    /// Loans a sample of `len` values, lets `fill` write the payload and return the
-    /// header, sends, notifies.
-    ///
-    /// # Errors
-    /// [`BusError::Send`] when loaning or sending fails.
-    pub fn send(&self, len: usize, fill: impl FnOnce(&mut [f64]) -> H) -> Result<(), BusError> {
-        self.send_quietly(len, fill)?;
-        self.notify()
-    }
-
-    /// Wakes the subscribers that block: one syscall per listener.
-    ///
-    /// # Errors
-    /// [`BusError::Send`] when notifying fails.
-    pub fn notify(&self) -> Result<(), BusError> {
-        self.notifier.notify().map_err(|e| BusError::Send {
-            service: self.service.clone(),
-            reason: format!("notify: {e:?}"),
-        })?;
-        Ok(())
-    }
-
-    /// Like [`SliceOutlet::send`] without the notification: subscribers that
-    /// poll see the sample at once, blocked ones at the next [`SliceOutlet::notify`].
-    ///
-    /// # Errors
-    /// [`BusError::Send`] when loaning or sending fails.
-    pub fn send_quietly(
-        &self,
-        len: usize,
-        fill: impl FnOnce(&mut [f64]) -> H,
-    ) -> Result<(), BusError> {
-        let err = |reason: String| BusError::Send {
-            service: self.service.clone(),
-            reason,
-        };
-        let mut sample = self
-            .publisher
-            .loan_slice_uninit(len)
-            .map_err(|e| err(format!("{e:?}")))?;
-        *sample.user_header_mut() = H::default();
-        let mut sample = sample.write_from_fn(|_| 0.0);
-        let header = fill(sample.payload_mut());
-        *sample.user_header_mut() = header;
-        sample.send().map_err(|e| err(format!("{e:?}")))?;
-        Ok(())
-    }
-}
-
-/// An input a stage waits on: its listener for the WaitSet, and a look at
-/// the subscriber's queue, which a polling wait reads without a syscall (the
-/// publisher's notify comes after its send, one syscall per listener).
-pub trait Inlet {
-    fn listener(&self) -> &Listener<ipc::Service>;
-    /// Whether a sample is waiting (false if the queue cannot be read).
-    fn has_samples(&self) -> bool;
-}
-
-impl<H: std::fmt::Debug + ZeroCopySend + 'static> Inlet for SliceInlet<H> {
-    fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
-    }
-    fn has_samples(&self) -> bool {
-        self.subscriber.has_samples().unwrap_or(false)
-    }
-}
-
-impl Inlet for SetpointInlet {
-    fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
-    }
-    fn has_samples(&self) -> bool {
-        self.subscriber.has_samples().unwrap_or(false)
-    }
-}
-
-/// Subscriber + listener of one slice topic.
-pub struct SliceInlet<H: std::fmt::Debug + ZeroCopySend + 'static> {
-    pub listener: Listener<ipc::Service>,
-    subscriber: Subscriber<ipc::Service, [f64], H>,
-}
-
-impl<H: std::fmt::Debug + ZeroCopySend + 'static> SliceInlet<H> {
-    /// Drains pending events and hands every pending sample to `each`, oldest first.
-    /// Returns how many samples there were.
-    pub fn drain(&self, each: impl FnMut(&H, &[f64])) -> usize {
-        let _ = self.listener.try_wait(|_| {});
-        self.drain_queue(each)
-    }
-
-    /// Hands every pending sample to `each`, oldest first, and leaves the
-    /// events: no syscall, for a stage that saw the samples by polling. The
-    /// events wake it once more, and a [`SliceInlet::drain`] then clears them.
-    pub fn drain_queue(&self, mut each: impl FnMut(&H, &[f64])) -> usize {
-        let mut count = 0;
-        while let Ok(Some(sample)) = self.subscriber.receive() {
-            each(sample.user_header(), sample.payload());
-            count += 1;
-        }
-        count
-    }
-}
-
-/// Publisher + notifier of the setpoint topic.
-pub struct SetpointOutlet {
-    service: String,
-    publisher: Publisher<ipc::Service, SetpointMsg, ()>,
-    notifier: Notifier<ipc::Service>,
-}
-
-impl SetpointOutlet {
-    /// # Errors
-    /// [`BusError::Send`] when sending fails.
-    pub fn send(&self, msg: SetpointMsg) -> Result<(), BusError> {
-        let err = |reason: String| BusError::Send {
-            service: self.service.clone(),
-            reason,
-        };
-        self.publisher
-            .send_copy(msg)
-            .map_err(|e| err(format!("{e:?}")))?;
-        self.notifier
-            .notify()
-            .map_err(|e| err(format!("notify: {e:?}")))?;
-        Ok(())
-    }
-}
-
-/// Subscriber + listener of the setpoint topic.
-pub struct SetpointInlet {
-    pub listener: Listener<ipc::Service>,
-    subscriber: Subscriber<ipc::Service, SetpointMsg, ()>,
-}
-
-impl SetpointInlet {
-    /// Drains events and samples; hands each to `each`, oldest first.
-    pub fn drain(&self, mut each: impl FnMut(&SetpointMsg)) -> usize {
-        let _ = self.listener.try_wait(|_| {});
-        let mut count = 0;
-        while let Ok(Some(sample)) = self.subscriber.receive() {
-            each(sample.payload());
-            count += 1;
-        }
-        count
-    }
 }
 
 macro_rules! slice_topic {

@@ -17,6 +17,7 @@ use kinematics::{Arm, Order, ShapeParams, Structure};
 use nalgebra::Vector2;
 use serde::Serialize;
 
+use crate::plugin::IkPlugin;
 use crate::solver::{PinvIk, PolygonIk, Setpoint};
 
 /// `ik [--solver polygon|pinv]` + the common arguments.
@@ -54,24 +55,37 @@ struct Report {
     realtime: bus::node::Realtime,
 }
 
-enum Active {
-    Polygon(PolygonIk),
-    Pinv(PinvIk),
-}
-
-/// Runs the IK until the task is done or a signal arrives.
+/// Runs the built-in IK the config (or `--solver`) names until the task is
+/// done or a signal arrives.
 ///
 /// # Errors
 /// Bad configuration, a bus failure (e.g. another IK already publishes), or a config mismatch.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    init_logging("ik");
-    let mut config = args.common.load_config(&[])?;
-    if let Some(s) = args.solver {
-        config.ik.solver = match s {
-            crate::SolverKind::Polygon => IkSolver::Polygon,
-            crate::SolverKind::Pinv => IkSolver::Pinv,
-        };
+    let solver = match args.solver {
+        Some(crate::SolverKind::Polygon) => Some(IkSolver::Polygon),
+        Some(crate::SolverKind::Pinv) => Some(IkSolver::Pinv),
+        None => None,
+    };
+    let config = args.common.load_config(&[])?;
+    match solver.unwrap_or(config.ik.solver) {
+        IkSolver::Polygon => run_plugin(args.common, args.floor, PolygonIk::new),
+        IkSolver::Pinv => run_plugin(args.common, args.floor, PinvIk::new),
     }
+}
+
+/// Runs `make(&arm)` as the stack's IK process until the task is done or a
+/// signal arrives: a complete IK from an [`IkPlugin`]. `floor` is the bench's
+/// copy-forward floor (false for any real IK).
+///
+/// # Errors
+/// Bad configuration, a bus failure (e.g. another IK already publishes), or a config mismatch.
+pub fn run_plugin<P: IkPlugin>(
+    common: CommonArgs,
+    floor: bool,
+    make: impl FnOnce(&Arm) -> P,
+) -> anyhow::Result<()> {
+    init_logging("ik");
+    let config = common.load_config(&[])?;
     let arm = Arm::new(config.links, config.link_length)?;
     let n = arm.links();
     let dt = config.period_s();
@@ -84,35 +98,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let state = topics::state_inlet(&node, &ns)?;
     let reference = topics::reference_outlet(&node, &ns, n)?;
     let mut runtime = RuntimeBuilder::new("ik", &config).create()?;
-    tracing::info!(solver = config.ik.solver.name(), namespace = %ns, "ik up");
+    tracing::info!(solver = P::NAME, namespace = %ns, "ik up");
 
-    let active = match config.ik.solver {
-        IkSolver::Polygon => Active::Polygon(PolygonIk::new(&arm)),
-        IkSolver::Pinv => Active::Pinv(PinvIk::new(&arm)),
-    };
     let mut stage = IkStage {
         setpoints: &setpoints,
         state: &state,
         reference: &reference,
-        active,
-        solver: config.ik.solver,
+        plugin: make(&arm),
         default_structure: Structure::arc(n, false)?,
         config_hash,
         dt,
         gap_cycles,
-        floor: args.floor,
-        measured: vec![0.0; n],
+        floor,
+        measured_joints: vec![0.0; n],
         have_state: false,
         last_run_cycle: None,
         sent: KeyedRing::new(3 * n, topics::BUFFER),
-        q: vec![0.0; n],
-        qd: vec![0.0; n],
-        qdd: vec![0.0; n],
         failing: false,
         pending: Vec::with_capacity(topics::BUFFER),
         hist: bus::stats::latency_histogram(),
         report: Report {
-            solver: config.ik.solver.name(),
+            solver: P::NAME,
             realtime: {
                 let mut r = bus::node::apply_realtime(&config, 0, 80);
                 bus::node::apply_background(&config, &mut r);
@@ -127,17 +133,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut report = stage.report;
     report.compute_ns = bus::stats::Percentiles::of(&stage.hist);
     report.runtime = runtime.report().clone();
-    finish(args.common.report.as_deref(), &report, result.err())
+    finish(common.report.as_deref(), &report, result.err())
 }
 
 /// The IK's per-wake step: the newest measured joints, then the newest valid
 /// setpoint solved into one reference.
-struct IkStage<'a> {
+struct IkStage<'a, P: IkPlugin> {
     setpoints: &'a SetpointInlet,
     state: &'a SliceInlet<StateHeader>,
     reference: &'a SliceOutlet<ReferenceHeader>,
-    active: Active,
-    solver: IkSolver,
+    plugin: P,
     default_structure: Structure,
     config_hash: u64,
     dt: f64,
@@ -145,15 +150,12 @@ struct IkStage<'a> {
     /// IK from the measured joints.
     gap_cycles: u64,
     floor: bool,
-    measured: Vec<f64>,
+    measured_joints: Vec<f64>,
     have_state: bool,
     /// Task cycle of the newest setpoint solved.
     last_run_cycle: Option<i64>,
     /// The references sent, by task cycle, to send again on a repeat.
     sent: KeyedRing<ReferenceHeader>,
-    q: Vec<f64>,
-    qd: Vec<f64>,
-    qdd: Vec<f64>,
     failing: bool,
     /// The valid setpoints of one wake, oldest first (capacity: the buffer).
     pending: Vec<SetpointMsg>,
@@ -161,19 +163,19 @@ struct IkStage<'a> {
     report: Report,
 }
 
-impl Stage for IkStage<'_> {
+impl<P: IkPlugin> Stage for IkStage<'_, P> {
     /// Run without a timer, a wake is always an input.
     fn process(&mut self, _: Wake) -> anyhow::Result<Flow> {
-        let n = self.measured.len();
-        let (measured, have_state, bad) = (
-            &mut self.measured,
+        let n = self.measured_joints.len();
+        let (measured_joints, have_state, bad) = (
+            &mut self.measured_joints,
             &mut self.have_state,
             &mut self.report.bad_inputs,
         );
         let mut floor_ok = true;
         self.state.drain(|h, payload| {
             if payload.len() == 2 * n && payload[..n].iter().all(|v| v.is_finite()) {
-                measured.copy_from_slice(&payload[..n]);
+                measured_joints.copy_from_slice(&payload[..n]);
                 *have_state = true;
                 floor_ok = h.flags & state_flags::FLOOR != 0;
             } else {
@@ -243,11 +245,11 @@ impl Stage for IkStage<'_> {
     }
 }
 
-impl IkStage<'_> {
+impl<P: IkPlugin> IkStage<'_, P> {
     /// Sends again the reference of a task cycle already solved, with the
     /// repeat's stamps.
     fn resend(&mut self, m: &SetpointMsg) -> anyhow::Result<Flow> {
-        let n = self.measured.len();
+        let n = self.measured_joints.len();
         let Some((h, values)) = self.sent.get(m.run_cycle) else {
             return Ok(Flow::Continue);
         };
@@ -266,7 +268,7 @@ impl IkStage<'_> {
 
     /// Solves `m`, a task cycle after the last one solved, and sends its reference.
     fn solve(&mut self, m: &SetpointMsg) -> anyhow::Result<Flow> {
-        let n = self.measured.len();
+        let n = self.measured_joints.len();
         let started = now_ns();
         // The task time since the last solved setpoint: one period, or more
         // after a gap (q̈_ref is a difference over it).
@@ -278,10 +280,7 @@ impl IkStage<'_> {
             .is_none_or(|c| m.run_cycle > c + self.gap_cycles as i64)
         {
             self.report.resets += 1;
-            match &mut self.active {
-                Active::Polygon(ik) => ik.reset_to(&self.measured),
-                Active::Pinv(ik) => ik.reset_to(&self.measured),
-            }
+            self.plugin.reset(&self.measured_joints);
         }
         self.last_run_cycle = Some(m.run_cycle);
         let structure = if m.flags & flags::HAS_SHAPE != 0 {
@@ -309,17 +308,20 @@ impl IkStage<'_> {
             line_rates: ShapeParams::new(0.0, 0.0, m.line[1]).with_bend(m.bend[1]),
             line_accelerations: ShapeParams::new(0.0, 0.0, m.line[2]).with_bend(m.bend[2]),
         };
-        let (q, qd, qdd) = (&mut self.q, &mut self.qd, &mut self.qdd);
-        let solved = match &mut self.active {
+        // Solved in place, into the loaned sample: [q_ref | q̇_ref | q̈_ref].
+        let mut loan = self.reference.loan(3 * n)?;
+        let (q, rest) = loan.payload_mut().split_at_mut(n);
+        let (qd, qdd) = rest.split_at_mut(n);
+        let solved = if self.floor {
             // The floor copies its input forward: the setpoint into q, no solve.
-            _ if self.floor => {
-                q.fill(0.0);
-                q[0] = sp.position.x;
-                q[1] = sp.position.y;
-                Ok(())
-            }
-            Active::Polygon(ik) => ik.solve_into(&sp, q, qd, qdd),
-            Active::Pinv(ik) => ik.solve_into(&sp, elapsed, q, qd, qdd),
+            q.fill(0.0);
+            qd.fill(0.0);
+            qdd.fill(0.0);
+            q[0] = sp.position.x;
+            q[1] = sp.position.y;
+            Ok(())
+        } else {
+            self.plugin.solve(&sp, elapsed, q, qd, qdd)
         };
         if let Err(e) = solved {
             self.report.failed_cycles += 1;
@@ -336,28 +338,22 @@ impl IkStage<'_> {
         let compute_ns = now_ns().saturating_sub(started);
         self.report.max_compute_ns = self.report.max_compute_ns.max(compute_ns);
         let _ = self.hist.record(compute_ns.max(1));
-        let (config_hash, solver) = (self.config_hash, self.solver.code());
         let mut header = ReferenceHeader {
             cycle: m.cycle,
             since_cycle: m.since_cycle,
             run_cycle: m.run_cycle,
-            config_hash,
+            config_hash: self.config_hash,
             stamps: m.stamps,
             links: n as u32,
             flags: m.flags & flags::DONE,
-            solver,
+            solver: P::CODE,
             _reserved: 0,
             compute_ns,
         };
-        let (sent, q, qd, qdd) = (&mut self.sent, &self.q, &self.qd, &self.qdd);
-        self.reference.send(3 * n, |payload| {
-            payload[..n].copy_from_slice(q);
-            payload[n..2 * n].copy_from_slice(qd);
-            payload[2 * n..].copy_from_slice(qdd);
-            header.stamps.ik_ns = now_ns();
-            sent.insert(m.run_cycle, header, payload);
-            header
-        })?;
+        header.stamps.ik_ns = now_ns();
+        // Kept for a repeat of this task cycle, then sent.
+        self.sent.insert(m.run_cycle, header, loan.payload());
+        loan.send(header)?;
         self.report.cycles += 1;
         Ok(if m.flags & flags::DONE != 0 {
             Flow::Stop

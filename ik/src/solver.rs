@@ -15,7 +15,7 @@ use thiserror::Error;
 )]
 #[serde(rename_all = "lowercase")]
 pub enum SolverKind {
-    /// Exact VSRP inverse (safeguarded Newton on the chord, NOTES fact 3).
+    /// Exact VSRP inverse (safeguarded Newton on the chord, paper-notes §3).
     #[default]
     Polygon,
     /// Damped Jacobian pseudo-inverse (eqs 3–4).

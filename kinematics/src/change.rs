@@ -1,4 +1,4 @@
-//! Structure change P_m L_k → P_{m+1} L_{k−1} and back (section III.C, NOTES fact 10).
+//! Structure change P_m L_k → P_{m+1} L_{k−1} and back (section III.C, paper-notes §10).
 //!
 //! The distal end D of link m+1 and every link beyond it stay still. Link m+1
 //! turns about D by the angle β (its absolute direction); the tip of P_m follows

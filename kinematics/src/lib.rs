@@ -8,7 +8,7 @@
 //!
 //! Equations cite the paper ("Shape Control of Hyper-Redundant Modularized
 //! Manipulator Using Variable Structure Regular Polygon"); where the printed form
-//! is wrong, the corrected form from NOTES.md is used and tested against
+//! is wrong, the corrected form from `docs/paper-notes.md` is used and tested against
 //! forward kinematics.
 //!
 //! ```

@@ -1,6 +1,6 @@
 //! The Jacobian pseudo-inverse baseline (eqs 3–4), undamped and damped.
 //!
-//! J is 2×n, so `J·Jᵀ` is 2×2: one velocity step is O(n) (NOTES fact 12).
+//! J is 2×n, so `J·Jᵀ` is 2×2: one velocity step is O(n) (paper-notes §12).
 
 use nalgebra::Vector2;
 use thiserror::Error;

@@ -1,4 +1,4 @@
-//! Closed forms of the arc subsystem P_m (eqs 6–22, with NOTES facts 1–4).
+//! Closed forms of the arc subsystem P_m (eqs 6–22, with paper-notes §§1–4).
 //!
 //! Everything is written in the half-turn variable `u = (1 − α)·π/2 ∈ [0, π]`,
 //! in which the chord is `r_m / l = g(u) = sin u / sin(u/m)` (eq 26 corrected).
@@ -28,7 +28,7 @@ pub fn inner_joint_angle(arc_links: usize, extension: f64) -> f64 {
 }
 
 /// ψ_i of the standard P_m: `(i − (m + 1)/2)·(α − 1)·π/m`, i = 1..m
-/// (eq 12 with its sign corrected, NOTES fact 2).
+/// (eq 12 with its sign corrected, paper-notes §2).
 pub fn link_angle(arc_links: usize, extension: f64, link: usize) -> f64 {
     let m = arc_links as f64;
     (link as f64 - (m + 1.0) / 2.0) * (extension - 1.0) * PI / m
@@ -67,7 +67,7 @@ fn chord_ratio_derivatives(m: f64, u: f64) -> (f64, f64, f64) {
 }
 
 /// Chord length r_m from base to tip of P_m:
-/// `r_m = l·sin((α − 1)·π/2) / sin((α − 1)·π/(2m))` (eqs 13 and 26; NOTES fact 3).
+/// `r_m = l·sin((α − 1)·π/2) / sin((α − 1)·π/(2m))` (eqs 13 and 26; paper-notes §3).
 pub fn chord_length(arc_links: usize, link_length: f64, extension: f64) -> f64 {
     link_length * chord_ratio(arc_links as f64, half_turn(extension))
 }
@@ -97,7 +97,7 @@ pub struct ChordInverse {
     pub iterations: u32,
 }
 
-/// α such that `chord_length(m, l, α) = r`, for 0 ≤ r ≤ m·l (NOTES fact 3).
+/// α such that `chord_length(m, l, α) = r`, for 0 ≤ r ≤ m·l (paper-notes §3).
 ///
 /// Safeguarded Newton in u on the bracket [0, π]: g is strictly decreasing
 /// there, so the root is unique; a step leaving the bracket is replaced by
@@ -170,7 +170,7 @@ pub struct InscribedCircle {
     pub centre: Vector2<f64>,
 }
 
-/// Inscribed circle of the standard P_m (eqs 15–20, eq 18 corrected, NOTES fact 4):
+/// Inscribed circle of the standard P_m (eqs 15–20, eq 18 corrected, paper-notes §4):
 /// `R_m = (l/2)·tan((m − 1 + α)·π/(2m))`,
 /// `x_om = (l/2)·cos θ_1 + R_m·sin θ_1`, `y_om = (l/2)·sin θ_1 − R_m·cos θ_1`.
 /// `None` at α = 1, where the arm is straight and the circle is at infinity.
@@ -194,7 +194,7 @@ pub fn inscribed_circle(
 
 /// Bound on α̇ that keeps joint 1 under `first_joint_speed` and joints 2..m under
 /// `inner_joint_speed` (rad/s), for a pure extension:
-/// `α̇_max = min(2m·θ̇_1max / ((m − 1)·π), m·θ̇_imax / π)` (eqs 30–31, NOTES fact 5).
+/// `α̇_max = min(2m·θ̇_1max / ((m − 1)·π), m·θ̇_imax / π)` (eqs 30–31, paper-notes §5).
 pub fn max_extension_rate(arc_links: usize, first_joint_speed: f64, inner_joint_speed: f64) -> f64 {
     let m = arc_links as f64;
     let by_first = 2.0 * m * first_joint_speed / ((m - 1.0) * PI);

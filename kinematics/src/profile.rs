@@ -1,4 +1,4 @@
-//! Time profiles s(τ), τ ∈ [0, 1], for stages (eqs 27, 33, 38; NOTES facts 6–7).
+//! Time profiles s(τ), τ ∈ [0, 1], for stages (eqs 27, 33, 38; paper-notes §§6–7).
 
 use std::f64::consts::{PI, TAU};
 
@@ -8,7 +8,7 @@ use crate::structure::Structure;
 /// A rest-to-rest profile: s(0) = 0, s(1) = 1, s′(0) = s′(1) = 0.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub enum Profile {
-    /// The paper's `s = (1 + sin(π·τ − π/2))/2`: s″(0) = π²/2, not zero (fact 6).
+    /// The paper's `s = (1 + sin(π·τ − π/2))/2`: s″(0) = π²/2, not zero (paper-notes §6).
     #[default]
     Sinusoid,
     /// `s = τ − sin(2π·τ)/(2π)`: zero velocity and acceleration at both ends.
@@ -48,7 +48,7 @@ impl Profile {
         }
     }
 
-    /// Peak of ds/dτ: π/2, 2 and 15/8 (fact 7: the paper's β of eq 32).
+    /// Peak of ds/dτ: π/2, 2 and 15/8 (paper-notes §7: the paper's β of eq 32).
     pub fn peak_rate(self) -> f64 {
         match self {
             Profile::Sinusoid => 0.5 * PI,
@@ -75,7 +75,7 @@ impl Profile {
 /// T_min = max_i |A_i·Δp| · max s′ / v_max,i
 /// ```
 ///
-/// where θ = c + A·p (eqs 28–29 corrected, fact 5). A structure change is not
+/// where θ = c + A·p (eqs 28–29 corrected, paper-notes §5). A structure change is not
 /// affine in its progress; bound it by sampling. Returns 0 for no motion, and
 /// `f64::INFINITY` when a moving joint has a zero limit. `scratch` needs n entries.
 pub fn shortest_duration(

@@ -2,7 +2,7 @@
 //!
 //! The joint angles are affine in p = (α, θ_rm, θ_rk): `θ = c + A·p`. Joint
 //! velocities and accelerations are therefore `A·ṗ` and `A·p̈` exactly
-//! (eqs 28–29 with NOTES fact 5, eqs 34–35); one routine writes all three.
+//! (eqs 28–29 with paper-notes §5, eqs 34–35); one routine writes all three.
 
 use std::f64::consts::PI;
 
@@ -19,10 +19,10 @@ pub struct ShapeParams {
     pub extension: f64,
     /// Rotation θ_rm of the arc's chord about the arc's base, rad (eq 21).
     pub rotation: f64,
-    /// Absolute direction θ_rk of the line, rad (eq 40; NOTES fact 9). Unused when k = 0.
+    /// Absolute direction θ_rk of the line, rad (eq 40; paper-notes §9). Unused when k = 0.
     pub line_angle: f64,
     /// Bend b of the line's first link against θ_rk, rad, for P_m L_k only: link m+1
-    /// points along θ_rk + b. Zero except during a structure change (NOTES fact 10),
+    /// points along θ_rk + b. Zero except during a structure change (paper-notes §10),
     /// where link m+1 turns about its distal end.
     pub bend: f64,
 }
@@ -175,7 +175,7 @@ impl Structure {
     }
 
     /// Exact inverse: the unique (α, θ_rm) that puts the tip on `target`, the line
-    /// (if any) pointing along `line_angle` (NOTES facts 3 and 9). θ_rm is in (−π, π];
+    /// (if any) pointing along `line_angle` (paper-notes §§3, 9). θ_rm is in (−π, π];
     /// at a zero chord (closed m-gon) it is 0.
     ///
     /// # Errors

@@ -118,7 +118,7 @@ impl Structure {
 }
 
 /// Every structure of an n-link arm (eq 5): P_m L_k, L_k P_m, P̄_m L_k, L_k P̄_m
-/// for m = 2..n−1 and P_n, P̄_n: `4(n − 2) + 2` for n ≥ 2 (NOTES fact 8).
+/// for m = 2..n−1 and P_n, P̄_n: `4(n − 2) + 2` for n ≥ 2 (paper-notes §8).
 pub fn enumerate(links: usize) -> Vec<Structure> {
     let mut all = Vec::new();
     for m in 2..=links {

@@ -33,7 +33,7 @@ fn any_structure() -> impl Strategy<Value = Structure> {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(2000))]
 
-    /// Eq 14 and fact 1: the standard P_m has its tip at (r_m, 0).
+    /// Eq 14 and paper-notes §1: the standard P_m has its tip at (r_m, 0).
     #[test]
     fn standard_arc_tip_is_on_x_axis_at_chord(m in 2usize..=64, alpha in -1.0f64..=1.0) {
         let s = Structure::arc(m, false).unwrap();
@@ -43,7 +43,7 @@ proptest! {
         prop_assert!(tip.y.abs() < TOL);
     }
 
-    /// Eq 12 corrected (fact 2) against the running sum of eqs 6–7.
+    /// Eq 12 corrected (paper-notes §2) against the running sum of eqs 6–7.
     #[test]
     fn link_angles_match_running_sum(m in 2usize..=64, alpha in -1.0f64..=1.0) {
         let s = Structure::arc(m, false).unwrap();

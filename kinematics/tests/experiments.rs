@@ -263,7 +263,7 @@ fn profiles_have_their_end_conditions() {
             assert!((fd - p.eval(t).2).abs() < 1e-5);
         }
     }
-    // NOTES fact 6: the paper's sinusoid starts with s'' = π²/2; the others with 0.
+    // paper-notes §6: the paper's sinusoid starts with s'' = π²/2; the others with 0.
     assert!((Profile::Sinusoid.eval(1e-12).2 - PI * PI / 2.0).abs() < 1e-9);
     assert!(Profile::Cycloid.eval(1e-12).2.abs() < 1e-9);
     assert!(Profile::Quintic.eval(1e-12).2.abs() < 1e-9);

@@ -16,7 +16,7 @@ use kinematics::{Arm, Order};
 use serde::Serialize;
 
 use crate::plan::Plan;
-use crate::task::{ProfileName, TaskSpec};
+use scene::{ProfileName, TaskSpec};
 
 /// `planner [--task NAME|FILE] [--profile …] [--duration S]` + the common arguments.
 #[derive(Debug, clap::Parser)]
@@ -114,7 +114,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("task {} repeats forever: give --duration", task.name);
     }
     let config_hash = config.stack_hash();
-    let task_hash = task.hash();
+    let task_hash = bus::config::fnv1a(task.canonical_toml().as_bytes());
     let dt = config.period_s();
     let ns = config.namespace.clone();
 
@@ -132,6 +132,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         planned_max_joint_speed_ratio: planned_ratio,
         search: plan.search.clone(),
         inspection: plan
+            .scene
             .inspect
             .iter()
             .map(|p| InspectionReport {

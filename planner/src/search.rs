@@ -36,7 +36,7 @@ use serde::Serialize;
 use thiserror::Error;
 
 use crate::plan::Plan;
-use crate::task::{ProfileName, StageSpec, StartSpec, TaskSpec, Units};
+use scene::{ProfileName, Scene, StageSpec, StartSpec, TaskSpec, Units};
 
 /// Samples per stage when a motion is checked.
 const SAMPLES_PER_STAGE: usize = 40;
@@ -143,14 +143,12 @@ struct Searcher<'a> {
 /// found, or the settings are unusable; a [`crate::PlanError`] for a bad start.
 pub fn find(
     task: &TaskSpec,
-    arm: Arm,
+    scene: &Scene,
     speed_limits: &[f64],
     profile: Option<ProfileName>,
 ) -> Result<Found, crate::PlanError> {
-    let scale = match task.units {
-        Units::M => 1.0,
-        Units::Reach => arm.reach(),
-    };
+    let arm = scene.arm;
+    let scale = scene.metres_per_unit;
     let spec = &task.search;
     let clearance = spec.clearance * scale;
     if !clearance.is_finite() || clearance < 0.0 {
@@ -167,14 +165,12 @@ pub fn find(
             .into());
         }
     }
-    // The start, as the planner sees it.
-    let start_plan = Plan::with_stages(task, arm, speed_limits, profile, &[])?;
     let mut searcher = Searcher {
         task,
         arm,
         limits: speed_limits,
         profile,
-        obstacles: start_plan.obstacles.clone(),
+        obstacles: scene.obstacles.clone(),
         clearance,
         duration: spec.stage_duration,
         joints: vec![0.0; arm.links()],
@@ -182,7 +178,7 @@ pub fn find(
         checked: 0,
         queued: 0,
     };
-    let (structure, params) = (start_plan.end_structure, start_plan.end_params);
+    let (structure, params) = (scene.start_structure, scene.start_params);
     let mut node = Node {
         structure,
         params,
@@ -194,7 +190,7 @@ pub fn find(
         shaped: false,
         priority: 0.0,
     };
-    for (i, goal) in start_plan.inspect.iter().enumerate() {
+    for (i, goal) in scene.inspect.iter().enumerate() {
         searcher.goal_poses_exist(i + 1, node.structure, *goal)?;
         node = searcher.reach(i + 1, node, *goal, spec.max_checks)?;
     }
@@ -344,7 +340,8 @@ impl Searcher<'_> {
             inspect: Vec::new(),
             search: Default::default(),
         };
-        let plan = Plan::with_stages(&sub, self.arm, self.limits, self.profile, stages).ok()?;
+        let from = Scene::new(&sub, self.arm).ok()?;
+        let plan = Plan::with_stages(&sub, from, self.limits, self.profile, stages).ok()?;
         let mut worst = f64::INFINITY;
         for stage in &plan.stages {
             for i in 0..=SAMPLES_PER_STAGE {

@@ -5,7 +5,7 @@
 use kinematics::collision::{clearance, segment_distance, self_clearance};
 use kinematics::{Arm, Structure};
 use nalgebra::Vector2;
-use planner::{Plan, PlanError, ProfileName, SearchError, StageSpec, TaskSpec};
+use planner::{Plan, PlanError, ProfileName, SceneError, SearchError, StageSpec, TaskSpec};
 
 const LIMITS: [f64; 6] = [3.0; 6];
 
@@ -133,7 +133,10 @@ fn bad_search_settings_are_typed_errors() {
     let (mut task, arm) = bottle();
     task.inspect = vec![[f64::NAN, 1.0]];
     let err = Plan::new(&task, arm, &LIMITS, None).unwrap_err();
-    assert_eq!(err, PlanError::BadInspection { index: 1 });
+    assert_eq!(
+        err,
+        PlanError::Scene(SceneError::BadInspection { index: 1 })
+    );
     let (mut task, arm) = bottle();
     task.search.stage_duration = Some(-1.0);
     let err = Plan::new(&task, arm, &LIMITS, None).unwrap_err();

@@ -15,6 +15,9 @@
 //! At the end every KKT condition holds (box rows exactly, by the clamp), or
 //! the solver says no and the caller runs Clarabel. Never allocates after `new`.
 
+pub use crate::rows::BoxQp;
+use crate::rows::{BarrierRows, TIP_ROWS};
+
 /// Rows the working set may hold (the Newton system is at most 2 + this).
 pub const MAX_ACTIVE_ROWS: usize = 6;
 const DIM: usize = 2 + MAX_ACTIVE_ROWS;
@@ -36,19 +39,6 @@ pub struct RowDual {
     /// z = u − Bᵀy, per joint, and e = Bᵀ·dir along a Newton direction.
     z: Vec<f64>,
     e: Vec<f64>,
-}
-
-/// The box and the tip term of one cycle.
-pub struct BoxQp<'a> {
-    pub u: &'a [f64],
-    pub jx: &'a [f64],
-    pub jy: &'a [f64],
-    /// t = J·u, the tip velocity the nominal command asks for.
-    pub target: (f64, f64),
-    pub lo: &'a [f64],
-    pub hi: &'a [f64],
-    /// w ≥ 0; 0 drops the tip term (λ = 0).
-    pub weight: f64,
 }
 
 impl RowDual {
@@ -136,6 +126,39 @@ impl RowDual {
             }
         }
         (0..size).all(|i| grad[dl + i].abs() <= tol * self.row_scale(self.active[i], qp))
+    }
+
+    /// The QP with the used barrier rows and, when the tip speed is bounded,
+    /// its four rows (|J_x·q̇|, |J_y·q̇| ≤ s as G·q̇ ≥ −s): for cycles where
+    /// one of those binds. As [`RowDual::solve`].
+    pub fn solve_with_rows(
+        &mut self,
+        qp: &BoxQp<'_>,
+        barriers: &BarrierRows<'_>,
+        tip_bound: f64,
+        lambda: &mut [f64; 2],
+        out: &mut [f64],
+    ) -> bool {
+        self.clear();
+        for r in 0..barriers.len() {
+            let lower = barriers.lower[r];
+            if lower > f64::NEG_INFINITY {
+                self.push(barriers.row(r).iter().copied(), lower);
+            }
+        }
+        if tip_bound.is_finite() {
+            let s = tip_bound;
+            self.push(qp.jx.iter().map(|v| -v), -s);
+            self.push(qp.jx.iter().copied(), -s);
+            self.push(qp.jy.iter().map(|v| -v), -s);
+            self.push(qp.jy.iter().copied(), -s);
+        }
+        self.solve(qp, lambda, out)
+    }
+
+    /// Room for the K barrier rows and the tip-speed rows of a filter.
+    pub fn for_filter(links: usize, barrier_rows: usize) -> Self {
+        Self::new(links, barrier_rows + TIP_ROWS)
     }
 
     /// Solves the QP with the rows pushed, from λ = `lambda` (updated). On

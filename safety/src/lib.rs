@@ -5,12 +5,17 @@
 //!
 //! It must never emit a command outside its rows, nor a non-finite one: on stale,
 //! malformed or unsolvable input it brakes toward zero within the acceleration
-//! limit. [`filter`] is the algorithm and [`dual`] its fast exact solve; neither
-//! touches transport. [`node`] is the only module that talks to the bus.
+//! limit. [`filter`] orchestrates a cycle over [`rows`] (the box and the other
+//! rows), [`active_set`], [`dual`] and [`clarabel_qp`]; none of them touches
+//! transport. [`node`] is the only module that talks to the bus.
 
+pub mod active_set;
 pub mod barrier;
+pub mod clarabel_qp;
 pub mod dual;
 pub mod filter;
 pub mod node;
+pub mod rows;
+pub mod settings;
 
 pub use filter::{FilterError, FilterSettings, Outcome, SafetyFilter};

@@ -63,9 +63,11 @@ struct Report {
     cycles: u64,
     fast_path_cycles: u64,
     /// Cycles the filter changed the command (a row bound), and of those, the
-    /// ones solved exactly by the active-set loop without Clarabel.
+    /// ones solved exactly without Clarabel: by the box-only active set, and
+    /// by the dual with the binding tip-speed or barrier rows.
     qp_active_cycles: u64,
-    active_set_cycles: u64,
+    box_active_set_cycles: u64,
+    row_dual_cycles: u64,
     fallback_cycles: u64,
     bad_input_cycles: u64,
     /// Cycles braked for lack of a fresh valid reference, and how many episodes.
@@ -87,8 +89,10 @@ struct Report {
     /// References for a task cycle the arm had already passed.
     stale_references: u64,
     lead_cycles: u32,
-    /// States whose reference was not there when they came (lead > 0), and
-    /// how long before its state each reference was published.
+    /// States of the running task (the loop closed) whose reference was not
+    /// there when they came (lead > 0), and how long before its state each
+    /// reference was published. Warm-up states, which may come before any IK
+    /// is up, do not count.
     lead_misses: u64,
     lead_margin_ns: LeadMargin,
     realtime: bus::node::Realtime,
@@ -113,9 +117,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let gain = config.safety.feedback_gain;
     let (obstacles, task_hash) = match &args.task {
         Some(t) => {
-            let task = planner::TaskSpec::load(t)?;
-            let plan = planner::Plan::new(&task, arm, &vmax, None)?;
-            (plan.obstacles, Some(task.hash()))
+            let task = scene::TaskSpec::load(t)?;
+            let scene = scene::Scene::new(&task, arm)?;
+            let hash = bus::config::fnv1a(task.canonical_toml().as_bytes());
+            (scene.obstacles, Some(hash))
         }
         None => (Vec::new(), None),
     };
@@ -179,15 +184,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         tick_lateness_ns: 0,
         announced_tick_ns: 0,
         next_due: None,
-        q: vec![0.0; n],
-        qd_arm: vec![0.0; n],
+        links: n,
         newest_state: None,
         states: KeyedRing::new(2 * n, topics::BUFFER),
         references: KeyedRing::new(3 * n, topics::BUFFER),
         jx: vec![0.0; n],
         jy: vec![0.0; n],
         nominal: vec![0.0; n],
-        out: vec![0.0; n],
         answered: None,
         braked: None,
         missed: None,
@@ -248,9 +251,9 @@ struct SafetyStage<'a> {
     announced_tick_ns: u64,
     /// When the state after the newest is due.
     next_due: Option<std::time::Instant>,
-    /// The newest valid state: every limit row is built against it.
-    q: Vec<f64>,
-    qd_arm: Vec<f64>,
+    links: usize,
+    /// The newest valid state: every limit row is built against it (its
+    /// joints and velocity are the newest row of `states`).
     newest_state: Option<SeenState>,
     /// Recent states by cycle: the tracking term of an older state's answer.
     states: KeyedRing<SeenState>,
@@ -259,7 +262,6 @@ struct SafetyStage<'a> {
     jx: Vec<f64>,
     jy: Vec<f64>,
     nominal: Vec<f64>,
-    out: Vec<f64>,
     /// The newest state answered by a pipeline command.
     answered: Option<u64>,
     /// The newest state answered by a stale brake.
@@ -294,7 +296,9 @@ impl Stage for SafetyStage<'_> {
             return Ok(Flow::Continue);
         }
         let have = self.references.get(newest.header.run_cycle).is_some();
-        if self.lead > 0 && !have && newest.wake == self.wakes && self.missed != Some(k) {
+        let running = newest.header.phase == phase::RUNNING;
+        if self.lead > 0 && running && !have && newest.wake == self.wakes && self.missed != Some(k)
+        {
             self.report.lead_misses += 1;
             self.missed = Some(k);
         }
@@ -328,16 +332,11 @@ impl SafetyStage<'_> {
     /// Drains the states: valid ones are kept by cycle and the newest becomes
     /// the arm's state; malformed ones are counted and change nothing.
     fn take_states(&mut self, polled: bool) -> anyhow::Result<Option<SeenState>> {
-        let n = self.q.len();
+        let n = self.links;
         let mut latest = None;
         let mut mismatch = None;
         let wake = self.wakes;
-        let (q, qd, states, bad) = (
-            &mut self.q,
-            &mut self.qd_arm,
-            &mut self.states,
-            &mut self.report.bad_states,
-        );
+        let (states, bad) = (&mut self.states, &mut self.report.bad_states);
         let drain = if polled {
             SliceInlet::drain_queue
         } else {
@@ -365,8 +364,6 @@ impl SafetyStage<'_> {
                 *bad += 1;
                 return;
             }
-            q.copy_from_slice(&payload[..n]);
-            qd.copy_from_slice(&payload[n..]);
             let seen = SeenState { header: *h, wake };
             states.insert(h.cycle as i64, seen, payload);
             latest = Some(seen);
@@ -403,7 +400,7 @@ impl SafetyStage<'_> {
     /// Drains the references into the ring by task cycle; malformed ones are
     /// counted and never kept.
     fn take_references(&mut self, polled: bool) {
-        let n = self.q.len();
+        let n = self.links;
         let passed = self.newest_state.map(|s| s.header.run_cycle);
         let (references, report) = (&mut self.references, &mut self.report);
         let drain = if polled {
@@ -455,18 +452,25 @@ impl SafetyStage<'_> {
         self.stale |= self.started;
         self.report.stale_cycles += u64::from(self.started);
         self.braked = Some(h.cycle);
-        self.filter.brake_into(&self.q, &self.qd_arm, &mut self.out);
+        let n = self.links;
+        let Some((_, arm_now)) = self.states.get(h.cycle as i64) else {
+            return Ok(());
+        };
+        let mut loan = self.command.loan(n)?;
+        self.filter
+            .brake_into(&arm_now[..n], &arm_now[n..], loan.payload_mut());
         let stamps = Stamps {
             state_ns: h.stamps.state_ns,
             safety_ns: now_ns(),
             ..Stamps::default()
         };
-        self.send(h.cycle, h.cycle, h.run_cycle, stamps, flags::STALE, 0)
+        loan.send(self.command_header(h.cycle, h.cycle, h.run_cycle, stamps, flags::STALE, 0))?;
+        Ok(())
     }
 
     /// Filters the reference of state `s`'s task cycle into its command.
     fn answer(&mut self, s: u64) -> anyhow::Result<Flow> {
-        let n = self.q.len();
+        let n = self.links;
         let started = now_ns();
         let (seen, q_own) = match self.states.get(s as i64) {
             Some((seen, values)) => (*seen, &values[..n]),
@@ -480,7 +484,7 @@ impl SafetyStage<'_> {
             tracing::info!(cycle = s, "fresh joint reference again: resuming");
             self.stale = false;
         }
-        if self.lead > 0 && seen.wake == self.wakes {
+        if self.lead > 0 && seen.header.phase == phase::RUNNING && seen.wake == self.wakes {
             let margin = seen.header.stamps.state_ns as i64 - h.stamps.ik_ns as i64;
             let lm = &mut self.report.lead_margin_ns;
             lm.min = Some(lm.min.map_or(margin, |m| m.min(margin)));
@@ -504,22 +508,23 @@ impl SafetyStage<'_> {
             self.nominal[i] = (1.0 - gain) * mean + gain * (q_ref[i] - q_own[i]) / dt;
         }
         // Every limit row: against the newest state, the one the command acts on.
+        let newest = self.newest_state.map_or(s, |n| n.header.cycle);
+        let Some((_, arm_now)) = self.states.get(newest as i64) else {
+            return Ok(Flow::Continue);
+        };
+        let (q_arm, qd_arm) = (&arm_now[..n], &arm_now[n..]);
+        // The command is computed in place, in the loaned sample.
+        let mut loan = self.command.loan(n)?;
+        let out = loan.payload_mut();
         let outcome = if self.floor {
             // The floor copies its input forward: q̇_ref, unfiltered.
-            self.out.copy_from_slice(qd_ref);
+            out.copy_from_slice(qd_ref);
             Outcome::FastPath
         } else {
-            self.arm.jacobian_into(&self.q, &mut self.jx, &mut self.jy);
-            self.barriers
-                .fill(&self.q, &self.obstacles, &mut self.filter);
-            self.filter.filter_into(
-                &self.nominal,
-                &self.jx,
-                &self.jy,
-                &self.q,
-                &self.qd_arm,
-                &mut self.out,
-            )
+            self.arm.jacobian_into(q_arm, &mut self.jx, &mut self.jy);
+            self.barriers.fill(q_arm, &self.obstacles, &mut self.filter);
+            self.filter
+                .filter_into(&self.nominal, &self.jx, &self.jy, q_arm, qd_arm, out)
         };
         let mut cmd_flags = h.flags & flags::DONE;
         let report = &mut self.report;
@@ -528,9 +533,10 @@ impl SafetyStage<'_> {
                 report.fast_path_cycles += 1;
                 self.fallback_episode = false;
             }
-            Outcome::Qp | Outcome::ActiveSet => {
+            Outcome::Qp | Outcome::BoxActiveSet | Outcome::RowDual => {
                 report.qp_active_cycles += 1;
-                report.active_set_cycles += u64::from(outcome == Outcome::ActiveSet);
+                report.box_active_set_cycles += u64::from(outcome == Outcome::BoxActiveSet);
+                report.row_dual_cycles += u64::from(outcome == Outcome::RowDual);
                 cmd_flags |= flags::QP_ACTIVE;
                 self.fallback_episode = false;
             }
@@ -555,7 +561,7 @@ impl SafetyStage<'_> {
             safety_ns: now_ns(),
             ..h.stamps
         };
-        self.send(s, since, h.run_cycle, stamps, cmd_flags, compute_ns)?;
+        loan.send(self.command_header(s, since, h.run_cycle, stamps, cmd_flags, compute_ns))?;
         self.report.cycles += 1;
         Ok(if h.flags & flags::DONE != 0 {
             Flow::Stop
@@ -564,8 +570,8 @@ impl SafetyStage<'_> {
         })
     }
 
-    /// Publishes `out` for pipeline cycle `cycle`, built against the newest state.
-    fn send(
+    /// The header of the command for pipeline cycle `cycle`, built against the newest state.
+    fn command_header(
         &self,
         cycle: u64,
         since_cycle: u64,
@@ -573,23 +579,17 @@ impl SafetyStage<'_> {
         stamps: Stamps,
         cmd_flags: u32,
         compute_ns: u64,
-    ) -> anyhow::Result<()> {
-        let n = self.out.len();
-        let state_cycle = self.newest_state.map_or(cycle, |s| s.header.cycle);
-        self.command.send(n, |p| {
-            p.copy_from_slice(&self.out);
-            CommandHeader {
-                cycle,
-                state_cycle,
-                since_cycle,
-                run_cycle,
-                config_hash: self.config_hash,
-                stamps,
-                links: n as u32,
-                flags: cmd_flags,
-                compute_ns,
-            }
-        })?;
-        Ok(())
+    ) -> CommandHeader {
+        CommandHeader {
+            cycle,
+            state_cycle: self.newest_state.map_or(cycle, |s| s.header.cycle),
+            since_cycle,
+            run_cycle,
+            config_hash: self.config_hash,
+            stamps,
+            links: self.links as u32,
+            flags: cmd_flags,
+            compute_ns,
+        }
     }
 }

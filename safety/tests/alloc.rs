@@ -75,7 +75,7 @@ fn a_safety_cycle_allocates_nothing() {
         outcomes[match outcome {
             Outcome::FastPath => 0,
             Outcome::Qp => 1,
-            Outcome::ActiveSet => 2,
+            Outcome::BoxActiveSet | Outcome::RowDual => 2,
             _ => 3,
         }] += 1;
         let _ = hist.record(1000 + c);

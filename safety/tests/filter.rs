@@ -65,7 +65,7 @@ fn solver_cases<S: Strategy>(
 }
 
 fn reached_solver(o: Outcome) -> bool {
-    matches!(o, Outcome::Qp | Outcome::ActiveSet)
+    matches!(o, Outcome::Qp | Outcome::BoxActiveSet | Outcome::RowDual)
 }
 
 /// Per joint: the arm's velocity (up to twice its limit: a limit lowered under
@@ -205,7 +205,7 @@ proptest! {
             return Ok(());
         }
         // Only box rows here: the active-set loop solves every case it is given.
-        prop_assert_eq!(outcome, if active_set { Outcome::ActiveSet } else { Outcome::Qp });
+        prop_assert_eq!(outcome, if active_set { Outcome::BoxActiveSet } else { Outcome::Qp });
         let tx: f64 = jx.iter().zip(&u).map(|(a, b)| a * b).sum();
         let ty: f64 = jy.iter().zip(&u).map(|(a, b)| a * b).sum();
         let vx: f64 = jx.iter().zip(&out).map(|(a, b)| a * b).sum::<f64>() - tx;
@@ -301,7 +301,7 @@ fn position_and_singularity_rows_hold() {
         }
         if matches!(
             outcome,
-            Outcome::Qp | Outcome::ActiveSet | Outcome::FastPath
+            Outcome::Qp | Outcome::BoxActiveSet | Outcome::RowDual | Outcome::FastPath
         ) {
             let tx: f64 = jx.iter().zip(&out).map(|(a, b)| a * b).sum();
             let ty: f64 = jy.iter().zip(&out).map(|(a, b)| a * b).sum();
@@ -355,7 +355,7 @@ proptest! {
         }
         let mut out = vec![0.0; n];
         let outcome = f.filter_into(&nominal, &jx, &jy, &vec![0.0; n], &vec![0.0; n], &mut out);
-        prop_assert!(matches!(outcome, Outcome::Qp | Outcome::ActiveSet | Outcome::FastPath), "{:?}", outcome);
+        prop_assert!(matches!(outcome, Outcome::Qp | Outcome::BoxActiveSet | Outcome::RowDual | Outcome::FastPath), "{:?}", outcome);
         for (c, slack) in &rows {
             let lhs: f64 = c[..n].iter().zip(&out).map(|(a, b)| a * b).sum();
             prop_assert!(lhs >= -slack - 1e-6, "barrier {} < {}", lhs, -slack);
@@ -425,7 +425,7 @@ proptest! {
                 + 0.5 * w * ((vx - tx).powi(2) + (vy - ty).powi(2))
         };
         match outcome {
-            Outcome::ActiveSet => {
+            Outcome::BoxActiveSet | Outcome::RowDual => {
                 prop_assert_eq!(reference, Outcome::Qp);
                 let (lo, hi) = (fast.bounds_lo(), fast.bounds_hi());
                 for j in 0..n {
@@ -498,7 +498,7 @@ fn a_hundred_links_bound_by_the_box_skip_clarabel() {
     let (mut x, mut y) = (vec![0.0; n], vec![0.0; n]);
     assert_eq!(
         fast.filter_into(&u, &jx, &jy, &q, &prev, &mut x),
-        Outcome::ActiveSet
+        Outcome::BoxActiveSet
     );
     assert_eq!(
         slow.filter_into(&u, &jx, &jy, &q, &prev, &mut y),
@@ -571,7 +571,7 @@ fn tip_term_beats_clamping_when_limits_bind() {
     let mut out = vec![0.0; n];
     assert_eq!(
         f.filter_into(&nominal, &jx, &jy, &q, &[0.0; 6], &mut out),
-        Outcome::ActiveSet
+        Outcome::BoxActiveSet
     );
     let (qx, qy) = tip(&out);
     let clamp_err = ((cx - tx).powi(2) + (cy - ty).powi(2)).sqrt();
@@ -755,7 +755,7 @@ fn binding_rows_are_solved_without_clarabel() {
             vx.abs() <= bound + 1e-11 * tip_scale && vy.abs() <= bound + 1e-11 * tip_scale,
             "case {case} ({outcome:?}): tip ({vx}, {vy}) vs {bound}"
         );
-        if outcome == Outcome::ActiveSet {
+        if matches!(outcome, Outcome::BoxActiveSet | Outcome::RowDual) {
             ours += 1;
             with_row_binding += usize::from(lhs <= -cap + 1e-9 || vx.abs() >= bound - 1e-9);
             let tx = dot(&jx, &u);

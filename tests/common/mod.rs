@@ -147,6 +147,24 @@ impl Procs {
         self.children.push((name.to_string(), child));
     }
 
+    /// Any program (the Python IK), logged and killed like the nodes.
+    pub fn start_program(
+        &mut self,
+        name: &str,
+        program: &Path,
+        args: &[impl AsRef<std::ffi::OsStr>],
+    ) {
+        let log = std::fs::File::create(self.dir.join(format!("{name}.log"))).unwrap();
+        let child = Command::new(program)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .unwrap_or_else(|e| panic!("start {}: {e}", program.display()));
+        self.children.push((name.to_string(), child));
+    }
+
     pub fn pid(&self, name: &str) -> u32 {
         self.children
             .iter()
@@ -211,4 +229,26 @@ impl Drop for Procs {
             .args(["clean", "--namespace", &self.ns])
             .output();
     }
+}
+
+/// The four processes on the circle, the IK as `ik_name` with `ik_args`.
+pub fn start_circle(p: &mut Procs, common: &[&str], ik_name: &str, ik_args: &[&str]) {
+    let on_circle = [common, &["--task", "circle"]].concat();
+    p.start("arm_sim", "arm_sim", &on_circle);
+    p.start("safety", "safety", common);
+    p.start(ik_name, "ik", &[common, ik_args].concat());
+    p.start("planner", "planner", &on_circle);
+}
+
+/// Zero limit violations of every kind, by arm_sim's own monitor.
+pub fn assert_no_violations(a: &serde_json::Value, what: &str) {
+    for kind in ["velocity", "acceleration", "position"] {
+        assert_eq!(
+            a["limit_violations"][kind]["count"], 0,
+            "{what}: {kind} violations {}",
+            a["limit_violations"]
+        );
+    }
+    assert!(a["max_joint_speed_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
+    assert!(a["max_joint_accel_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
 }

@@ -276,8 +276,9 @@ impl TaskSpec {
         })
     }
 
-    /// Stable identity of the task, shared by planner and arm_sim.
-    pub fn hash(&self) -> u64 {
-        bus::config::fnv1a(toml::to_string(self).unwrap_or_default().as_bytes())
+    /// The task as TOML, field by field in a fixed order: what the processes
+    /// hash to check that they run the same task.
+    pub fn canonical_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
     }
 }

@@ -1,0 +1,157 @@
+//! The send and receive paths of every topic after warm-up: loan a sample,
+//! compute into it in place, send, notify; drain the events and read every
+//! sample in place. Receiving allocates nothing. Sending allocates exactly
+//! once per loaned sample, inside iceoryx2 0.10: each loan puts its chunk's
+//! shared state in a reference-counted box (`ChunkMutSharedState`; upstream
+//! issue eclipse-iceoryx/iceoryx2#101). polyarm's own code adds none.
+//! One process holds all the ports, under its own namespace, and leaves no
+//! file behind.
+
+use bus::alloc_count::{count, Counting};
+use bus::messages::{CommandHeader, ReferenceHeader, SetpointMsg, StateHeader};
+use bus::topics;
+
+#[global_allocator]
+static ALLOC: Counting = Counting;
+
+const LINKS: usize = 24;
+
+fn shm_files(ns: &str) -> usize {
+    let prefix = topics::file_prefix(ns);
+    let count_in = |dir: &str| {
+        std::fs::read_dir(dir).map_or(0, |rd| {
+            rd.flatten()
+                .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+                .count()
+        })
+    };
+    count_in("/dev/shm")
+}
+
+/// Removes the namespace's files when the test ends, passed or not.
+struct Cleaned(String);
+
+impl Drop for Cleaned {
+    fn drop(&mut self) {
+        let _ = topics::clean_namespace(&self.0);
+    }
+}
+
+#[test]
+fn receiving_allocates_nothing_and_sending_only_in_iceoryx2s_loan() {
+    let ns = format!("alloc{}", std::process::id());
+    let _cleaned = Cleaned(ns.clone());
+    let n = LINKS;
+    {
+        let node = topics::create_node("alloc", &ns).unwrap();
+        let state_out = topics::state_outlet(&node, &ns, n).unwrap();
+        let state_in = topics::state_inlet(&node, &ns).unwrap();
+        let setpoint_out = topics::setpoint_outlet(&node, &ns).unwrap();
+        let setpoint_in = topics::setpoint_inlet(&node, &ns).unwrap();
+        let reference_out = topics::reference_outlet(&node, &ns, n).unwrap();
+        let reference_in = topics::reference_inlet(&node, &ns).unwrap();
+        let command_out = topics::command_outlet(&node, &ns, n).unwrap();
+        let command_in = topics::command_inlet(&node, &ns).unwrap();
+        let mut kept = vec![0.0; n];
+        let mut received = [0usize; 4];
+        let mut sum = 0.0;
+        // Allocations of one cycle while sending and while receiving, apart.
+        let mut cycle = |c: u64| -> (u64, u64) {
+            let (mut sending, mut receiving) = (0, 0);
+            // arm_sim: the state, written in place, sent without waking anyone.
+            let (a, _) = count(|| {
+                let mut loan = state_out.loan(2 * n).unwrap();
+                for (i, v) in loan.payload_mut().iter_mut().enumerate() {
+                    *v = (c as f64) * 1e-3 + i as f64;
+                }
+                loan.send_quietly(StateHeader {
+                    cycle: c,
+                    links: n as u32,
+                    ..StateHeader::default()
+                })
+                .unwrap();
+                state_out.notify().unwrap();
+            });
+            sending += a;
+            // A polling reader first (no syscall), then the event drain.
+            let (a, _) = count(|| {
+                received[0] += state_in.drain_queue(|h, p| {
+                    assert_eq!((h.cycle, p.len()), (c, 2 * n));
+                    kept.copy_from_slice(&p[..n]);
+                });
+                let _ = state_in.drain(|_, _| {});
+            });
+            receiving += a;
+            // planner: a fixed-size setpoint.
+            let (a, _) = count(|| {
+                setpoint_out
+                    .send(SetpointMsg {
+                        cycle: c,
+                        run_cycle: c as i64,
+                        position: [kept[0], kept[1]],
+                        ..SetpointMsg::default()
+                    })
+                    .unwrap();
+            });
+            sending += a;
+            let (a, _) = count(|| received[1] += setpoint_in.drain(|m| sum += m.position[0]));
+            receiving += a;
+            // ik: three slices solved in place.
+            let (a, _) = count(|| {
+                let mut loan = reference_out.loan(3 * n).unwrap();
+                let (q, rest) = loan.payload_mut().split_at_mut(n);
+                let (qd, qdd) = rest.split_at_mut(n);
+                q.copy_from_slice(&kept);
+                qd.fill(0.5);
+                qdd.fill(-0.5);
+                loan.send(ReferenceHeader {
+                    cycle: c,
+                    run_cycle: c as i64,
+                    links: n as u32,
+                    ..ReferenceHeader::default()
+                })
+                .unwrap();
+            });
+            sending += a;
+            let (a, _) = count(|| received[2] += reference_in.drain(|_, p| sum += p[2 * n]));
+            receiving += a;
+            // safety: the closure form of a send.
+            let (a, _) = count(|| {
+                command_out
+                    .send(n, |p| {
+                        p.fill(0.25);
+                        CommandHeader {
+                            cycle: c,
+                            links: n as u32,
+                            ..CommandHeader::default()
+                        }
+                    })
+                    .unwrap();
+            });
+            sending += a;
+            let (a, _) = count(|| received[3] += command_in.drain(|_, p| sum += p[n - 1]));
+            receiving += a;
+            (sending, receiving)
+        };
+        for c in 0..200 {
+            cycle(c);
+        }
+        let (mut sending, mut receiving) = (0, 0);
+        for c in 200..10_200 {
+            let (s, r) = cycle(c);
+            sending += s;
+            receiving += r;
+        }
+        assert_eq!(received, [10_200; 4], "every sample received once");
+        assert!(sum.is_finite());
+        assert_eq!(receiving, 0, "{receiving} allocations in 40 000 receives");
+        // Four loans per cycle (state, setpoint, reference, command).
+        assert_eq!(
+            sending, 40_000,
+            "{sending} allocations in 40 000 sends: one per loan is iceoryx2's"
+        );
+    }
+    let cleaned = topics::clean_namespace(&ns).unwrap();
+    assert_eq!(cleaned.alive, 0);
+    assert_eq!(shm_files(&ns), 0, "files of {ns} left in /dev/shm");
+}
