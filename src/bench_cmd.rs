@@ -69,6 +69,11 @@ pub struct BenchArgs {
     /// comparison quotes the median over them.
     #[arg(long, default_value_t = 1)]
     pub rounds: u32,
+    /// The recorder's cost: every stack combination runs with the recorder
+    /// and, as the baseline, without it, alternating. Without this flag no
+    /// bench run records.
+    #[arg(long, conflicts_with = "baseline")]
+    pub recorder_cost: bool,
 }
 
 /// Which build a run used.
@@ -200,7 +205,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
                             // Alternate which build goes first, so that a
                             // drift of the machine falls on both alike.
                             let mut pair = vec![combo("stack", Build::This, ik)];
-                            if args.baseline.is_some() {
+                            if args.baseline.is_some() || args.recorder_cost {
                                 pair.push(combo("stack", Build::Baseline, ik));
                                 // Per combination, round by round; and between
                                 // neighbouring combinations of one round.
@@ -251,6 +256,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             out: dir.join("runs"),
             json: false,
             no_figures: true,
+            no_record: !(args.recorder_cost && c.build == Build::This && c.kind == "stack"),
             sample_every: 60.0,
             quiet: true,
             respawn: false,
@@ -276,7 +282,11 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         "latency_note": "ns, corrected for coordinated omission at the cycle period; latency_ns_raw is uncorrected",
         "runs": runs,
         "max_rate_held": max_rate_held(&runs),
-        "baseline": args.baseline.as_ref().map(|b| b.display().to_string()),
+        "baseline": match (&args.baseline, args.recorder_cost) {
+            (Some(b), _) => Some(b.display().to_string()),
+            (None, true) => Some("this build without the recorder (this: with it)".to_string()),
+            (None, false) => None,
+        },
         "rounds": args.rounds,
         "versus_baseline": versus_baseline(&runs),
     });
@@ -398,6 +408,7 @@ fn entry(c: &Combo, s: &Value, hgrm: Vec<String>) -> Value {
         "compute_ns": num("compute_ns"),
         "cpu_share": num("cpu_share"),
         "realtime": num("realtime"),
+        "recording": num("recording"),
         "hgrm": hgrm,
     })
 }

@@ -259,6 +259,7 @@ fn run_trial(
         .arg("--summary")
         .arg(&summary_path)
         .arg("--no-figures")
+        .arg("--no-record")
         .arg("--json")
         .arg("--set")
         .arg(format!("namespace=\"{ns}\""));

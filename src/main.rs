@@ -15,9 +15,13 @@ mod chaos_cmd;
 mod figures;
 mod footprint;
 mod ik_cmd;
+mod record_cmd;
+mod replay_cmd;
+mod replay_live;
 mod run_cmd;
 mod summary;
 mod supervisor;
+mod top_cmd;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -41,6 +45,14 @@ enum Command {
     Bench(bench_cmd::BenchArgs),
     /// Fault matrix: stall (SIGSTOP/SIGCONT) or kill each process of a running stack at random moments.
     Chaos(chaos_cmd::ChaosArgs),
+    /// Record every message of a running stack into an MCAP file.
+    Record(record_cmd::RecordArgs),
+    /// Export a recording (`run.mcap`) as CSV.
+    Export(record_cmd::ExportArgs),
+    /// Feed a recording's setpoints through another IK and the safety filter, offline, and compare.
+    Replay(replay_cmd::ReplayArgs),
+    /// Live view of a running stack: rates, CPU, per-hop latency, QP-active, stale and lost cycles.
+    Top(top_cmd::TopArgs),
     /// Solve one target with the polygon or pseudo-inverse IK.
     Ik(ik_cmd::IkArgs),
     /// Remove what a finished (or killed) stack left in /dev/shm and /tmp/iceoryx2.
@@ -65,6 +77,7 @@ enum Role {
     Ik,
     Safety,
     ArmSim,
+    Recorder,
 }
 
 fn node(role: Role, args: Vec<OsString>) -> ExitCode {
@@ -74,6 +87,7 @@ fn node(role: Role, args: Vec<OsString>) -> ExitCode {
         Role::Ik => ik::node::run(ik::node::Args::parse_from(argv("ik"))),
         Role::Safety => safety::node::run(safety::node::Args::parse_from(argv("safety"))),
         Role::ArmSim => arm_sim::node::run(arm_sim::node::Args::parse_from(argv("arm_sim"))),
+        Role::Recorder => record::node::run(record::node::Args::parse_from(argv("recorder"))),
     };
     bus::node::exit_code(result)
 }
@@ -90,6 +104,10 @@ fn main() -> anyhow::Result<ExitCode> {
         Some(Command::Chaos(args)) => chaos_cmd::run(args),
         Some(Command::Node { role, args }) => Ok(node(role, args)),
         Some(Command::Run(args)) => run_cmd::run(args),
+        Some(Command::Record(args)) => record_cmd::record(args),
+        Some(Command::Export(args)) => record_cmd::export(args),
+        Some(Command::Replay(args)) => replay_cmd::run(args),
+        Some(Command::Top(args)) => top_cmd::run(args),
         Some(Command::Clean { namespace }) => {
             let c = bus::topics::clean_namespace(&namespace)?;
             if c.alive > 0 {

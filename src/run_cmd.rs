@@ -57,9 +57,12 @@ pub struct RunArgs {
     /// Print the summary as JSON instead of text.
     #[arg(long)]
     pub json: bool,
-    /// Skip the figures (PNG, GIF); `joints.csv` is still written.
+    /// Skip the figures (PNG, GIF); `run.mcap` is still written.
     #[arg(long)]
     pub no_figures: bool,
+    /// Do not record: no `run.mcap`, and so no figures.
+    #[arg(long)]
+    pub no_record: bool,
     /// Seconds between endurance samples (VmRSS per process, /dev/shm files).
     #[arg(long, default_value_t = 60.0)]
     pub sample_every: f64,
@@ -296,6 +299,18 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     } else {
         config.ik.solver.name()
     };
+    // The recorder first, so that it taps every topic before the loop closes.
+    let recording = (!args.no_record && !args.floor).then(|| run_dir.join("run.mcap"));
+    let mut recorder = match &recording {
+        Some(path) => Some(crate::record_cmd::start_recorder(
+            &spawner.exe,
+            &run_dir,
+            &config_path,
+            &[config_path.clone(), task_path.clone()],
+            path,
+        )?),
+        None => None,
+    };
     let mut children: Vec<(&str, Child)> = Vec::new();
     let mut pgid: i32 = 0;
     for role in ROLES.into_iter().filter(|r| !(external_ik && *r == "ik")) {
@@ -472,6 +487,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let exits = Value::Object(exits);
 
     let wall_s = started.elapsed().as_secs_f64();
+    if let Some(child) = &mut recorder {
+        crate::record_cmd::await_recorder(child);
+    }
     // Every child is gone: remove what the namespace holds in /dev/shm and /tmp/iceoryx2.
     if let Err(e) = bus::topics::clean_namespace(&config.namespace) {
         eprintln!("warning: cleaning namespace '{}': {e}", config.namespace);
@@ -484,17 +502,33 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     // of the report, not of the run, so it is named and the run still counts.
     let mut files = vec![run_dir.join("summary.json"), task_path.clone()];
     let mut figure_error = None;
-    let csv = run_dir.join("joints.csv");
-    if csv.exists() {
-        files.push(csv.clone());
-        if !args.no_figures && reports[0]["recorded_rows"].as_u64().unwrap_or(0) > 0 {
-            let drawn = crate::figures::Record::read(&csv, config.links).and_then(|record| {
-                crate::figures::draw_all(&run_dir, &plan, &record, &config.velocity_limits())
-            });
-            match drawn {
-                Ok(paths) => files.extend(paths),
-                Err(e) => figure_error = Some(format!("{e:#}")),
+    let mut recorded = Value::Null;
+    if let Some(path) = &recording {
+        let opened = record::Recording::open(path);
+        recorded = crate::record_cmd::recording_summary(
+            &read_json(&run_dir.join("recorder.json")),
+            opened.as_ref().ok(),
+        );
+        match opened {
+            Ok(rec) => {
+                files.push(path.clone());
+                if !args.no_figures && reports[0]["trace_rows"].as_u64().unwrap_or(0) > 0 {
+                    let drawn = rec.traces().and_then(|rows| {
+                        let record = crate::figures::Record::from_traces(&rows);
+                        crate::figures::draw_all(
+                            &run_dir,
+                            &plan,
+                            &record,
+                            &config.velocity_limits(),
+                        )
+                    });
+                    match drawn {
+                        Ok(paths) => files.extend(paths),
+                        Err(e) => figure_error = Some(format!("{e:#}")),
+                    }
+                }
             }
+            Err(e) => figure_error = Some(format!("no recording to draw from: {e:#}")),
         }
     }
     let summary = crate::summary::merge(&crate::summary::RunInfo {
@@ -516,6 +550,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         faults: &faults,
         exits: &exits,
         footprint: &footprint,
+        recording: &recorded,
         arm_sim: &reports[0],
         safety: &reports[1],
         ik_report: &reports[2],

@@ -30,6 +30,8 @@ pub struct RunInfo<'a> {
     /// How each role's last process ended ("exit 0", "signal 9 (SIGKILL)", …).
     pub exits: &'a Value,
     pub footprint: &'a crate::footprint::Footprint,
+    /// What the recorder wrote and the tracking read back from it (null: not recorded).
+    pub recording: &'a Value,
     pub arm_sim: &'a Value,
     pub safety: &'a Value,
     pub ik_report: &'a Value,
@@ -142,6 +144,7 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "rms_tip_error_m": num(p, "rms_tip_error_m"),
         "max_tip_error_undisturbed_m": num(p, "max_tip_error_undisturbed_m"),
         "undisturbed_cycles": num(p, "undisturbed_cycles"),
+        "tracked_cycles": num(p, "tracked_cycles"),
         "final_tip_error_m": num(p, "final_tip_error_m"),
         "max_joint_speed_ratio": num(a, "max_joint_speed_ratio"),
         "max_joint_accel_ratio": num(a, "max_joint_accel_ratio"),
@@ -193,8 +196,9 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "inspection": num(p, "inspection"),
         "search": serde_json::to_value(info.search).unwrap_or(Value::Null),
         "plan_ms": info.plan_ms,
-        "recorded_rows": num(a, "recorded_rows"),
-        "record_truncated": num(a, "record_truncated"),
+        "trace_rows": num(a, "trace_rows"),
+        "trace_send_errors": num(a, "trace_send_errors"),
+        "recording": info.recording,
         "files": info
             .files
             .iter()
@@ -406,6 +410,20 @@ pub fn human(s: &Value) -> String {
                 e(&p["nearest_m"])
             );
         }
+    }
+    let rec = &s["recording"];
+    if rec.is_object() {
+        out += &format!(
+            "  recorded {} messages in {} channels, {:.1} MiB, state gaps {}  trace gaps {}; tip error read back: max {} m  rms {} m  undisturbed max {} m\n",
+            rec["messages_total"],
+            rec["channels"],
+            rec["bytes"].as_f64().unwrap_or(0.0) / 1048576.0,
+            rec["state_gaps"],
+            rec["trace_gaps"],
+            e(&rec["tip"]["max_m"]),
+            e(&rec["tip"]["rms_m"]),
+            e(&rec["tip"]["undisturbed_max_m"]),
+        );
     }
     out += &format!("  run folder {}\n", s["run_dir"].as_str().unwrap_or("?"));
     if let Some(files) = s["files"].as_array() {

@@ -58,8 +58,6 @@ impl Spawner {
             "arm_sim" => {
                 cmd.arg("--task")
                     .arg(&self.task_path)
-                    .arg("--record")
-                    .arg(dir.join("joints.csv"))
                     .arg("--hgrm-dir")
                     .arg(dir)
                     .arg("--launch-ns")

@@ -84,7 +84,7 @@ fn default_run_is_the_bottle_with_figures() {
     for f in [
         "summary.json",
         "task.toml",
-        "joints.csv",
+        "run.mcap",
         "snapshots.png",
         "joints.png",
         "tip.png",
@@ -108,20 +108,7 @@ fn default_run_is_the_bottle_with_figures() {
         shm > 0 && shm <= s["shm_bound_bytes"].as_u64().unwrap(),
         "{shm} B in /dev/shm"
     );
-    // joints.csv: one row per cycle, every row as wide as the header.
-    let csv = std::fs::read_to_string(dir.join("joints.csv")).unwrap();
-    let mut lines = csv.lines();
-    let width = lines.next().unwrap().split(',').count();
-    assert_eq!(width, 1 + 3 * 6 + 2 + 6 + 4);
-    let rows = lines
-        .inspect(|l| assert_eq!(l.split(',').count(), width))
-        .count() as u64;
-    assert_eq!(rows, s["recorded_rows"].as_u64().unwrap());
-    assert!(
-        rows + 2 >= s["cycles"].as_u64().unwrap(),
-        "{rows} rows for {} cycles",
-        s["cycles"]
-    );
+    check_recording(&s, &dir);
     // The written task replays the found stages: it has them.
     let task = std::fs::read_to_string(dir.join("task.toml")).unwrap();
     assert!(task.contains("kind = \"shrink\""), "{task}");

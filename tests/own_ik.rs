@@ -171,7 +171,10 @@ fn python_ik_drives_the_circle_behind_ik_external() {
     );
     let ik: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
-    assert!(ik["cycles"].as_u64().unwrap() >= 3100, "{ik}");
+    // Every task cycle of the 3 s circle at 1 kHz. Not the hold after it: the
+    // IK exits on the DONE state, which may come before the lead window's
+    // last setpoints (3096 to 3101 solved in runs of one build).
+    assert!(ik["cycles"].as_u64().unwrap() >= 3000, "{ik}");
     assert_eq!(ik["failed"], 0, "{ik}");
 }
 

@@ -12,7 +12,6 @@
 pub mod clock;
 pub mod monitor;
 pub mod node;
-pub mod record;
 pub mod report;
 pub mod sim;
 pub mod tick;

@@ -1,10 +1,11 @@
 //! The arm_sim process: the clock. Each tick it applies the newest command,
-//! integrates, and publishes the state; it books every cycle's return.
+//! integrates, publishes the state and then the tick's trace (for observers);
+//! it books every cycle's return.
 
 use std::time::Duration;
 
 use anyhow::bail;
-use bus::messages::{CommandHeader, StateHeader};
+use bus::messages::{CommandHeader, StateHeader, TraceHeader};
 use bus::node::{finish, init_logging, CommonArgs};
 use bus::runtime::{Due, Flow, RuntimeBuilder, Stage, Wake};
 use bus::time::now_ns;
@@ -36,12 +37,6 @@ pub struct Args {
     /// Launch time (CLOCK_MONOTONIC ns) for the start-up measurement; set by `polyarm run`.
     #[arg(long)]
     pub launch_ns: Option<u64>,
-    /// Write one CSV row per cycle here (`joints.csv` in a run folder).
-    #[arg(long)]
-    pub record: Option<std::path::PathBuf>,
-    /// Stop recording once the CSV holds this many MiB.
-    #[arg(long, default_value_t = 64)]
-    pub record_limit_mib: u64,
     /// Write the latency histograms (corrected for coordinated omission) here
     /// as `.hgrm` files: `end_to_end.hgrm` and one per hop.
     #[arg(long)]
@@ -79,6 +74,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let node = topics::create_node("arm_sim", &ns)?;
     let commands = topics::command_inlet(&node, &ns)?;
     let state = topics::state_outlet(&node, &ns, n)?;
+    let trace = topics::trace_outlet(&node, &ns, n)?;
     let mut runtime = RuntimeBuilder::new("arm_sim", &config).create()?;
     let timer = PeriodicTimer::new(Duration::from_secs_f64(dt))?;
     tracing::info!(rate_hz = config.rate_hz, links = n, namespace = %ns, "arm_sim up");
@@ -136,19 +132,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         applied: vec![0.0; n],
         newest_e2e_ns: 0,
         pending_row: None,
+        last_state_ns: 0,
+        accel_ratio: 0.0,
+        speed_ratio: 0.0,
         monitor: LimitMonitor::new(&vmax, &amax, &qmin, &qmax, dt),
         episode: None,
         stop_requested_ns: None,
         rest_bound_s,
         floor: args.floor,
-        recorder: match &args.record {
-            Some(path) => Some(
-                crate::record::Recorder::create(path, n, args.record_limit_mib << 20).map_err(
-                    |e| anyhow::anyhow!("cannot write the record {}: {e}", path.display()),
-                )?,
-            ),
-            None => None,
-        },
     };
     clock.book.period_ns = (dt * 1e9).round() as u64;
     clock.report.realtime = bus::node::apply_realtime(&config, 0, 90);
@@ -159,6 +150,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         sim,
         commands: &commands,
         state: &state,
+        trace: &trace,
         timer: &timer,
         warmup_limit,
         startup_timeout_s: config.startup_timeout_s,
@@ -173,22 +165,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         run_start_ns,
         mut report,
         done_cycle,
-        recorder,
         monitor,
         ..
     } = clock;
     report.runtime = runtime.report().clone();
     report.limit_violations = monitor.seen;
     report.max_joint_accel_ratio = monitor.seen.acceleration.worst_ratio;
-    if let Some(r) = recorder {
-        match r.finish() {
-            Ok((rows, truncated)) => {
-                report.recorded_rows = rows;
-                report.record_truncated = truncated;
-            }
-            Err(e) => tracing::warn!("record: {e}"),
-        }
-    }
     if run_start.is_some() {
         let end_cycle = done_cycle.map_or(cycle, |c| c + 1);
         report.close_cycles(&mut book, end_cycle, run_start_ns, args.hgrm_dir.as_deref());
@@ -204,6 +186,7 @@ struct ArmSimStage<'a> {
     sim: SimArm,
     commands: &'a SliceInlet<CommandHeader>,
     state: &'a SliceOutlet<StateHeader>,
+    trace: &'a SliceOutlet<TraceHeader>,
     timer: &'a PeriodicTimer,
     warmup_limit: u64,
     startup_timeout_s: f64,
@@ -243,7 +226,7 @@ impl Stage for ArmSimStage<'_> {
             clock.done = true;
         }
         clock.publish(self.state, &self.sim, self.timer)?;
-        clock.record(&self.sim);
+        clock.trace(self.trace, &self.sim);
         if at_rest {
             let (since, now) = (clock.stop_requested_ns.unwrap_or(0), now_ns());
             clock.report.time_to_rest_s = Some(now.saturating_sub(since) as f64 * 1e-9);

@@ -63,9 +63,9 @@ pub(crate) struct Report {
     pub(crate) min_self_clearance_m: Option<f64>,
     /// Two non-adjacent links touched: the run fails.
     pub(crate) self_contact: bool,
-    /// Rows written to the `--record` CSV, and whether its size limit cut it short.
-    pub(crate) recorded_rows: u64,
-    pub(crate) record_truncated: bool,
+    /// Traces sent on `arm/trace` (one per running tick), and sends that failed.
+    pub(crate) trace_rows: u64,
+    pub(crate) trace_send_errors: u64,
     /// Cycles whose state was flagged as disturbed (a late, missing or stale
     /// command within the last `SETTLE_CYCLES`).
     pub(crate) disturbed_cycles: u64,

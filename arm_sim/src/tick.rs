@@ -3,7 +3,9 @@
 //! brake), check it, integrate, and publish the next state.
 
 use anyhow::bail;
-use bus::messages::{flags, phase, state_flags, CommandHeader, Stamps, StateHeader, SETTLE_CYCLES};
+use bus::messages::{
+    flags, phase, state_flags, CommandHeader, Stamps, StateHeader, TraceHeader, SETTLE_CYCLES,
+};
 use bus::time::now_ns;
 use bus::timer::PeriodicTimer;
 use bus::topics::{SliceInlet, SliceOutlet};
@@ -81,9 +83,14 @@ pub(crate) struct Clock {
     pub(crate) applied: Vec<f64>,
     /// End-to-end latency of the newest command, ns.
     pub(crate) newest_e2e_ns: u64,
-    pub(crate) recorder: Option<crate::record::Recorder>,
-    /// The scalars of the last tick's CSV row, written after the state is out.
+    /// The scalars of the last tick's trace, sent after the state is out.
     pub(crate) pending_row: Option<PendingRow>,
+    /// When the newest state was published, ns.
+    pub(crate) last_state_ns: u64,
+    /// Largest |q̈_i| / q̈_max,i of the last tick.
+    pub(crate) accel_ratio: f64,
+    /// Largest |q̇_i| / q̇_max,i of the last tick.
+    pub(crate) speed_ratio: f64,
     pub(crate) monitor: LimitMonitor,
     /// The running disturbance episode: its first braking cycle and time.
     pub(crate) episode: Option<(u64, u64)>,
@@ -93,7 +100,7 @@ pub(crate) struct Clock {
     pub(crate) floor: bool,
 }
 
-/// What a CSV row needs from the tick besides the arm's own state.
+/// What a trace needs from the tick besides the arm's own state.
 pub(crate) struct PendingRow {
     t: f64,
     clearance: f64,
@@ -258,13 +265,19 @@ impl Clock {
         if self.since_disturbance < SETTLE_CYCLES {
             self.report.disturbed_cycles += 1;
         }
+        self.speed_ratio = 0.0;
+        self.accel_ratio = 0.0;
         for i in 0..n {
             let v = sim.velocities()[i];
-            let r = &mut self.report;
-            r.max_joint_speed_ratio = r.max_joint_speed_ratio.max(v.abs() / self.vmax[i]);
+            self.speed_ratio = self.speed_ratio.max(v.abs() / self.vmax[i]);
             self.accelerations[i] = (v - self.prev_velocity[i]) / self.dt;
+            self.accel_ratio = self
+                .accel_ratio
+                .max(self.accelerations[i].abs() * self.dt / self.amax_step[i]);
             self.prev_velocity[i] = v;
         }
+        let r = &mut self.report;
+        r.max_joint_speed_ratio = r.max_joint_speed_ratio.max(self.speed_ratio);
         if !self.braking {
             self.task_cycle += 1;
         } else {
@@ -316,25 +329,47 @@ impl Clock {
         }
     }
 
-    /// Writes the last tick's CSV row: after `publish`, so formatting it
-    /// (≈ 0.5 ms at n = 1024) never delays the state the pipeline waits for.
-    pub(crate) fn record(&mut self, sim: &SimArm) {
-        let (Some(row), Some(rec)) = (self.pending_row.take(), &mut self.recorder) else {
+    /// Sends the last tick's trace: after `publish`, so it never delays the
+    /// state the pipeline waits for. A failed send is counted, never fatal:
+    /// nobody in the loop reads the trace.
+    pub(crate) fn trace(&mut self, trace: &SliceOutlet<TraceHeader>, sim: &SimArm) {
+        let Some(row) = self.pending_row.take() else {
             return;
         };
+        let n = self.n;
         let tip = self.points.last().copied().unwrap_or_default();
-        rec.push(&crate::record::Row {
-            t: row.t,
-            joints: sim.joints(),
-            velocities: sim.velocities(),
-            accelerations: &self.accelerations,
+        let header = TraceHeader {
+            cycle: self.cycle,
+            run_cycle: self.task_cycle,
+            t_s: row.t,
             tip: [tip.x, tip.y],
-            command: &self.applied,
-            clearance: row.clearance,
-            self_clearance: row.self_clearance,
+            clearance_m: row.clearance,
+            self_clearance_m: row.self_clearance,
             end_to_end_ns: row.end_to_end_ns,
             command_age: row.command_age,
+            speed_ratio: self.speed_ratio,
+            accel_ratio: self.accel_ratio,
+            links: n as u32,
+            flags: if self.braking {
+                state_flags::BRAKING
+            } else {
+                0
+            },
+            cycles_since_disturbance: self.since_disturbance,
+            _reserved: 0,
+            state_ns: self.last_state_ns,
+        };
+        let sent = trace.send_quietly(4 * n, |p| {
+            p[..n].copy_from_slice(sim.joints());
+            p[n..2 * n].copy_from_slice(sim.velocities());
+            p[2 * n..3 * n].copy_from_slice(&self.accelerations);
+            p[3 * n..].copy_from_slice(&self.applied);
+            header
         });
+        match sent {
+            Ok(()) => self.report.trace_rows += 1,
+            Err(_) => self.report.trace_send_errors += 1,
+        }
     }
 
     pub(crate) fn publish(
@@ -361,6 +396,8 @@ impl Clock {
         } | if self.floor { state_flags::FLOOR } else { 0 };
         let quiet = self.defer_notify;
         self.notify_pending |= quiet;
+        let state_ns = now_ns();
+        self.last_state_ns = state_ns;
         let fill = |p: &mut [f64]| {
             p[..n].copy_from_slice(sim.joints());
             p[n..].copy_from_slice(sim.velocities());
@@ -375,7 +412,7 @@ impl Clock {
                 task_hash: self.task_hash,
                 next_tick_ns,
                 stamps: Stamps {
-                    state_ns: now_ns(),
+                    state_ns,
                     ..Stamps::default()
                 },
             }

@@ -1,10 +1,10 @@
 //! The clock's cycle (book the returning command, check it against the limits,
-//! apply it, integrate, check clearance and self-clearance, record the CSV row, book the next state)
+//! apply it, integrate, check clearance and self-clearance, book the next
+//! state; the trace it then sends is covered by `bus/tests/alloc.rs`)
 //! makes no heap allocation after warm-up.
 
 use arm_sim::clock::{CycleBook, Returned};
 use arm_sim::monitor::LimitMonitor;
-use arm_sim::record::{Recorder, Row};
 use arm_sim::{ArmDriver, SimArm};
 use bus::alloc_count::{count, Counting};
 use kinematics::collision::{clearance, self_clearance};
@@ -21,12 +21,10 @@ fn a_clock_cycle_allocates_nothing() {
     let mut sim = SimArm::new(&[0.2; 6], 0.0);
     let mut monitor = LimitMonitor::new(&[3.0; 6], &[30.0; 6], &[-3.0; 6], &[3.0; 6], 0.001);
     let mut book = CycleBook::default();
-    let dir = std::env::temp_dir().join(format!("polyarm-alloc-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let mut recorder = Recorder::create(&dir.join("joints.csv"), n, 64 << 20).unwrap();
     let obstacles = vec![vec![Vector2::new(3.0, -1.0), Vector2::new(3.0, 4.0)]];
     let mut points = Vec::with_capacity(n + 1);
-    let (mut command, acc) = (vec![0.0; n], vec![0.0; n]);
+    let mut command = vec![0.0; n];
+    let mut closest = f64::INFINITY;
     book.start_at(0);
     let mut cycle = |c: u64| {
         book.published(c);
@@ -54,32 +52,18 @@ fn a_clock_cycle_allocates_nothing() {
         arm.joint_positions_into(sim.joints(), &mut points);
         let c_obs = clearance(&points, &obstacles);
         let c_self = self_clearance(&points);
-        let tip = points[n];
-        recorder.push(&Row {
-            t: c as f64 * 0.001,
-            joints: sim.joints(),
-            velocities: sim.velocities(),
-            accelerations: &acc,
-            tip: [tip.x, tip.y],
-            command: &command,
-            clearance: c_obs,
-            self_clearance: c_self,
-            end_to_end_ns: 400,
-            command_age: 0,
-        });
+        closest = closest.min(c_obs).min(c_self);
     };
     for c in 0..20 {
         cycle(c);
     }
-    // Long enough for the 1 MiB CSV buffer to be written out several times.
     let (allocations, _) = count(|| {
         for c in 20..20_020 {
             cycle(c);
         }
     });
-    let (rows, _) = recorder.finish().unwrap();
-    assert_eq!(rows, 20_020);
+    // Computed every cycle (the arm crosses the wall here: contact is 0).
+    assert!(closest.is_finite() && closest >= 0.0, "{closest}");
     assert_eq!(allocations, 0, "{allocations} allocations in 20 000 cycles");
     assert_eq!(monitor.seen.total(), 0, "{:?}", monitor.seen);
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -173,3 +173,64 @@ pub struct CommandHeader {
     pub flags: u32,
     pub compute_ns: u64,
 }
+
+/// Header of `arm/trace`: what `arm_sim` did in the tick that produced the
+/// state of the same `cycle`, for recorders and monitors (nobody in the loop
+/// reads it). Payload `[q, q̇, q̈, q̇_applied]`, 4n values: rad, rad/s, rad/s², rad/s.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("polyarm::v1::TraceHeader")]
+pub struct TraceHeader {
+    /// The state this tick produced (its `StateHeader::cycle`).
+    pub cycle: u64,
+    /// That state's `run_cycle`.
+    pub run_cycle: i64,
+    /// Time since the loop closed, s.
+    pub t_s: f64,
+    /// Tip position of the state, m.
+    pub tip: [f64; 2],
+    /// Distance to the nearest obstacle, m (NaN without obstacles).
+    pub clearance_m: f64,
+    /// Distance between the nearest non-adjacent links, m (NaN: not checked).
+    pub self_clearance_m: f64,
+    /// State publication to command arrival of the command applied, ns (0: none applied).
+    pub end_to_end_ns: u64,
+    /// Cycles between the applied command's state and this tick (u64::MAX: none yet).
+    pub command_age: u64,
+    /// Largest |q̇_i| / q̇_max,i and |q̈_i| / q̈_max,i of the state.
+    pub speed_ratio: f64,
+    pub accel_ratio: f64,
+    pub links: u32,
+    /// The state's [`state_flags`] bits.
+    pub flags: u32,
+    /// The state's `cycles_since_disturbance`.
+    pub cycles_since_disturbance: u32,
+    pub _reserved: u32,
+    /// The state's `stamps.state_ns`.
+    pub state_ns: u64,
+}
+
+/// `planner/tracking`: the planner's measure of tracking for one running
+/// state, the one its report sums up. For observers; nobody in the loop reads it.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("polyarm::v1::TrackingMsg")]
+pub struct TrackingMsg {
+    /// The state's `cycle`.
+    pub cycle: u64,
+    /// The state's `run_cycle` r.
+    pub run_cycle: i64,
+    /// The state's tip, m.
+    pub tip: [f64; 2],
+    /// The planned tip at task time r·dt, m.
+    pub target: [f64; 2],
+    /// |tip − target|, m.
+    pub error_m: f64,
+    /// The state's `stamps.state_ns`.
+    pub state_ns: u64,
+    /// Index of the running stage.
+    pub stage: u32,
+    /// 1: no disturbance in the last [`SETTLE_CYCLES`] cycles (counts for
+    /// the undisturbed maximum).
+    pub undisturbed: u32,
+}

@@ -190,17 +190,20 @@ impl<H: std::fmt::Debug + ZeroCopySend + 'static> SliceInlet<H> {
     }
 }
 
-/// Publisher + notifier of the setpoint topic.
-pub struct SetpointOutlet {
+/// Publisher + notifier of a topic whose payload is one fixed struct.
+pub struct StructOutlet<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> {
     pub(crate) service: String,
-    pub(crate) publisher: Publisher<ipc::Service, SetpointMsg, ()>,
+    pub(crate) publisher: Publisher<ipc::Service, T, ()>,
     pub(crate) notifier: Notifier<ipc::Service>,
 }
 
-impl SetpointOutlet {
+/// The setpoint topic's outlet.
+pub type SetpointOutlet = StructOutlet<SetpointMsg>;
+
+impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> StructOutlet<T> {
     /// # Errors
     /// [`BusError::Send`] when sending fails.
-    pub fn send(&self, msg: SetpointMsg) -> Result<(), BusError> {
+    pub fn send(&self, msg: T) -> Result<(), BusError> {
         let err = |reason: String| BusError::Send {
             service: self.service.clone(),
             reason,
@@ -225,6 +228,40 @@ impl SetpointInlet {
     /// Drains events and samples; hands each to `each`, oldest first.
     pub fn drain(&self, mut each: impl FnMut(&SetpointMsg)) -> usize {
         let _ = self.listener.try_wait(|_| {});
+        let mut count = 0;
+        while let Ok(Some(sample)) = self.subscriber.receive() {
+            each(sample.payload());
+            count += 1;
+        }
+        count
+    }
+}
+
+/// An observer's subscriber of one slice topic: no listener, read by polling.
+pub struct SliceTap<H: std::fmt::Debug + ZeroCopySend + 'static> {
+    pub(crate) subscriber: Subscriber<ipc::Service, [f64], H>,
+}
+
+impl<H: std::fmt::Debug + ZeroCopySend + 'static> SliceTap<H> {
+    /// Hands every pending sample to `each`, oldest first; returns how many.
+    pub fn drain(&self, mut each: impl FnMut(&H, &[f64])) -> usize {
+        let mut count = 0;
+        while let Ok(Some(sample)) = self.subscriber.receive() {
+            each(sample.user_header(), sample.payload());
+            count += 1;
+        }
+        count
+    }
+}
+
+/// An observer's subscriber of a fixed-struct topic.
+pub struct StructTap<T: std::fmt::Debug + ZeroCopySend + 'static> {
+    pub(crate) subscriber: Subscriber<ipc::Service, T, ()>,
+}
+
+impl<T: std::fmt::Debug + ZeroCopySend + 'static> StructTap<T> {
+    /// Hands every pending message to `each`, oldest first; returns how many.
+    pub fn drain(&self, mut each: impl FnMut(&T)) -> usize {
         let mut count = 0;
         while let Ok(Some(sample)) = self.subscriber.receive() {
             each(sample.payload());

@@ -14,8 +14,10 @@
 //!   shows up as late cycles, not as lost ones. A longer one overwrites the
 //!   oldest sample instead of blocking the publisher.
 //! - `history_size = 0`: a late joiner must not act on an old cycle.
-//! - `max_subscribers`: the real consumers plus one spare for an observer
-//!   (the `iox2` tool or a test).
+//! - `max_subscribers`: the real consumers, the recorder, `polyarm top`, and
+//!   one spare for another observer (the `iox2` tool or a test). Observers
+//!   hold a subscriber only ([`tap`]): they poll, so the publisher's notify
+//!   never wakes them and they add no syscall to a cycle.
 //! - `max_loaned_samples = 1`: each stage loans one sample per cycle,
 //!   computes its payload in place ([`SliceOutlet::loan`]) and sends it.
 
@@ -24,8 +26,13 @@ use iceoryx2::port::publisher::PublisherCreateError;
 use iceoryx2::prelude::*;
 use thiserror::Error;
 
-use crate::messages::{CommandHeader, ReferenceHeader, SetpointMsg, StateHeader};
-pub use crate::ports::{Inlet, SetpointInlet, SetpointOutlet, SliceInlet, SliceLoan, SliceOutlet};
+use crate::messages::{
+    CommandHeader, ReferenceHeader, SetpointMsg, StateHeader, TraceHeader, TrackingMsg,
+};
+pub use crate::ports::{
+    Inlet, SetpointInlet, SetpointOutlet, SliceInlet, SliceLoan, SliceOutlet, SliceTap,
+    StructOutlet, StructTap,
+};
 
 /// A topic's name below `polyarm/<namespace>/` and its fan-out.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -39,36 +46,54 @@ pub struct Topic {
     pub values_per_link: usize,
 }
 
-/// `arm_sim` → planner, ik, safety (+1 spare).
+/// Subscribers every topic keeps for observers: the recorder, `polyarm top`, a spare.
+pub const OBSERVERS: usize = 3;
+
+/// `arm_sim` → planner, ik, safety (+ observers).
 pub const STATE: Topic = Topic {
     path: "arm/state",
-    max_subscribers: 4,
+    max_subscribers: 3 + OBSERVERS,
     publisher_role: "arm_sim",
     values_per_link: 2,
 };
-/// planner → ik (+1 spare).
+/// planner → ik (+ observers).
 pub const SETPOINT: Topic = Topic {
     path: "planner/setpoint",
-    max_subscribers: 2,
+    max_subscribers: 1 + OBSERVERS,
     publisher_role: "planner",
     values_per_link: 0,
 };
-/// ik → safety (+1 spare).
+/// ik → safety (+ observers).
 pub const REFERENCE: Topic = Topic {
     path: "ik/reference",
-    max_subscribers: 2,
+    max_subscribers: 1 + OBSERVERS,
     publisher_role: "ik",
     values_per_link: 3,
 };
-/// safety → arm_sim (+1 spare).
+/// safety → arm_sim (+ observers).
 pub const COMMAND: Topic = Topic {
     path: "safety/command",
-    max_subscribers: 2,
+    max_subscribers: 1 + OBSERVERS,
     publisher_role: "safety",
     values_per_link: 1,
 };
+/// arm_sim → observers only: what each tick did (off the loop).
+pub const TRACE: Topic = Topic {
+    path: "arm/trace",
+    max_subscribers: OBSERVERS,
+    publisher_role: "arm_sim",
+    values_per_link: 4,
+};
 
-pub const ALL: [Topic; 4] = [STATE, SETPOINT, REFERENCE, COMMAND];
+/// planner → observers only: its tip against the plan, per state (off the loop).
+pub const TRACKING: Topic = Topic {
+    path: "planner/tracking",
+    max_subscribers: OBSERVERS,
+    publisher_role: "planner",
+    values_per_link: 0,
+};
+
+pub const ALL: [Topic; 6] = [STATE, SETPOINT, REFERENCE, COMMAND, TRACE, TRACKING];
 
 pub const BUFFER: usize = 128;
 const MAX_NODES: usize = 8;
@@ -90,6 +115,8 @@ pub fn shm_bound_bytes(links: usize) -> u64 {
             p if p == STATE.path => std::mem::size_of::<StateHeader>(),
             p if p == SETPOINT.path => std::mem::size_of::<SetpointMsg>(),
             p if p == REFERENCE.path => std::mem::size_of::<ReferenceHeader>(),
+            p if p == TRACE.path => std::mem::size_of::<TraceHeader>(),
+            p if p == TRACKING.path => std::mem::size_of::<TrackingMsg>(),
             _ => std::mem::size_of::<CommandHeader>(),
         }
     };
@@ -222,6 +249,26 @@ pub fn find_node(namespace: &str, role: &str) -> Option<bool> {
     })
     .ok()?;
     Some(alive)
+}
+
+/// The alive nodes of `namespace`: name and PID (0 when iceoryx2 cannot tell).
+pub fn alive_nodes(namespace: &str) -> Vec<(String, i32)> {
+    let Ok(config) = namespace_config(namespace) else {
+        return Vec::new();
+    };
+    let mut nodes = Vec::new();
+    let _ = Node::<ipc::Service>::list(&config, |state| {
+        if let NodeState::Alive(view) = &state {
+            let name = view
+                .details()
+                .as_ref()
+                .map_or_else(String::new, |d| d.name().as_str().to_string());
+            let pid = view.id().pid::<ipc::Service>().map_or(0, |p| p.value());
+            nodes.push((name, pid));
+        }
+        CallbackProgression::Continue
+    });
+    nodes
 }
 
 /// Creates this process's node, with files under the namespace's prefix.
@@ -374,6 +421,30 @@ slice_topic!(
     ReferenceHeader
 );
 slice_topic!(command_outlet, command_inlet, COMMAND, CommandHeader);
+slice_topic!(trace_outlet, trace_inlet, TRACE, TraceHeader);
+
+macro_rules! struct_outlet {
+    ($node:expr, $ns:expr, $topic:expr, $payload:ty) => {{
+        let service = open_pubsub!($node, $ns, $topic, $payload, ())?;
+        let publisher = service
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|e| publisher_error($ns, &$topic, e))?;
+        let notifier = event_ports($node, $ns, &$topic)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| BusError::Port {
+                service: service_name($ns, &$topic),
+                reason: format!("notifier: {e:?}"),
+            })?;
+        Ok(StructOutlet {
+            service: service_name($ns, &$topic),
+            publisher,
+            notifier,
+        })
+    }};
+}
 
 /// # Errors
 /// [`BusError`] naming the service, or [`BusError::PublisherTaken`].
@@ -381,24 +452,16 @@ pub fn setpoint_outlet(
     node: &Node<ipc::Service>,
     namespace: &str,
 ) -> Result<SetpointOutlet, BusError> {
-    let service = open_pubsub!(node, namespace, SETPOINT, SetpointMsg, ())?;
-    let publisher = service
-        .publisher_builder()
-        .max_loaned_samples(1)
-        .create()
-        .map_err(|e| publisher_error(namespace, &SETPOINT, e))?;
-    let notifier = event_ports(node, namespace, &SETPOINT)?
-        .notifier_builder()
-        .create()
-        .map_err(|e| BusError::Port {
-            service: service_name(namespace, &SETPOINT),
-            reason: format!("notifier: {e:?}"),
-        })?;
-    Ok(SetpointOutlet {
-        service: service_name(namespace, &SETPOINT),
-        publisher,
-        notifier,
-    })
+    struct_outlet!(node, namespace, SETPOINT, SetpointMsg)
+}
+
+/// # Errors
+/// [`BusError`] naming the service, or [`BusError::PublisherTaken`].
+pub fn tracking_outlet(
+    node: &Node<ipc::Service>,
+    namespace: &str,
+) -> Result<StructOutlet<TrackingMsg>, BusError> {
+    struct_outlet!(node, namespace, TRACKING, TrackingMsg)
 }
 
 /// # Errors
@@ -424,5 +487,64 @@ pub fn setpoint_inlet(
     Ok(SetpointInlet {
         listener,
         subscriber,
+    })
+}
+
+/// The subscribers of an observer (the recorder, `polyarm top`): one per
+/// topic, without listeners, read by polling.
+pub struct Taps {
+    pub state: SliceTap<StateHeader>,
+    pub setpoint: StructTap<SetpointMsg>,
+    pub tracking: StructTap<TrackingMsg>,
+    pub reference: SliceTap<ReferenceHeader>,
+    pub command: SliceTap<CommandHeader>,
+    pub trace: SliceTap<TraceHeader>,
+}
+
+macro_rules! struct_tap {
+    ($node:expr, $ns:expr, $topic:expr, $payload:ty) => {{
+        let service = open_pubsub!($node, $ns, $topic, $payload, ())?;
+        StructTap {
+            subscriber: service
+                .subscriber_builder()
+                .buffer_size(BUFFER)
+                .create()
+                .map_err(|e| BusError::Port {
+                    service: service_name($ns, &$topic),
+                    reason: format!("subscriber: {e:?} (every observer place taken?)"),
+                })?,
+        }
+    }};
+}
+
+macro_rules! slice_tap {
+    ($node:expr, $ns:expr, $topic:expr, $header:ty) => {{
+        let service = open_pubsub!($node, $ns, $topic, [f64], $header)?;
+        SliceTap {
+            subscriber: service
+                .subscriber_builder()
+                .buffer_size(BUFFER)
+                .create()
+                .map_err(|e| BusError::Port {
+                    service: service_name($ns, &$topic),
+                    reason: format!("subscriber: {e:?} (every observer place taken?)"),
+                })?,
+        }
+    }};
+}
+
+/// Subscribes an observer to every topic of `namespace`. It takes one of the
+/// [`OBSERVERS`] places of each topic, and never wakes on a publisher's notify.
+///
+/// # Errors
+/// [`BusError`] naming the service, e.g. when every observer place is taken.
+pub fn tap(node: &Node<ipc::Service>, namespace: &str) -> Result<Taps, BusError> {
+    Ok(Taps {
+        state: slice_tap!(node, namespace, STATE, StateHeader),
+        setpoint: struct_tap!(node, namespace, SETPOINT, SetpointMsg),
+        tracking: struct_tap!(node, namespace, TRACKING, TrackingMsg),
+        reference: slice_tap!(node, namespace, REFERENCE, ReferenceHeader),
+        command: slice_tap!(node, namespace, COMMAND, CommandHeader),
+        trace: slice_tap!(node, namespace, TRACE, TraceHeader),
     })
 }

@@ -98,8 +98,10 @@ fn stack_hash_ignores_only_the_ik_choice() {
 fn shm_bound_is_linear_in_links_and_fits_64_mib_at_1024() {
     let b = bus::topics::shm_bound_bytes;
     let per_link = (b(1024) - b(6)) as f64 / 1018.0;
-    // 4 STATE subscribers × 130 samples × 2 values + 2 × 130 × 3 + 2 × 130 × 1, × 8 bytes.
-    let expected = ((4 * 130 + 2) * 2 + (2 * 130 + 2) * 3 + (2 * 130 + 2)) as f64 * 8.0;
+    // 6 STATE subscribers × 130 samples × 2 values + 4 × 130 × 3 (reference)
+    // + 4 × 130 × 1 (command) + 3 × 130 × 4 (trace), × 8 bytes.
+    let expected =
+        ((6 * 130 + 2) * 2 + (4 * 130 + 2) * 3 + (4 * 130 + 2) + (3 * 130 + 2) * 4) as f64 * 8.0;
     assert!(
         (per_link - expected).abs() < 1e-9,
         "{per_link} vs {expected}"

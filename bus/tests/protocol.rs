@@ -8,7 +8,7 @@ use std::mem::{align_of, offset_of, size_of};
 
 use bus::messages::{
     flags, phase, state_flags, CommandHeader, ReferenceHeader, SetpointMsg, Stamps, StateHeader,
-    PROTOCOL_VERSION,
+    TraceHeader, TrackingMsg, PROTOCOL_VERSION,
 };
 use bus::topics;
 use iceoryx2::prelude::ZeroCopySend;
@@ -104,6 +104,33 @@ fn layouts() -> Vec<Layout> {
             flags: "u32",
             compute_ns: "u64",
         }),
+        layout!(TrackingMsg {
+            cycle: "u64",
+            run_cycle: "i64",
+            tip: "[f64; 2]",
+            target: "[f64; 2]",
+            error_m: "f64",
+            state_ns: "u64",
+            stage: "u32",
+            undisturbed: "u32",
+        }),
+        layout!(TraceHeader {
+            cycle: "u64",
+            run_cycle: "i64",
+            t_s: "f64",
+            tip: "[f64; 2]",
+            clearance_m: "f64",
+            self_clearance_m: "f64",
+            end_to_end_ns: "u64",
+            command_age: "u64",
+            speed_ratio: "f64",
+            accel_ratio: "f64",
+            links: "u32",
+            flags: "u32",
+            cycles_since_disturbance: "u32",
+            _reserved: "u32",
+            state_ns: "u64",
+        }),
     ]
 }
 
@@ -186,7 +213,9 @@ fn every_topic_is_documented_with_its_qos() {
         let r = doc
             .get(topics::service_name("NS", &t).as_str())
             .unwrap_or_else(|| panic!("no row for {}", topics::service_name("NS", &t)));
-        let payload = if t.values_per_link == 0 {
+        let payload = if t == topics::TRACKING {
+            "TrackingMsg".to_string()
+        } else if t.values_per_link == 0 {
             "SetpointMsg".to_string()
         } else {
             format!("[f64], {} × n", t.values_per_link)

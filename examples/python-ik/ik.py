@@ -28,6 +28,7 @@ from messages import (
     BUFFER,
     FLAG_DONE,
     MAX_NODES,
+    OBSERVERS,
     PHASE_DONE,
     STATE_FLAG_FLOOR,
     ReferenceHeader,
@@ -139,22 +140,22 @@ class Ik:
         )
         base = f"polyarm/{ns}"
         self.setpoints = (
-            open_pubsub(self.node, f"{base}/planner/setpoint", SetpointMsg, None, 2)
+            open_pubsub(self.node, f"{base}/planner/setpoint", SetpointMsg, None, 1 + OBSERVERS)
             .subscriber_builder()
             .buffer_size(BUFFER)
             .create()
         )
-        self.setpoint_events = open_event(self.node, f"{base}/planner/setpoint", 2).listener_builder().create()
+        self.setpoint_events = open_event(self.node, f"{base}/planner/setpoint", 1 + OBSERVERS).listener_builder().create()
         self.states = (
-            open_pubsub(self.node, f"{base}/arm/state", iox2.Slice[ctypes.c_double], StateHeader, 4)
+            open_pubsub(self.node, f"{base}/arm/state", iox2.Slice[ctypes.c_double], StateHeader, 3 + OBSERVERS)
             .subscriber_builder()
             .buffer_size(BUFFER)
             .create()
         )
         self.reference_service = open_pubsub(
-            self.node, f"{base}/ik/reference", iox2.Slice[ctypes.c_double], ReferenceHeader, 2
+            self.node, f"{base}/ik/reference", iox2.Slice[ctypes.c_double], ReferenceHeader, 1 + OBSERVERS
         )
-        self.reference_events = open_event(self.node, f"{base}/ik/reference", 2).notifier_builder().create()
+        self.reference_events = open_event(self.node, f"{base}/ik/reference", 1 + OBSERVERS).notifier_builder().create()
         self.publisher = None
         self.solver = None
         self.n = 0

@@ -16,6 +16,8 @@ STATE_FLAG_FLOOR = 2
 
 BUFFER = 128
 MAX_NODES = 8
+# Subscriber places each topic keeps for observers (recorder, top, spare).
+OBSERVERS = 3
 
 
 def _named(name):

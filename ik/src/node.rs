@@ -283,31 +283,7 @@ impl<P: IkPlugin> IkStage<'_, P> {
             self.plugin.reset(&self.measured_joints);
         }
         self.last_run_cycle = Some(m.run_cycle);
-        let structure = if m.flags & flags::HAS_SHAPE != 0 {
-            let order = if m.order == 1 {
-                Order::LineFirst
-            } else {
-                Order::ArcFirst
-            };
-            Structure::new(
-                m.arc_links as usize,
-                m.line_links as usize,
-                order,
-                m.mirrored != 0,
-            )
-            .unwrap_or(self.default_structure)
-        } else {
-            self.default_structure
-        };
-        let sp = Setpoint {
-            position: Vector2::new(m.position[0], m.position[1]),
-            velocity: Vector2::new(m.velocity[0], m.velocity[1]),
-            acceleration: Vector2::new(m.acceleration[0], m.acceleration[1]),
-            structure,
-            line: ShapeParams::new(0.0, 0.0, m.line[0]).with_bend(m.bend[0]),
-            line_rates: ShapeParams::new(0.0, 0.0, m.line[1]).with_bend(m.bend[1]),
-            line_accelerations: ShapeParams::new(0.0, 0.0, m.line[2]).with_bend(m.bend[2]),
-        };
+        let sp = setpoint_of(m, self.default_structure);
         // Solved in place, into the loaned sample: [q_ref | q̇_ref | q̈_ref].
         let mut loan = self.reference.loan(3 * n)?;
         let (q, rest) = loan.payload_mut().split_at_mut(n);
@@ -360,5 +336,35 @@ impl<P: IkPlugin> IkStage<'_, P> {
         } else {
             Flow::Continue
         })
+    }
+}
+
+/// The solver's setpoint for a setpoint message: its shape hint when it has
+/// one (and a valid one), `default_structure` otherwise.
+pub fn setpoint_of(m: &SetpointMsg, default_structure: Structure) -> Setpoint {
+    let structure = if m.flags & flags::HAS_SHAPE != 0 {
+        let order = if m.order == 1 {
+            Order::LineFirst
+        } else {
+            Order::ArcFirst
+        };
+        Structure::new(
+            m.arc_links as usize,
+            m.line_links as usize,
+            order,
+            m.mirrored != 0,
+        )
+        .unwrap_or(default_structure)
+    } else {
+        default_structure
+    };
+    Setpoint {
+        position: Vector2::new(m.position[0], m.position[1]),
+        velocity: Vector2::new(m.velocity[0], m.velocity[1]),
+        acceleration: Vector2::new(m.acceleration[0], m.acceleration[1]),
+        structure,
+        line: ShapeParams::new(0.0, 0.0, m.line[0]).with_bend(m.bend[0]),
+        line_rates: ShapeParams::new(0.0, 0.0, m.line[1]).with_bend(m.bend[1]),
+        line_accelerations: ShapeParams::new(0.0, 0.0, m.line[2]).with_bend(m.bend[2]),
     }
 }

@@ -6,12 +6,12 @@
 //! respawn) gets every setpoint `safety` still needs.
 
 use anyhow::bail;
-use bus::messages::{flags, phase, state_flags, SetpointMsg, Stamps, StateHeader};
+use bus::messages::{flags, phase, state_flags, SetpointMsg, Stamps, StateHeader, TrackingMsg};
 use bus::node::{finish, init_logging, CommonArgs};
 use bus::runtime::{Flow, RuntimeBuilder, Stage, Wake};
 use bus::time::now_ns;
 use bus::topics;
-use bus::topics::{SetpointOutlet, SliceInlet};
+use bus::topics::{SetpointOutlet, SliceInlet, StructOutlet};
 use kinematics::{Arm, Order};
 use serde::Serialize;
 
@@ -48,6 +48,8 @@ struct Report {
     /// Largest planned |q̇_i| / limit, from sampling the plan.
     planned_max_joint_speed_ratio: f64,
     tracked_cycles: u64,
+    /// `planner/tracking` messages that could not be sent.
+    tracking_send_errors: u64,
     max_tip_error_m: f64,
     rms_tip_error_m: f64,
     /// Over cycles with no late, missing or stale command in the last
@@ -121,6 +123,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let node = topics::create_node("planner", &ns)?;
     let state = topics::state_inlet(&node, &ns)?;
     let setpoint = topics::setpoint_outlet(&node, &ns)?;
+    let tracking = topics::tracking_outlet(&node, &ns)?;
     let mut runtime = RuntimeBuilder::new("planner", &config).create()?;
     tracing::info!(task = %task.name, stages = plan.stages.len(), planned_s = plan.motion_s, namespace = %ns, "planner up");
 
@@ -163,6 +166,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut stage = PlannerStage {
         state: &state,
         setpoint: &setpoint,
+        tracking: &tracking,
         plan: &plan,
         arm,
         task_name: &task.name,
@@ -202,6 +206,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 struct PlannerStage<'a> {
     state: &'a SliceInlet<StateHeader>,
     setpoint: &'a SetpointOutlet,
+    /// What the report sums up, per state, for observers.
+    tracking: &'a StructOutlet<TrackingMsg>,
     plan: &'a Plan,
     arm: Arm,
     task_name: &'a str,
@@ -298,11 +304,24 @@ impl PlannerStage<'_> {
                 report.max_tip_error_m = report.max_tip_error_m.max(err);
                 report.final_tip_error_m = err;
                 self.sum_sq += err * err;
-                if h.cycles_since_disturbance >= bus::messages::SETTLE_CYCLES {
+                let undisturbed = h.cycles_since_disturbance >= bus::messages::SETTLE_CYCLES;
+                if undisturbed {
                     report.undisturbed_cycles += 1;
                     report.max_tip_error_undisturbed_m =
                         report.max_tip_error_undisturbed_m.max(err);
                 }
+                // Off the loop, for observers: a failed send is counted, not fatal.
+                let sent = self.tracking.send(TrackingMsg {
+                    cycle: h.cycle,
+                    run_cycle: h.run_cycle,
+                    tip: [tip.x, tip.y],
+                    target: [planned.position.x, planned.position.y],
+                    error_m: err,
+                    state_ns: h.stamps.state_ns,
+                    stage: planned.stage as u32,
+                    undisturbed: u32::from(undisturbed),
+                });
+                report.tracking_send_errors += u64::from(sent.is_err());
             }
         }
         let braking = h.flags & state_flags::BRAKING != 0;

@@ -5,13 +5,15 @@
 //!
 //! It must never emit a command outside its rows, nor a non-finite one: on stale,
 //! malformed or unsolvable input it brakes toward zero within the acceleration
-//! limit. [`filter`] orchestrates a cycle over [`rows`] (the box and the other
+//! limit. [`cycle`] holds the tracking law and the filter for one cycle, shared
+//! by the process and `polyarm replay`; [`filter`] orchestrates it over [`rows`] (the box and the other
 //! rows), [`active_set`], [`dual`] and [`clarabel_qp`]; none of them touches
 //! transport. [`node`] is the only module that talks to the bus.
 
 pub mod active_set;
 pub mod barrier;
 pub mod clarabel_qp;
+pub mod cycle;
 pub mod dual;
 pub mod filter;
 pub mod node;

@@ -19,7 +19,8 @@ use kinematics::polygon::max_extension_rate;
 use kinematics::Arm;
 use serde::Serialize;
 
-use crate::filter::{FilterSettings, Outcome, SafetyFilter};
+use crate::cycle::FilterCycle;
+use crate::filter::Outcome;
 
 /// `safety` + the common arguments.
 #[derive(Debug, clap::Parser)]
@@ -113,8 +114,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let config_hash = config.stack_hash();
     let ns = config.namespace.clone();
     let vmax = config.velocity_limits();
-    let amax = config.acceleration_limits();
-    let gain = config.safety.feedback_gain;
     let (obstacles, task_hash) = match &args.task {
         Some(t) => {
             let task = scene::TaskSpec::load(t)?;
@@ -127,27 +126,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if task_hash.is_none() {
         tracing::warn!("no --task given: no obstacle barrier rows (give the task arm_sim runs)");
     }
-    let (qmin, qmax) = config.position_limits()?;
-    let filter = SafetyFilter::new(
-        &vmax,
-        &amax,
-        FilterSettings {
-            singular_sigma: config.safety.singular_sigma,
-            max_tip_speed: config.safety.max_tip_speed.unwrap_or(f64::INFINITY),
-            // Without obstacles the QP carries no barrier rows at all.
-            barrier_rows: if obstacles.is_empty() {
-                0
-            } else {
-                config.safety.barrier_rows
-            },
-            active_set: config.safety.active_set,
-            hold_cycles: config.deadline_cycles,
-            ..FilterSettings::new(dt, config.safety.tip_weight)
-        },
-    )?
-    .with_position_limits(&qmin, &qmax, config.limits.position_margin)?;
-
-    let barriers = crate::barrier::Barriers::new(&arm, &config.safety);
+    let filter = FilterCycle::new(&config, arm, obstacles)?;
 
     let node = topics::create_node("safety", &ns)?;
     let references = topics::reference_inlet(&node, &ns)?;
@@ -170,13 +149,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         reference_inlet: &references,
         command: &command,
         filter,
-        barriers,
-        obstacles,
-        arm,
         config_hash,
         task_hash,
-        dt,
-        gain,
         deadline_cycles: u64::from(config.deadline_cycles),
         floor: args.floor,
         lead: config.lead_cycles,
@@ -188,9 +162,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         newest_state: None,
         states: KeyedRing::new(2 * n, topics::BUFFER),
         references: KeyedRing::new(3 * n, topics::BUFFER),
-        jx: vec![0.0; n],
-        jy: vec![0.0; n],
-        nominal: vec![0.0; n],
         answered: None,
         braked: None,
         missed: None,
@@ -218,7 +189,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         report.lead_margin_ns.p1 = m.value_at_quantile(0.01);
         report.lead_margin_ns.count = m.len();
     }
-    report.fast_path_misses = stage.filter.fast_path_misses();
+    report.fast_path_misses = stage.filter.filter.fast_path_misses();
     report.runtime = runtime.report().clone();
     finish(args.common.report.as_deref(), &report, result.err())
 }
@@ -230,14 +201,10 @@ struct SafetyStage<'a> {
     state: &'a SliceInlet<StateHeader>,
     reference_inlet: &'a SliceInlet<ReferenceHeader>,
     command: &'a SliceOutlet<CommandHeader>,
-    filter: SafetyFilter,
-    barriers: crate::barrier::Barriers,
-    obstacles: Vec<Vec<nalgebra::Vector2<f64>>>,
-    arm: Arm,
+    /// The filter and the tracking law (shared with `polyarm replay`).
+    filter: FilterCycle,
     config_hash: u64,
     task_hash: Option<u64>,
-    dt: f64,
-    gain: f64,
     deadline_cycles: u64,
     floor: bool,
     /// `lead_cycles`: 0 is lockstep.
@@ -259,9 +226,6 @@ struct SafetyStage<'a> {
     states: KeyedRing<SeenState>,
     /// References by task cycle, `[q_ref, q̇_ref, q̈_ref]`: the ones ahead wait here.
     references: KeyedRing<ReferenceHeader>,
-    jx: Vec<f64>,
-    jy: Vec<f64>,
-    nominal: Vec<f64>,
     /// The newest state answered by a pipeline command.
     answered: Option<u64>,
     /// The newest state answered by a stale brake.
@@ -458,6 +422,7 @@ impl SafetyStage<'_> {
         };
         let mut loan = self.command.loan(n)?;
         self.filter
+            .filter
             .brake_into(&arm_now[..n], &arm_now[n..], loan.payload_mut());
         let stamps = Stamps {
             state_ns: h.stamps.state_ns,
@@ -499,14 +464,7 @@ impl SafetyStage<'_> {
         self.report.superseded_states += s - since;
         self.answered = Some(s);
         self.started = true;
-        let (dt, gain) = (self.dt, self.gain);
-        let (q_ref, qd_ref, qdd_ref) = (&r[..n], &r[n..2 * n], &r[2 * n..]);
-        // Tracking: the error against the state this command answers,
-        // u = (1 − g)·q̄̇ + g·(q_ref − q)/dt.
-        for i in 0..n {
-            let mean = qd_ref[i] - 0.5 * qdd_ref[i] * dt;
-            self.nominal[i] = (1.0 - gain) * mean + gain * (q_ref[i] - q_own[i]) / dt;
-        }
+        let qd_ref = &r[n..2 * n];
         // Every limit row: against the newest state, the one the command acts on.
         let newest = self.newest_state.map_or(s, |n| n.header.cycle);
         let Some((_, arm_now)) = self.states.get(newest as i64) else {
@@ -521,10 +479,7 @@ impl SafetyStage<'_> {
             out.copy_from_slice(qd_ref);
             Outcome::FastPath
         } else {
-            self.arm.jacobian_into(q_arm, &mut self.jx, &mut self.jy);
-            self.barriers.fill(q_arm, &self.obstacles, &mut self.filter);
-            self.filter
-                .filter_into(&self.nominal, &self.jx, &self.jy, q_arm, qd_arm, out)
+            self.filter.command(r, q_own, q_arm, qd_arm, out)
         };
         let mut cmd_flags = h.flags & flags::DONE;
         let report = &mut self.report;

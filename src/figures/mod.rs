@@ -1,5 +1,5 @@
-//! Figures of a run, drawn after the processes have ended from `joints.csv`
-//! and the plan: stage snapshots (the paper's Fig. 8 b–h), joint angles,
+//! Figures of a run, drawn after the processes have ended from the recording
+//! (`run.mcap`, its `/arm/trace` channel) and the plan: stage snapshots (the paper's Fig. 8 b–h), joint angles,
 //! velocities and accelerations (Figs. 6–7), the tip path against the plan,
 //! and an animated GIF; and the bench's percentile chart. Pure-Rust plotters
 //! with the embedded DejaVu Sans.
@@ -49,58 +49,15 @@ pub struct Record {
 }
 
 impl Record {
-    /// Reads `joints.csv` as arm_sim writes it.
-    ///
-    /// # Errors
-    /// A missing file, a missing column, or a number that does not parse.
-    pub fn read(path: &Path, links: usize) -> anyhow::Result<Self> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let mut lines = text.lines();
-        let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-        let col = |name: &str| {
-            header
-                .iter()
-                .position(|h| *h == name)
-                .ok_or_else(|| anyhow!("{}: no column {name}", path.display()))
-        };
-        let t_col = col("t_s")?;
-        let q0 = col("q1")?;
-        let qd0 = col("qd1")?;
-        let qdd0 = col("qdd1")?;
-        let (tx, ty) = (col("tip_x")?, col("tip_y")?);
-        let mut r = Record {
-            t: Vec::new(),
-            q: Vec::new(),
-            qd: Vec::new(),
-            qdd: Vec::new(),
-            tip: Vec::new(),
-        };
-        for (i, line) in lines.enumerate() {
-            let v: Vec<f64> = line
-                .split(',')
-                .map(|x| x.parse::<f64>())
-                .collect::<Result<_, _>>()
-                .map_err(|e| anyhow!("{} row {}: {e}", path.display(), i + 1))?;
-            if v.len() != header.len() {
-                bail!(
-                    "{} row {}: {} values for {} columns",
-                    path.display(),
-                    i + 1,
-                    v.len(),
-                    header.len()
-                );
-            }
-            r.t.push(v[t_col]);
-            r.q.push(v[q0..q0 + links].to_vec());
-            r.qd.push(v[qd0..qd0 + links].to_vec());
-            r.qdd.push(v[qdd0..qdd0 + links].to_vec());
-            r.tip.push([v[tx], v[ty]]);
+    /// The columns of a recording's `/arm/trace` rows.
+    pub fn from_traces(rows: &[record::TraceRow]) -> Self {
+        Record {
+            t: rows.iter().map(|r| r.t_s).collect(),
+            q: rows.iter().map(|r| r.q.clone()).collect(),
+            qd: rows.iter().map(|r| r.qd.clone()).collect(),
+            qdd: rows.iter().map(|r| r.qdd.clone()).collect(),
+            tip: rows.iter().map(|r| [r.tip.x, r.tip.y]).collect(),
         }
-        if r.t.is_empty() {
-            bail!("{} holds no cycle", path.display());
-        }
-        Ok(r)
     }
 
     pub(crate) fn row_at(&self, t: f64) -> usize {

@@ -252,3 +252,91 @@ pub fn assert_no_violations(a: &serde_json::Value, what: &str) {
     assert!(a["max_joint_speed_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
     assert!(a["max_joint_accel_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
 }
+
+/// The recording of a run against its summary: every message of every tick,
+/// indexed, the CSV export one row per running tick, and the tracking read
+/// back from it consistent with what the planner measured live.
+pub fn check_recording(s: &serde_json::Value, dir: &std::path::Path) {
+    let rec = &s["recording"];
+    assert_eq!(rec["state_gaps"], 0, "{rec:#}");
+    assert_eq!(rec["trace_gaps"], 0, "{rec:#}");
+    assert_eq!(rec["over_limit"], 0, "{rec:#}");
+    assert!(rec["chunk_indexes"].as_u64().unwrap() >= 1, "{rec:#}");
+    let file = &rec["file_messages"];
+    let count = |t: &str| {
+        file[t]
+            .as_u64()
+            .unwrap_or_else(|| panic!("no {t} in {file:#}"))
+    };
+    let cycles = s["cycles"].as_u64().unwrap();
+    let traces = s["trace_rows"].as_u64().unwrap();
+    // One trace per running tick, all of them in the file.
+    assert_eq!(count("/arm/trace"), traces, "{file:#}");
+    assert_eq!(traces, cycles, "{} traces for {cycles} cycles", traces);
+    // One state per tick: the warm-up ones, the one the loop closed on (no
+    // task tick made it, so it has no trace), then one per running tick.
+    let running = &rec["running_messages"];
+    assert_eq!(
+        running["/arm/state"].as_u64().unwrap(),
+        cycles + 1,
+        "{running:#}"
+    );
+    assert!(count("/arm/state") > cycles, "{file:#}");
+    // A command for every cycle that was neither lost nor superseded.
+    let answered =
+        cycles - s["lost_cycles"].as_u64().unwrap() - s["superseded_cycles"].as_u64().unwrap();
+    let commands = running["/safety/command"].as_u64().unwrap();
+    assert!(
+        commands >= answered,
+        "{commands} running commands for {answered} answered cycles"
+    );
+    // Derived channels: a latency and a QP row per command, a margin per trace.
+    assert_eq!(count("/derived/latency"), count("/safety/command"));
+    assert_eq!(count("/derived/qp"), count("/safety/command"));
+    assert_eq!(count("/derived/margins"), traces);
+    // The planner's tracking, state by state: read back, it gives the
+    // summary's figures exactly (one message per state the planner tracked).
+    let tip = &rec["tip"];
+    assert_eq!(
+        count("/planner/tracking"),
+        s["tracked_cycles"].as_u64().unwrap()
+    );
+    assert_eq!(tip["cycles"], s["tracked_cycles"], "{tip:#}");
+    assert_eq!(tip["max_m"], s["max_tip_error_m"], "{tip:#}");
+    assert_eq!(
+        tip["undisturbed_cycles"], s["undisturbed_cycles"],
+        "{tip:#}"
+    );
+    assert_eq!(
+        tip["undisturbed_max_m"], s["max_tip_error_undisturbed_m"],
+        "{tip:#}"
+    );
+    let (rms, live_rms) = (
+        tip["rms_m"].as_f64().unwrap(),
+        s["rms_tip_error_m"].as_f64().unwrap(),
+    );
+    assert!(
+        (rms - live_rms).abs() <= 1e-12 * live_rms.max(1e-300),
+        "{rms} vs {live_rms}"
+    );
+    // The CSV export: one row per trace, every row as wide as the header.
+    let out = std::process::Command::new(POLYARM)
+        .args(["export", "--csv"])
+        .arg(dir.join("run.mcap"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let csv = std::fs::read_to_string(dir.join("joints.csv")).unwrap();
+    let mut lines = csv.lines();
+    let n = s["links"].as_u64().unwrap() as usize;
+    let width = lines.next().unwrap().split(',').count();
+    assert_eq!(width, 1 + 3 * n + 2 + n + 4);
+    let rows = lines
+        .inspect(|l| assert_eq!(l.split(',').count(), width))
+        .count() as u64;
+    assert_eq!(rows, traces);
+}

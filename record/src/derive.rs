@@ -1,0 +1,111 @@
+//! The derived channels, computed from the wire messages as they are
+//! recorded: each hop's latency, the QP's activity and the margins to the
+//! limits. (The tip error is the planner's own, on `/planner/tracking`.)
+
+use bus::messages::{flags, CommandHeader, TraceHeader};
+
+use crate::channels::{LatencyJson, MarginsJson, QpJson};
+
+/// Computes the derived channels.
+pub struct Deriver {
+    qmin: Vec<f64>,
+    qmax: Vec<f64>,
+}
+
+fn us(later: u64, earlier: u64) -> f64 {
+    if later == 0 || earlier == 0 {
+        f64::NAN
+    } else {
+        (later as f64 - earlier as f64) * 1e-3
+    }
+}
+
+impl Deriver {
+    /// With the joints' position limits (rad) for the margins.
+    pub fn new(qmin: Vec<f64>, qmax: Vec<f64>) -> Self {
+        Deriver { qmin, qmax }
+    }
+
+    /// The margins of a trace's state to its limits.
+    pub fn margins(&self, h: &TraceHeader, payload: &[f64]) -> MarginsJson {
+        let n = (payload.len() / 4).min(self.qmin.len());
+        let position_margin_rad = (0..n)
+            .map(|i| (payload[i] - self.qmin[i]).min(self.qmax[i] - payload[i]))
+            .fold(f64::INFINITY, f64::min);
+        let finite = |v: f64| v.is_finite().then_some(v);
+        MarginsJson {
+            cycle: h.cycle,
+            speed_ratio: h.speed_ratio,
+            accel_ratio: h.accel_ratio,
+            position_margin_rad,
+            clearance_m: finite(h.clearance_m),
+            self_clearance_m: finite(h.self_clearance_m),
+        }
+    }
+
+    /// Per-hop latency of a command, from its stamps.
+    pub fn latency(h: &CommandHeader) -> LatencyJson {
+        let s = h.stamps;
+        LatencyJson {
+            cycle: h.cycle,
+            state_to_planner_us: us(s.planner_ns, s.lead_state_ns),
+            planner_to_ik_us: us(s.ik_ns, s.planner_ns),
+            ik_to_safety_us: us(s.safety_ns, s.ik_ns),
+            state_to_command_us: us(s.safety_ns, s.state_ns),
+        }
+    }
+
+    /// What the safety filter did with a command.
+    pub fn qp(h: &CommandHeader) -> QpJson {
+        let bit = |b: u32| u8::from(h.flags & b != 0);
+        QpJson {
+            cycle: h.cycle,
+            run_cycle: h.run_cycle,
+            qp_active: bit(flags::QP_ACTIVE),
+            stale: bit(flags::STALE),
+            fallback: bit(flags::FALLBACK),
+            safety_compute_us: h.compute_ns as f64 * 1e-3,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn margins_and_hops_of_one_tick() {
+        let d = Deriver::new(vec![-1.0; 2], vec![1.0; 2]);
+        let t = TraceHeader {
+            clearance_m: f64::NAN,
+            speed_ratio: 0.5,
+            ..Default::default()
+        };
+        let m = d.margins(&t, &[0.9, -0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        assert!((m.position_margin_rad - 0.1).abs() < 1e-15);
+        assert_eq!(m.speed_ratio, 0.5);
+        assert!(m.clearance_m.is_none());
+        let mut c = CommandHeader::default();
+        c.stamps.lead_state_ns = 1_000;
+        c.stamps.planner_ns = 3_000;
+        c.stamps.ik_ns = 4_500;
+        c.stamps.safety_ns = 10_000;
+        c.stamps.state_ns = 9_000;
+        c.flags = flags::QP_ACTIVE;
+        let l = Deriver::latency(&c);
+        assert_eq!(
+            [
+                l.state_to_planner_us,
+                l.planner_to_ik_us,
+                l.ik_to_safety_us,
+                l.state_to_command_us
+            ],
+            [2.0, 1.5, 5.5, 1.0]
+        );
+        // A stage that has not stamped yet gives no hop, not a huge one.
+        c.stamps.ik_ns = 0;
+        assert!(Deriver::latency(&c).planner_to_ik_us.is_nan());
+        let q = Deriver::qp(&c);
+        assert_eq!((q.qp_active, q.stale, q.fallback), (1, 0, 0));
+    }
+}

@@ -1,0 +1,181 @@
+//! The recording file: an MCAP writer with one JSON channel per
+//! [`Channel`], the stack's config and task attached, and a size limit.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::channels::{Channel, MESSAGE_ENCODING, SCHEMA_ENCODING};
+
+/// Chunk size: about a quarter second of a 6-link stack at 1 kHz.
+const CHUNK_BYTES: u64 = 1 << 20;
+
+/// Why a recording could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error("cannot create {path}: {reason}")]
+    Create { path: PathBuf, reason: String },
+    #[error("writing {path}: {reason}")]
+    Write { path: PathBuf, reason: String },
+}
+
+/// What the sink wrote, for the recorder's report.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct SinkCounts {
+    /// Messages written per MCAP topic.
+    pub messages: BTreeMap<String, u64>,
+    /// Messages not written because the size limit was reached.
+    pub over_limit: u64,
+    pub bytes: u64,
+}
+
+/// An open recording.
+pub struct McapSink {
+    path: PathBuf,
+    writer: mcap::Writer<BufWriter<File>>,
+    channel_ids: BTreeMap<Channel, u16>,
+    sequence: u32,
+    limit_bytes: u64,
+    buffer: Vec<u8>,
+    pub counts: SinkCounts,
+}
+
+impl McapSink {
+    /// Creates `path`, chunked and indexed, uncompressed (no C compressor:
+    /// see the workspace manifest), with every channel and its schema. Stops
+    /// writing messages once about `limit_bytes` are written (it counts them).
+    ///
+    /// # Errors
+    /// [`RecordError::Create`] when the file or a record cannot be written.
+    pub fn create(path: &Path, limit_bytes: u64) -> Result<Self, RecordError> {
+        let err = |e: String| RecordError::Create {
+            path: path.to_path_buf(),
+            reason: e,
+        };
+        let file = File::create(path).map_err(|e| err(e.to_string()))?;
+        let mut writer = mcap::WriteOptions::new()
+            .compression(None)
+            .chunk_size(Some(CHUNK_BYTES))
+            .profile("")
+            .library(format!("polyarm {}", env!("CARGO_PKG_VERSION")))
+            .create(BufWriter::with_capacity(1 << 20, file))
+            .map_err(|e| err(e.to_string()))?;
+        let mut channel_ids = BTreeMap::new();
+        for c in Channel::ALL {
+            let schema = serde_json::to_vec(&c.schema()).map_err(|e| err(e.to_string()))?;
+            let sid = writer
+                .add_schema(&c.schema_name(), SCHEMA_ENCODING, &schema)
+                .map_err(|e| err(e.to_string()))?;
+            let cid = writer
+                .add_channel(sid, c.topic(), MESSAGE_ENCODING, &BTreeMap::new())
+                .map_err(|e| err(e.to_string()))?;
+            channel_ids.insert(c, cid);
+        }
+        Ok(McapSink {
+            path: path.to_path_buf(),
+            writer,
+            channel_ids,
+            sequence: 0,
+            limit_bytes,
+            buffer: Vec::with_capacity(4096),
+            counts: SinkCounts::default(),
+        })
+    }
+
+    fn write_err(&self, e: impl std::fmt::Display) -> RecordError {
+        RecordError::Write {
+            path: self.path.clone(),
+            reason: e.to_string(),
+        }
+    }
+
+    /// Attaches a file (the stack's config, the task) under `name`.
+    ///
+    /// # Errors
+    /// [`RecordError::Write`].
+    pub fn attach(
+        &mut self,
+        name: &str,
+        media_type: &str,
+        data: &[u8],
+        time_ns: u64,
+    ) -> Result<(), RecordError> {
+        self.writer
+            .attach(&mcap::Attachment {
+                log_time: time_ns,
+                create_time: time_ns,
+                name: name.to_string(),
+                media_type: media_type.to_string(),
+                data: std::borrow::Cow::Borrowed(data),
+            })
+            .map_err(|e| self.write_err(e))
+    }
+
+    /// Writes a metadata record (key-value strings).
+    ///
+    /// # Errors
+    /// [`RecordError::Write`].
+    pub fn metadata(
+        &mut self,
+        name: &str,
+        values: BTreeMap<String, String>,
+    ) -> Result<(), RecordError> {
+        self.writer
+            .write_metadata(&mcap::records::Metadata {
+                name: name.to_string(),
+                metadata: values,
+            })
+            .map_err(|e| self.write_err(e))
+    }
+
+    /// Writes one message as JSON, stamped `time_ns` (log and publish time).
+    ///
+    /// # Errors
+    /// [`RecordError::Write`] when the message cannot be encoded or written.
+    pub fn write<T: Serialize>(
+        &mut self,
+        channel: Channel,
+        time_ns: u64,
+        message: &T,
+    ) -> Result<(), RecordError> {
+        if self.counts.bytes >= self.limit_bytes {
+            self.counts.over_limit += 1;
+            return Ok(());
+        }
+        self.buffer.clear();
+        serde_json::to_writer(&mut self.buffer, message).map_err(|e| self.write_err(e))?;
+        let channel_id = self.channel_ids[&channel];
+        self.sequence = self.sequence.wrapping_add(1);
+        self.writer
+            .write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id,
+                    sequence: self.sequence,
+                    log_time: time_ns,
+                    publish_time: time_ns,
+                },
+                &self.buffer,
+            )
+            .map_err(|e| self.write_err(e))?;
+        // Record overhead: opcode, length, header fields.
+        self.counts.bytes += self.buffer.len() as u64 + 31;
+        *self
+            .counts
+            .messages
+            .entry(channel.topic().to_string())
+            .or_default() += 1;
+        Ok(())
+    }
+
+    /// Writes the summary and the indexes, and closes the file.
+    ///
+    /// # Errors
+    /// [`RecordError::Write`].
+    pub fn finish(mut self) -> Result<SinkCounts, RecordError> {
+        self.writer.finish().map_err(|e| self.write_err(e))?;
+        Ok(self.counts)
+    }
+}

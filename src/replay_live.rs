@@ -1,0 +1,214 @@
+//! `polyarm replay --realtime`: the recording played back through live
+//! processes. A player takes arm_sim's and the planner's places (its node is
+//! named `arm_sim`, the clock the others watch) and publishes the recorded
+//! states and setpoints at their recorded times; the chosen IK and safety run
+//! as real processes, and a recorder writes what they answer.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use bus::messages::{Stamps, StateHeader};
+use bus::time::now_ns;
+use bus::topics;
+use bus::StackConfig;
+use ik::SolverKind;
+use record::channels::{Channel, SetpointJson, StateJson};
+use record::Recording;
+
+/// How long the IK and safety may take to come up.
+const STARTUP: Duration = Duration::from_secs(10);
+/// After the last state, how long the processes may take to exit.
+const DRAIN: Duration = Duration::from_secs(10);
+
+enum Event<'a> {
+    State(&'a StateJson),
+    Setpoint(&'a SetpointJson),
+}
+
+fn spawn(
+    exe: &Path,
+    dir: &Path,
+    role: &str,
+    config: &Path,
+    task: Option<&Path>,
+) -> anyhow::Result<Child> {
+    let log = std::fs::File::create(dir.join(format!("{role}.log")))?;
+    let mut cmd = Command::new(exe);
+    cmd.arg("node").arg(role).arg("--config").arg(config);
+    if let Some(t) = task {
+        cmd.arg("--task").arg(t);
+    }
+    cmd.arg("--report").arg(dir.join(format!("{role}.json")));
+    cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(log);
+    cmd.spawn().with_context(|| format!("starting {role}"))
+}
+
+fn wait_or_kill(child: &mut Child, limit: Duration) {
+    let since = Instant::now();
+    while since.elapsed() < limit {
+        if let Ok(Some(_)) = child.try_wait() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+/// Plays `rec` through a live `ik` and safety in a namespace of its own;
+/// returns the new recording and the namespace.
+///
+/// # Errors
+/// Processes that do not start, or a bus failure.
+pub fn play(
+    rec: &Recording,
+    config: &StackConfig,
+    task_toml: &str,
+    ik: SolverKind,
+    dir: &Path,
+) -> anyhow::Result<(PathBuf, String)> {
+    let states: Vec<StateJson> = rec
+        .decode(Channel::State)?
+        .into_iter()
+        .map(|(_, s)| s)
+        .collect();
+    let setpoints: Vec<SetpointJson> = rec
+        .decode(Channel::Setpoint)?
+        .into_iter()
+        .map(|(_, s)| s)
+        .collect();
+    let first = states.first().context("no states to play")?.stamps.state_ns;
+    let mut events: Vec<(u64, Event)> = states
+        .iter()
+        .map(|s| (s.stamps.state_ns, Event::State(s)))
+        .chain(
+            setpoints
+                .iter()
+                .map(|s| (s.stamps.planner_ns, Event::Setpoint(s))),
+        )
+        .filter(|(t, _)| *t >= first)
+        .collect();
+    events.sort_by_key(|(t, _)| *t);
+
+    let ns = format!("replay{}", std::process::id());
+    let mut config = config.clone();
+    config.namespace = ns.clone();
+    config.ik.solver = match ik {
+        SolverKind::Polygon => bus::IkSolver::Polygon,
+        SolverKind::Pinv => bus::IkSolver::Pinv,
+    };
+    let run = dir.join(format!("replay-{}-live", ik.name()));
+    std::fs::create_dir_all(&run).with_context(|| format!("creating {}", run.display()))?;
+    let config_path = run.join("stack.toml");
+    std::fs::write(&config_path, config.to_toml())?;
+    let task_path = run.join("task.toml");
+    std::fs::write(&task_path, task_toml)?;
+    let hash = config.stack_hash();
+    let exe = std::env::current_exe()?;
+    let out = run.join("run.mcap");
+    let _ = topics::clean_namespace(&ns);
+
+    // The player's ports first, so that the processes find the services.
+    let node = topics::create_node("arm_sim", &ns)?;
+    let state_out = topics::state_outlet(&node, &ns, config.links)?;
+    let setpoint_out = topics::setpoint_outlet(&node, &ns)?;
+    let mut recorder = crate::record_cmd::start_recorder(
+        &exe,
+        &run,
+        &config_path,
+        &[config_path.clone(), task_path.clone()],
+        &out,
+    )?;
+    let mut safety = spawn(&exe, &run, "safety", &config_path, Some(&task_path))?;
+    let mut ik_child = spawn(&exe, &run, "ik", &config_path, None)?;
+    let task_hash = bus::config::fnv1a(
+        scene::TaskSpec::parse("task.toml", task_toml)?
+            .canonical_toml()
+            .as_bytes(),
+    );
+    let result = (|| -> anyhow::Result<()> {
+        let since = Instant::now();
+        while topics::find_node(&ns, "ik") != Some(true)
+            || topics::find_node(&ns, "safety") != Some(true)
+        {
+            if since.elapsed() > STARTUP {
+                bail!(
+                    "the ik and safety did not come up within {} s (see {})",
+                    STARTUP.as_secs(),
+                    run.display()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        // Their ports come right after their nodes.
+        std::thread::sleep(Duration::from_millis(300));
+        let (start_rec, start_now) = (events[0].0, now_ns());
+        let offset = start_now as i128 - start_rec as i128;
+        let shift = |t: u64| {
+            if t == 0 {
+                0
+            } else {
+                (t as i128 + offset).max(0) as u64
+            }
+        };
+        let n = config.links;
+        for (t, e) in &events {
+            let due = shift(*t);
+            loop {
+                let now = now_ns();
+                if now >= due {
+                    break;
+                }
+                let left = due - now;
+                if left > 200_000 {
+                    std::thread::sleep(Duration::from_nanos(left - 100_000));
+                } else {
+                    std::hint::spin_loop();
+                }
+            }
+            match e {
+                Event::State(s) => {
+                    let header = StateHeader {
+                        cycle: s.cycle,
+                        run_cycle: s.run_cycle,
+                        phase: s.phase,
+                        links: s.links,
+                        cycles_since_disturbance: s.cycles_since_disturbance,
+                        flags: s.flags,
+                        config_hash: hash,
+                        task_hash,
+                        next_tick_ns: shift(s.next_tick_ns),
+                        stamps: Stamps {
+                            state_ns: now_ns(),
+                            ..Stamps::default()
+                        },
+                    };
+                    state_out.send(2 * n, |p| {
+                        p[..n].copy_from_slice(&s.q);
+                        p[n..].copy_from_slice(&s.qd);
+                        header
+                    })?;
+                }
+                Event::Setpoint(sp) => {
+                    let mut m = sp.to_msg();
+                    m.config_hash = hash;
+                    m.stamps.state_ns = shift(m.stamps.state_ns);
+                    m.stamps.planner_ns = now_ns();
+                    setpoint_out.send(m)?;
+                }
+            }
+        }
+        Ok(())
+    })();
+    wait_or_kill(&mut safety, DRAIN);
+    wait_or_kill(&mut ik_child, DRAIN);
+    drop(state_out);
+    drop(setpoint_out);
+    drop(node);
+    crate::record_cmd::await_recorder(&mut recorder);
+    let _ = topics::clean_namespace(&ns);
+    result?;
+    Ok((out, ns))
+}

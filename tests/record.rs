@@ -1,0 +1,119 @@
+//! The recorder, replay and `polyarm top` on real runs: the circle recorded
+//! by default and read back against its summary, replayed through both IKs,
+//! and a `top` attached to a running stack that leaves its counts alone.
+
+mod common;
+
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use common::*;
+use serde_json::Value;
+
+fn replay(file: &std::path::Path, ik: &str, extra: &[&str]) -> Value {
+    let out = Command::new(POLYARM)
+        .args(["replay", "--json", "--ik", ik])
+        .args(extra)
+        .arg(file)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// The circle's recording holds every tick, and replaying it through the IK
+/// that drove it gives back the recorded references; the pseudo-inverse
+/// gets the same setpoints and tracks them too.
+#[test]
+fn the_circle_recorded_read_back_and_replayed() {
+    let _guard = serial();
+    let ns = namespace("rec");
+    let (code, s, dir) = run_stack(&ns, &["--task", "circle", "--no-figures"]);
+    assert_eq!(code, 0, "{s:#}");
+    assert_eq!(s["lost_cycles"], 0);
+    check_recording(&s, &dir);
+    let file = dir.join("run.mcap");
+
+    let same = replay(&file, "polygon", &[]);
+    assert_eq!(same["recorded_ik"], "polygon");
+    let cycles = same["cycles"].as_u64().unwrap();
+    assert!(
+        cycles + 5 >= s["tracked_cycles"].as_u64().unwrap(),
+        "{same:#}"
+    );
+    assert_eq!(same["unanswered_cycles"], 0);
+    // The same IK on the same input: the same references, to rounding.
+    let diff = same["joint_ref_diff_rad"]["max"].as_f64().unwrap();
+    assert!(diff < 1e-9, "{same:#}");
+
+    let pinv = replay(&file, "pinv", &[]);
+    assert_eq!(pinv["cycles"].as_u64().unwrap(), cycles, "{pinv:#}");
+    assert_eq!(pinv["unanswered_cycles"], 0);
+    // Both references put the tip on the setpoint; the joints differ
+    // (the redundancy is resolved differently) but not wildly.
+    for ik in [&same, &pinv] {
+        let e = ik["tip_error_m"]["replayed"]["max"].as_f64().unwrap();
+        assert!(e < 1e-4, "{ik:#}");
+    }
+    assert!(pinv["joint_ref_diff_rad"]["max"].as_f64().unwrap() < std::f64::consts::PI);
+    let csv = std::fs::read_to_string(dir.join("replay-pinv.csv")).unwrap();
+    assert_eq!(csv.lines().count() as u64, cycles + 1);
+
+    // Through live processes, at the recorded times: the polygon IK and
+    // safety as real processes answer every task cycle, with the same references.
+    let live = replay(&file, "polygon", &["--realtime"]);
+    assert_eq!(live["mode"], "realtime");
+    assert_eq!(live["cycles"].as_u64().unwrap(), cycles, "{live:#}");
+    assert_eq!(live["unanswered_cycles"], 0, "{live:#}");
+    assert!(
+        live["joint_ref_diff_rad"]["max"].as_f64().unwrap() < 1e-9,
+        "{live:#}"
+    );
+    let live_file = live["live_recording"].as_str().unwrap();
+    assert!(std::path::Path::new(live_file).exists());
+    assert_no_leftovers(&ns);
+    assert_no_leftovers(live["live_namespace"].as_str().unwrap());
+}
+
+/// `polyarm top` attached for a whole run: it shows the stack at its rate,
+/// and the stack still loses nothing and records every tick.
+#[test]
+fn top_attached_leaves_the_stack_alone() {
+    let _guard = serial();
+    let ns = namespace("top");
+    let dir = scratch(&ns);
+    let top = Command::new(POLYARM)
+        .args(["top", "--plain", "--interval-ms", "250", "--namespace", &ns])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (code, s, run_dir) = run_stack(&ns, &["--task", "circle", "--no-figures"]);
+    let out = top.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(code, 0, "{s:#}");
+    assert_eq!(s["lost_cycles"], 0, "{s:#}");
+    check_recording(&s, &run_dir);
+    let text = String::from_utf8_lossy(&out.stdout);
+    // A frame while running shows the state topic near 1 kHz.
+    let rates: Vec<u64> = text
+        .lines()
+        .filter(|l| l.starts_with("arm/state"))
+        .filter_map(|l| l.split_whitespace().nth(1)?.parse().ok())
+        .collect();
+    assert!(rates.iter().any(|&r| r >= 500), "{text}");
+    assert!(text.contains("planner->ik"), "{text}");
+    assert!(text.contains("lost 0"), "{text}");
+    let _ = std::fs::remove_dir_all(dir);
+    std::thread::sleep(Duration::from_millis(10));
+    assert_no_leftovers(&ns);
+}
