@@ -26,44 +26,8 @@ fn root() -> &'static Path {
 }
 
 /// The venv's python, with `examples/python-ik/requirements.txt` installed.
-/// Fails, saying what to install, when python3 or its venv module is missing.
 fn python() -> PathBuf {
-    let venv = root().join("target/python-ik-venv");
-    let py = venv.join("bin/python");
-    let requirements = root().join("examples/python-ik/requirements.txt");
-    let wanted = std::fs::read_to_string(&requirements).unwrap();
-    let stamp = venv.join("requirements.installed");
-    if py.exists() && std::fs::read_to_string(&stamp).ok().as_deref() == Some(wanted.as_str()) {
-        return py;
-    }
-    let found = Command::new("python3").arg("--version").output();
-    assert!(
-        found.is_ok_and(|o| o.status.success()),
-        "python3 is needed for the Python IK tests: install python3 and its venv module (Debian: apt install python3 python3-venv), then run .ci/run"
-    );
-    let made = Command::new("python3")
-        .args(["-m", "venv"])
-        .arg(&venv)
-        .status()
-        .unwrap();
-    assert!(
-        made.success(),
-        "python3 -m venv failed: install python3-venv (Debian: apt install python3-venv)"
-    );
-    let pip = Command::new(venv.join("bin/pip"))
-        .args(["install", "--quiet", "-r"])
-        .arg(&requirements)
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    assert!(
-        pip.status.success(),
-        "pip install -r {}: {}",
-        requirements.display(),
-        String::from_utf8_lossy(&pip.stderr)
-    );
-    std::fs::write(&stamp, wanted).unwrap();
-    py
+    venv_python("python-ik-venv", "examples/python-ik/requirements.txt")
 }
 
 fn script() -> String {

@@ -38,6 +38,38 @@ fn the_circle_recorded_read_back_and_replayed() {
     check_recording(&s, &dir);
     let file = dir.join("run.mcap");
 
+    // The reference MCAP reader (Python, not the crate that wrote the file)
+    // reads every message, and each validates against its channel's schema.
+    let py = venv_python("mcap-check-venv", "tools/mcap-check/requirements.txt");
+    let out = Command::new(py)
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tools/mcap-check/check.py"
+        ))
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let check: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(check["invalid"], 0, "{check:#}");
+    assert_eq!(
+        check["counts"], s["recording"]["file_messages"],
+        "{check:#}"
+    );
+    assert_eq!(check["counts"].as_object().unwrap().len(), 9, "{check:#}");
+    for (topic, enc) in check["encodings"].as_object().unwrap() {
+        assert_eq!(enc, &serde_json::json!(["json", "jsonschema"]), "{topic}");
+    }
+    assert!(check["chunks"].as_u64().unwrap() >= 2, "{check:#}");
+    assert_eq!(
+        check["attachments"],
+        serde_json::json!(["stack.toml", "task.toml"])
+    );
+
     let same = replay(&file, "polygon", &[]);
     assert_eq!(same["recorded_ik"], "polygon");
     let cycles = same["cycles"].as_u64().unwrap();

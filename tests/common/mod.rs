@@ -33,6 +33,49 @@ pub fn scratch(ns: &str) -> PathBuf {
     dir
 }
 
+/// The python of `target/<venv>`, with `requirements` (relative to the
+/// repository) installed; made if missing or stale, as `.ci/run` makes it.
+/// Fails, saying what to install, when python3 or its venv module is missing.
+pub fn venv_python(venv: &str, requirements: &str) -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let venv = root.join("target").join(venv);
+    let py = venv.join("bin/python");
+    let requirements = root.join(requirements);
+    let wanted = std::fs::read_to_string(&requirements).unwrap();
+    let stamp = venv.join("requirements.installed");
+    if py.exists() && std::fs::read_to_string(&stamp).ok().as_deref() == Some(wanted.as_str()) {
+        return py;
+    }
+    let found = Command::new("python3").arg("--version").output();
+    assert!(
+        found.is_ok_and(|o| o.status.success()),
+        "python3 is needed for the Python tests: install python3 and its venv module (Debian: apt install python3 python3-venv), then run .ci/run"
+    );
+    let made = Command::new("python3")
+        .args(["-m", "venv"])
+        .arg(&venv)
+        .status()
+        .unwrap();
+    assert!(
+        made.success(),
+        "python3 -m venv failed: install python3-venv (Debian: apt install python3-venv)"
+    );
+    let pip = Command::new(venv.join("bin/pip"))
+        .args(["install", "--quiet", "-r"])
+        .arg(&requirements)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(
+        pip.status.success(),
+        "pip install -r {}: {}",
+        requirements.display(),
+        String::from_utf8_lossy(&pip.stderr)
+    );
+    std::fs::write(&stamp, wanted).unwrap();
+    py
+}
+
 /// Every file of `ns` in /dev/shm and /tmp/iceoryx2.
 pub fn leftovers(ns: &str) -> Vec<String> {
     let prefix = format!("iox2_{ns}_");
