@@ -514,7 +514,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
                 files.push(path.clone());
                 if !args.no_figures && reports[0]["trace_rows"].as_u64().unwrap_or(0) > 0 {
                     let drawn = rec.traces().and_then(|rows| {
-                        let record = crate::figures::Record::from_traces(&rows);
+                        let record = crate::figures::Record::from_traces(&rows, config.period_s());
                         crate::figures::draw_all(
                             &run_dir,
                             &plan,

@@ -4,11 +4,15 @@
 //! once per loaned sample, inside iceoryx2 0.10: each loan puts its chunk's
 //! shared state in a reference-counted box (`ChunkMutSharedState`; upstream
 //! issue eclipse-iceoryx/iceoryx2#101). polyarm's own code adds none.
+//! An observer's taps (the recorder's, `polyarm top`'s) read every topic,
+//! the two observer-only ones included, without allocating either.
 //! One process holds all the ports, under its own namespace, and leaves no
 //! file behind.
 
 use bus::alloc_count::{count, Counting};
-use bus::messages::{CommandHeader, ReferenceHeader, SetpointMsg, StateHeader};
+use bus::messages::{
+    CommandHeader, ReferenceHeader, SetpointMsg, StateHeader, TraceHeader, TrackingMsg,
+};
 use bus::topics;
 
 #[global_allocator]
@@ -52,8 +56,12 @@ fn receiving_allocates_nothing_and_sending_only_in_iceoryx2s_loan() {
         let reference_in = topics::reference_inlet(&node, &ns).unwrap();
         let command_out = topics::command_outlet(&node, &ns, n).unwrap();
         let command_in = topics::command_inlet(&node, &ns).unwrap();
+        let trace_out = topics::trace_outlet(&node, &ns, n).unwrap();
+        let tracking_out = topics::tracking_outlet(&node, &ns).unwrap();
+        let taps = topics::tap(&node, &ns).unwrap();
         let mut kept = vec![0.0; n];
         let mut received = [0usize; 4];
+        let mut observed = [0usize; 6];
         let mut sum = 0.0;
         // Allocations of one cycle while sending and while receiving, apart.
         let mut cycle = |c: u64| -> (u64, u64) {
@@ -131,6 +139,37 @@ fn receiving_allocates_nothing_and_sending_only_in_iceoryx2s_loan() {
             sending += a;
             let (a, _) = count(|| received[3] += command_in.drain(|_, p| sum += p[n - 1]));
             receiving += a;
+            // The observer-only topics: arm_sim's trace, the planner's tracking.
+            let (a, _) = count(|| {
+                trace_out
+                    .send_quietly(4 * n, |p| {
+                        p.fill(0.125);
+                        TraceHeader {
+                            cycle: c,
+                            links: n as u32,
+                            ..TraceHeader::default()
+                        }
+                    })
+                    .unwrap();
+                tracking_out
+                    .send(TrackingMsg {
+                        cycle: c,
+                        error_m: 1e-9,
+                        ..TrackingMsg::default()
+                    })
+                    .unwrap();
+            });
+            sending += a;
+            // An observer polls every topic.
+            let (a, _) = count(|| {
+                observed[0] += taps.state.drain(|_, p| sum += p[0]);
+                observed[1] += taps.setpoint.drain(|m| sum += m.position[1]);
+                observed[2] += taps.reference.drain(|_, p| sum += p[0]);
+                observed[3] += taps.command.drain(|_, p| sum += p[0]);
+                observed[4] += taps.trace.drain(|h, p| sum += p[4 * n - 1] + h.cycle as f64);
+                observed[5] += taps.tracking.drain(|m| sum += m.error_m);
+            });
+            receiving += a;
             (sending, receiving)
         };
         for c in 0..200 {
@@ -143,12 +182,13 @@ fn receiving_allocates_nothing_and_sending_only_in_iceoryx2s_loan() {
             receiving += r;
         }
         assert_eq!(received, [10_200; 4], "every sample received once");
+        assert_eq!(observed, [10_200; 6], "every sample observed once");
         assert!(sum.is_finite());
-        assert_eq!(receiving, 0, "{receiving} allocations in 40 000 receives");
-        // Four loans per cycle (state, setpoint, reference, command).
+        assert_eq!(receiving, 0, "{receiving} allocations in 100 000 receives");
+        // Six loans per cycle (state, setpoint, reference, command, trace, tracking).
         assert_eq!(
-            sending, 40_000,
-            "{sending} allocations in 40 000 sends: one per loan is iceoryx2's"
+            sending, 60_000,
+            "{sending} allocations in 60 000 sends: one per loan is iceoryx2's"
         );
     }
     let cleaned = topics::clean_namespace(&ns).unwrap();

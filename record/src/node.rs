@@ -2,9 +2,11 @@
 //! every topic of a namespace and writes each message, and the derived
 //! channels, to an MCAP file until the run is done or it is asked to stop.
 //!
-//! It polls its subscribers every few milliseconds at nice 10: a subscriber
-//! buffers 128 samples, so it may fall behind by a tenth of a second at 1 kHz
-//! without losing one. Gaps in the state and trace cycles count any loss.
+//! It polls its subscribers every few milliseconds as SCHED_IDLE (nice 19
+//! where that is refused): a stage of the stack that wakes preempts it at
+//! once, and a subscriber buffers 128 samples, so it may fall behind by a
+//! tenth of a second at 1 kHz without losing one. Gaps in the state and trace
+//! cycles count any loss.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -29,8 +31,8 @@ const POLL: Duration = Duration::from_millis(5);
 const LINGER: Duration = Duration::from_millis(300);
 /// With no arm_sim left in the namespace for this long, the recording ends.
 const ORPHAN: Duration = Duration::from_secs(2);
-/// Niceness: below the stack's stages, above nothing it competes with.
-const NICE: i32 = 10;
+/// Niceness where SCHED_IDLE is refused: below every stage of the stack.
+const NICE: i32 = 19;
 
 /// `recorder --out FILE` + the common arguments.
 #[derive(Debug, clap::Parser)]
@@ -69,6 +71,8 @@ pub struct Report {
     pub state_gaps: u64,
     pub trace_gaps: u64,
     pub done_seen: bool,
+    /// Ran as SCHED_IDLE; else at `niceness`.
+    pub sched_idle: bool,
     pub niceness: Option<i32>,
     pub elapsed_s: f64,
 }
@@ -104,10 +108,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let ns = config.namespace.clone();
     let (qmin, qmax) = config.position_limits()?;
     let started = Instant::now();
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: changes this process's own scheduling policy, with a valid param.
+    let sched_idle = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } == 0;
     let mut report = Report {
         file: args.out.display().to_string(),
+        sched_idle,
         // SAFETY: setpriority changes this process's own niceness only.
-        niceness: (unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, NICE) } == 0).then_some(NICE),
+        niceness: (!sched_idle && unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, NICE) } == 0)
+            .then_some(NICE),
         ..Default::default()
     };
     let node = topics::create_node("recorder", &ns)?;

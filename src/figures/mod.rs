@@ -41,6 +41,9 @@ pub(crate) fn register_font() {
 
 /// The recorded run, column by column.
 pub struct Record {
+    /// Task time of each row, s: the plan's clock, which stands still while
+    /// the arm brakes (tick time would drift from the plan after a stall and
+    /// show that drift as tip error).
     pub t: Vec<f64>,
     pub q: Vec<Vec<f64>>,
     pub qd: Vec<Vec<f64>>,
@@ -49,10 +52,11 @@ pub struct Record {
 }
 
 impl Record {
-    /// The columns of a recording's `/arm/trace` rows.
-    pub fn from_traces(rows: &[record::TraceRow]) -> Self {
+    /// The columns of a recording's `/arm/trace` rows, at task time
+    /// `run_cycle`·`dt`.
+    pub fn from_traces(rows: &[record::TraceRow], dt: f64) -> Self {
         Record {
-            t: rows.iter().map(|r| r.t_s).collect(),
+            t: rows.iter().map(|r| r.run_cycle as f64 * dt).collect(),
             q: rows.iter().map(|r| r.q.clone()).collect(),
             qd: rows.iter().map(|r| r.qd.clone()).collect(),
             qdd: rows.iter().map(|r| r.qdd.clone()).collect(),
