@@ -166,7 +166,9 @@ fn receiving_allocates_nothing_and_sending_only_in_iceoryx2s_loan() {
                 observed[1] += taps.setpoint.drain(|m| sum += m.position[1]);
                 observed[2] += taps.reference.drain(|_, p| sum += p[0]);
                 observed[3] += taps.command.drain(|_, p| sum += p[0]);
-                observed[4] += taps.trace.drain(|h, p| sum += p[4 * n - 1] + h.cycle as f64);
+                observed[4] += taps
+                    .trace
+                    .drain(|h, p| sum += p[4 * n - 1] + h.cycle as f64);
                 observed[5] += taps.tracking.drain(|m| sum += m.error_m);
             });
             receiving += a;
