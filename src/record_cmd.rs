@@ -162,8 +162,11 @@ pub struct RecordArgs {
 
 /// Attaches to a running stack until it is done, Ctrl-C, or arm_sim is gone.
 pub fn record(args: RecordArgs) -> anyhow::Result<ExitCode> {
+    let report = args.out.with_extension("recorder.json");
     let mut argv: Vec<std::ffi::OsString> = vec![
         "recorder".into(),
+        "--report".into(),
+        report.clone().into_os_string(),
         "--namespace".into(),
         args.namespace.clone().into(),
         "--out".into(),
@@ -186,11 +189,18 @@ pub fn record(args: RecordArgs) -> anyhow::Result<ExitCode> {
     if result.is_ok() {
         let rec = Recording::open(&args.out)?;
         let counts = rec.counts()?;
+        let r: Value = std::fs::read_to_string(&report)
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or(Value::Null);
         eprintln!(
-            "polyarm: recorded {} messages from namespace '{}' into {}",
+            "polyarm: recorded {} messages from namespace '{}' into {} (state gaps {}, trace gaps {}; report {})",
             counts.values().sum::<u64>(),
             args.namespace,
-            args.out.display()
+            args.out.display(),
+            r["state_gaps"],
+            r["trace_gaps"],
+            report.display()
         );
     }
     Ok(bus::node::exit_code(result))

@@ -71,26 +71,10 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     let arm = Arm::new(config.links, config.link_length)?;
     let scene = scene::Scene::new(&task, arm)?;
     let n = arm.links();
-    let states: Vec<StateJson> = rec
-        .decode(Channel::State)?
-        .into_iter()
-        .map(|(_, s)| s)
-        .collect();
-    let setpoints: Vec<SetpointJson> = rec
-        .decode(Channel::Setpoint)?
-        .into_iter()
-        .map(|(_, s)| s)
-        .collect();
-    let references: Vec<ReferenceJson> = rec
-        .decode(Channel::Reference)?
-        .into_iter()
-        .map(|(_, s)| s)
-        .collect();
-    let commands: Vec<CommandJson> = rec
-        .decode(Channel::Command)?
-        .into_iter()
-        .map(|(_, s)| s)
-        .collect();
+    let states: Vec<StateJson> = rec.messages(Channel::State)?;
+    let setpoints: Vec<SetpointJson> = rec.messages(Channel::Setpoint)?;
+    let references: Vec<ReferenceJson> = rec.messages(Channel::Reference)?;
+    let commands: Vec<CommandJson> = rec.messages(Channel::Command)?;
     if setpoints.is_empty() || states.is_empty() {
         anyhow::bail!("{}: no setpoints or states to replay", args.file.display());
     }

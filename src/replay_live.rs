@@ -69,16 +69,8 @@ pub fn play(
     ik: SolverKind,
     dir: &Path,
 ) -> anyhow::Result<(PathBuf, String)> {
-    let states: Vec<StateJson> = rec
-        .decode(Channel::State)?
-        .into_iter()
-        .map(|(_, s)| s)
-        .collect();
-    let setpoints: Vec<SetpointJson> = rec
-        .decode(Channel::Setpoint)?
-        .into_iter()
-        .map(|(_, s)| s)
-        .collect();
+    let states: Vec<StateJson> = rec.messages(Channel::State)?;
+    let setpoints: Vec<SetpointJson> = rec.messages(Channel::Setpoint)?;
     let first = states.first().context("no states to play")?.stamps.state_ns;
     let mut events: Vec<(u64, Event)> = states
         .iter()

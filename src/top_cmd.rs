@@ -59,14 +59,6 @@ struct Window {
     done: bool,
 }
 
-fn us(later: u64, earlier: u64) -> f64 {
-    if later == 0 || earlier == 0 {
-        f64::NAN
-    } else {
-        (later as f64 - earlier as f64) * 1e-3
-    }
-}
-
 impl Window {
     fn arrive(&mut self, topic: &'static str, t: u64) {
         self.arrivals.entry(topic).or_default().push_back(t);
@@ -90,12 +82,13 @@ impl Window {
         taps.reference.drain(|_, _| self.arrive("ik/reference", t));
         taps.command.drain(|h, _| {
             self.arrive("safety/command", t);
-            let s = h.stamps;
+            // The recorder's hops, so that both show the same numbers.
+            let l = record::derive::Deriver::latency(h);
             let hops = [
-                us(s.planner_ns, s.lead_state_ns),
-                us(s.ik_ns, s.planner_ns),
-                us(s.safety_ns, s.ik_ns),
-                us(s.safety_ns, s.state_ns),
+                l.state_to_planner_us,
+                l.planner_to_ik_us,
+                l.ik_to_safety_us,
+                l.state_to_command_us,
             ];
             self.commands.push_back((t, hops, h.flags));
             self.covered.push_back((h.since_cycle, h.cycle));

@@ -11,18 +11,13 @@ use common::*;
 use serde_json::Value;
 
 fn replay(file: &std::path::Path, ik: &str, extra: &[&str]) -> Value {
-    let out = Command::new(POLYARM)
-        .args(["replay", "--json", "--ik", ik])
-        .args(extra)
-        .arg(file)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
+    let mut args: Vec<std::ffi::OsString> = ["replay", "--json", "--ik", ik]
+        .iter()
+        .chain(extra)
+        .map(Into::into)
+        .collect();
+    args.push(file.into());
+    serde_json::from_slice(&polyarm_ok(&args).stdout).unwrap()
 }
 
 /// The circle's recording holds every tick, and replaying it through the IK
@@ -147,5 +142,65 @@ fn top_attached_leaves_the_stack_alone() {
     assert!(text.contains("lost 0"), "{text}");
     let _ = std::fs::remove_dir_all(dir);
     std::thread::sleep(Duration::from_millis(10));
+    assert_no_leftovers(&ns);
+}
+
+/// `polyarm record` started before a stack that does not record itself:
+/// it waits for the stack, records it, and closes the file when it is done.
+#[test]
+fn polyarm_record_attaches_to_a_running_stack() {
+    let _guard = serial();
+    let ns = namespace("attach");
+    // Apart from the run's folder, which run_stack makes anew.
+    let dir = scratch(&format!("{ns}-recorder"));
+    let file = dir.join("attached.mcap");
+    let log_path = dir.join("record.log");
+    let mut recorder = Command::new(POLYARM)
+        .args(["record", "--namespace", &ns, "--out"])
+        .arg(&file)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log_path).unwrap())
+        .spawn()
+        .unwrap();
+    // It has tapped every topic once it says it is up.
+    let since = std::time::Instant::now();
+    while !std::fs::read_to_string(&log_path)
+        .unwrap()
+        .contains("recorder up")
+    {
+        assert!(
+            since.elapsed() < Duration::from_secs(30),
+            "the recorder did not come up"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let (code, s, _) = run_stack(&ns, &["--task", "circle", "--no-record", "--no-figures"]);
+    let status = recorder.wait().unwrap();
+    let log = std::fs::read_to_string(&log_path).unwrap();
+    assert!(status.success(), "{log}");
+    assert_eq!(code, 0, "{s:#}");
+    assert!(s["recording"].is_null(), "--no-record wrote a recording");
+    assert!(log.contains("recorded"), "{log}");
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("attached.recorder.json")).unwrap())
+            .unwrap();
+    assert_eq!(report["state_gaps"], 0, "{report:#}");
+    assert_eq!(report["trace_gaps"], 0, "{report:#}");
+    // Attached before the loop closed: every tick is in the file.
+    let csv = dir.join("attached.csv");
+    polyarm_ok(&[
+        "export".as_ref(),
+        "--csv".as_ref(),
+        "--out".as_ref(),
+        csv.as_os_str(),
+        file.as_os_str(),
+    ]);
+    let rows = std::fs::read_to_string(dir.join("attached.csv"))
+        .unwrap()
+        .lines()
+        .count() as u64
+        - 1;
+    assert_eq!(rows, s["trace_rows"].as_u64().unwrap());
     assert_no_leftovers(&ns);
 }

@@ -501,26 +501,11 @@ pub struct Taps {
     pub trace: SliceTap<TraceHeader>,
 }
 
-macro_rules! struct_tap {
-    ($node:expr, $ns:expr, $topic:expr, $payload:ty) => {{
-        let service = open_pubsub!($node, $ns, $topic, $payload, ())?;
-        StructTap {
-            subscriber: service
-                .subscriber_builder()
-                .buffer_size(BUFFER)
-                .create()
-                .map_err(|e| BusError::Port {
-                    service: service_name($ns, &$topic),
-                    reason: format!("subscriber: {e:?} (every observer place taken?)"),
-                })?,
-        }
-    }};
-}
-
-macro_rules! slice_tap {
-    ($node:expr, $ns:expr, $topic:expr, $header:ty) => {{
-        let service = open_pubsub!($node, $ns, $topic, [f64], $header)?;
-        SliceTap {
+/// An observer's subscriber: `$tap { subscriber }` on `$topic`, no listener.
+macro_rules! tap_port {
+    ($tap:ident, $node:expr, $ns:expr, $topic:expr, $payload:ty, $header:ty) => {{
+        let service = open_pubsub!($node, $ns, $topic, $payload, $header)?;
+        $tap {
             subscriber: service
                 .subscriber_builder()
                 .buffer_size(BUFFER)
@@ -540,11 +525,11 @@ macro_rules! slice_tap {
 /// [`BusError`] naming the service, e.g. when every observer place is taken.
 pub fn tap(node: &Node<ipc::Service>, namespace: &str) -> Result<Taps, BusError> {
     Ok(Taps {
-        state: slice_tap!(node, namespace, STATE, StateHeader),
-        setpoint: struct_tap!(node, namespace, SETPOINT, SetpointMsg),
-        tracking: struct_tap!(node, namespace, TRACKING, TrackingMsg),
-        reference: slice_tap!(node, namespace, REFERENCE, ReferenceHeader),
-        command: slice_tap!(node, namespace, COMMAND, CommandHeader),
-        trace: slice_tap!(node, namespace, TRACE, TraceHeader),
+        state: tap_port!(SliceTap, node, namespace, STATE, [f64], StateHeader),
+        setpoint: tap_port!(StructTap, node, namespace, SETPOINT, SetpointMsg, ()),
+        tracking: tap_port!(StructTap, node, namespace, TRACKING, TrackingMsg, ()),
+        reference: tap_port!(SliceTap, node, namespace, REFERENCE, [f64], ReferenceHeader),
+        command: tap_port!(SliceTap, node, namespace, COMMAND, [f64], CommandHeader),
+        trace: tap_port!(SliceTap, node, namespace, TRACE, [f64], TraceHeader),
     })
 }

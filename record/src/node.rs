@@ -31,6 +31,8 @@ const POLL: Duration = Duration::from_millis(5);
 const LINGER: Duration = Duration::from_millis(300);
 /// With no arm_sim left in the namespace for this long, the recording ends.
 const ORPHAN: Duration = Duration::from_secs(2);
+/// With no arm_sim in the namespace yet after this long, it ends too.
+const NEVER_CAME: Duration = Duration::from_secs(60);
 /// Niceness where SCHED_IDLE is refused: below every stage of the stack.
 const NICE: i32 = 19;
 
@@ -154,7 +156,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         error: None,
     };
     let mut done_at: Option<Instant> = None;
-    let mut arm_seen_at = Instant::now();
+    let mut arm_seen_at: Option<Instant> = None;
     let mut checked_at = Instant::now();
     loop {
         let stop = node.wait(POLL).is_err();
@@ -169,13 +171,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if checked_at.elapsed() > Duration::from_millis(500) {
             checked_at = Instant::now();
             if topics::find_node(&ns, "arm_sim") != Some(false) {
-                arm_seen_at = checked_at;
+                arm_seen_at = Some(checked_at);
             }
         }
-        let orphaned = arm_seen_at.elapsed() > ORPHAN;
+        // Gone after it was there; or never there (a stack that did not start).
+        let orphaned = arm_seen_at.map_or(started.elapsed() > NEVER_CAME, |t| t.elapsed() > ORPHAN);
         if stop || orphaned || done_at.is_some_and(|t| t.elapsed() > LINGER) {
             if orphaned && !recorder.report.done_seen {
-                tracing::warn!("no arm_sim in namespace '{ns}' any more: closing the recording");
+                tracing::warn!("no arm_sim in namespace '{ns}': closing the recording");
             }
             recorder.drain(&taps, &deriver);
             break;

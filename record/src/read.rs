@@ -115,16 +115,20 @@ impl Recording {
         Ok(out)
     }
 
+    /// Every message of `channel`, decoded, in log-time order.
+    ///
+    /// # Errors
+    /// As [`Recording::decode`].
+    pub fn messages<T: DeserializeOwned>(&self, channel: Channel) -> anyhow::Result<Vec<T>> {
+        Ok(self.decode(channel)?.into_iter().map(|(_, m)| m).collect())
+    }
+
     /// The `/arm/trace` rows in cycle order.
     ///
     /// # Errors
     /// As [`Recording::decode`]; a recording without a running tick.
     pub fn traces(&self) -> anyhow::Result<Vec<TraceRow>> {
-        let mut rows: Vec<TraceRow> = self
-            .decode::<TraceRow>(Channel::Trace)?
-            .into_iter()
-            .map(|(_, r)| r)
-            .collect();
+        let mut rows: Vec<TraceRow> = self.messages(Channel::Trace)?;
         rows.sort_by_key(|r| r.cycle);
         if rows.is_empty() {
             anyhow::bail!("{} holds no running tick", self.path.display());

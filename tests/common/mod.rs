@@ -33,6 +33,20 @@ pub fn scratch(ns: &str) -> PathBuf {
     dir
 }
 
+/// Runs `polyarm <args>`, which must succeed; its output.
+pub fn polyarm_ok<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> std::process::Output {
+    let out = Command::new(POLYARM).args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "polyarm {:?}: {}",
+        args.iter()
+            .map(|a| a.as_ref().to_string_lossy().into_owned())
+            .collect::<Vec<_>>(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 /// The python of `target/<venv>`, with `requirements` (relative to the
 /// repository) installed; made if missing or stale, as `.ci/run` makes it.
 /// Fails, saying what to install, when python3 or its venv module is missing.
@@ -363,16 +377,8 @@ pub fn check_recording(s: &serde_json::Value, dir: &std::path::Path) {
         "{rms} vs {live_rms}"
     );
     // The CSV export: one row per trace, every row as wide as the header.
-    let out = std::process::Command::new(POLYARM)
-        .args(["export", "--csv"])
-        .arg(dir.join("run.mcap"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let mcap = dir.join("run.mcap");
+    polyarm_ok(&["export".as_ref(), "--csv".as_ref(), mcap.as_os_str()]);
     let csv = std::fs::read_to_string(dir.join("joints.csv")).unwrap();
     let mut lines = csv.lines();
     let n = s["links"].as_u64().unwrap() as usize;
