@@ -92,7 +92,20 @@ fn node(role: Role, args: Vec<OsString>) -> ExitCode {
     bus::node::exit_code(result)
 }
 
-fn main() -> anyhow::Result<ExitCode> {
+/// An error ends the command with one line on stderr (its causes joined by
+/// `: `) and exit code 1; a run that is not ok has its own codes (see `run`).
+fn main() -> ExitCode {
+    match command() {
+        Ok(code) => code,
+        Err(e) => {
+            let chain: Vec<String> = e.chain().map(ToString::to_string).collect();
+            eprintln!("error: {}", chain.join(": "));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn command() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
     if cli.show_default_config {
         print!("{}", bus::StackConfig::default().to_toml());

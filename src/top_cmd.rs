@@ -249,8 +249,11 @@ pub fn run(args: TopArgs) -> anyhow::Result<ExitCode> {
     let mut next = Instant::now() + interval;
     let result = (|| -> anyhow::Result<()> {
         loop {
-            // Drain often, draw at the interval: a subscriber buffers 128 samples.
-            std::thread::sleep(Duration::from_millis(5));
+            // Drain often, draw at the interval: a subscriber buffers 128
+            // samples. Ctrl-C or SIGTERM (in --plain mode) ends the wait.
+            if node.wait(Duration::from_millis(5)).is_err() {
+                return Ok(());
+            }
             window.drain(&taps);
             if terminal.is_some() && ratatui::crossterm::event::poll(Duration::ZERO)? {
                 if let ratatui::crossterm::event::Event::Key(k) = ratatui::crossterm::event::read()?

@@ -204,3 +204,36 @@ fn polyarm_record_attaches_to_a_running_stack() {
     assert_eq!(rows, s["trace_rows"].as_u64().unwrap());
     assert_no_leftovers(&ns);
 }
+
+/// A file that is not a recording, or an export without a format, ends with
+/// one line that names what is wrong, and exit code 1.
+#[test]
+fn bad_recordings_are_refused_in_one_line() {
+    let dir = scratch(&namespace("badrec"));
+    let not_mcap = dir.join("not.mcap");
+    std::fs::write(&not_mcap, b"this is not an MCAP file").unwrap();
+    let missing = dir.join("missing.mcap");
+    for (args, says) in [
+        (
+            vec![
+                "replay".into(),
+                "--ik".into(),
+                "pinv".into(),
+                not_mcap.clone().into_os_string(),
+            ],
+            "not.mcap",
+        ),
+        (
+            vec!["export".into(), "--csv".into(), missing.into_os_string()],
+            "missing.mcap",
+        ),
+        (vec!["export".into(), not_mcap.into_os_string()], "--csv"),
+    ] as [(Vec<std::ffi::OsString>, &str); 3]
+    {
+        let out = Command::new(POLYARM).args(&args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {stderr}");
+        assert_eq!(stderr.lines().count(), 1, "{args:?}: {stderr}");
+        assert!(stderr.contains(says), "{args:?}: {stderr}");
+    }
+}

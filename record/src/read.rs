@@ -83,7 +83,12 @@ impl Recording {
             .attachment_indexes
             .iter()
             .find(|a| a.name == name)
-            .ok_or_else(|| anyhow!("{}: no attachment {name}", self.path.display()))?;
+            .ok_or_else(|| {
+                anyhow!(
+                    "{}: no attachment {name} (polyarm run attaches it; give polyarm record --config and --task)",
+                    self.path.display()
+                )
+            })?;
         let a = mcap::read::attachment(&self.bytes, index)
             .map_err(|e| anyhow!("{}: attachment {name}: {e}", self.path.display()))?;
         Ok(a.data.into_owned())
