@@ -53,6 +53,55 @@ struct Row {
     compute_replayed_ns: u64,
 }
 
+/// Replayed references by task cycle: `[q_ref | q̇_ref | q̈_ref]` and the IK's time, ns.
+type Replayed = BTreeMap<i64, (Vec<f64>, u64)>;
+
+/// The recorded input of an offline replay.
+struct Offline<'a> {
+    first_setpoint: &'a BTreeMap<i64, &'a SetpointJson>,
+    first_reference: &'a BTreeMap<i64, &'a ReferenceJson>,
+    states: &'a [StateJson],
+    default_structure: Structure,
+    /// The IK's restart rule: a setpoint this far after the last one resets it.
+    gap_cycles: i64,
+    dt: f64,
+}
+
+impl Offline<'_> {
+    /// The setpoints in task order through `plugin`, as the IK process runs
+    /// it: reset from the joints it had measured, then one solve per setpoint.
+    fn solve<P: IkPlugin>(&self, mut plugin: P) -> Replayed {
+        let n = self.default_structure.links();
+        let mut replayed = BTreeMap::new();
+        let mut last: Option<i64> = None;
+        for (&r, sp) in self.first_setpoint {
+            // The newest state the IK had when it solved this setpoint.
+            let when = self
+                .first_reference
+                .get(&r)
+                .map_or(sp.stamps.planner_ns, |x| x.stamps.ik_ns);
+            let newer = self.states.partition_point(|s| s.stamps.state_ns <= when);
+            let measured = &self.states[newer.saturating_sub(1)];
+            if last.is_none_or(|l| r > l + self.gap_cycles) {
+                plugin.reset(&measured.q);
+            }
+            let periods = last.map_or(1, |l| (r - l).max(1));
+            last = Some(r);
+            let setpoint = ik::node::setpoint_of(&sp.to_msg(), self.default_structure);
+            let mut out = vec![0.0; 3 * n];
+            let started = Instant::now();
+            let (q, rest) = out.split_at_mut(n);
+            let (qd, qdd) = rest.split_at_mut(n);
+            let solved = plugin.solve(&setpoint, self.dt * periods as f64, q, qd, qdd);
+            let ns = started.elapsed().as_nanos() as u64;
+            if solved.is_ok() {
+                replayed.insert(r, (out, ns));
+            }
+        }
+        replayed
+    }
+}
+
 fn pct(v: &mut [f64], q: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -91,39 +140,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     }
 
     let default_structure = Structure::arc(n, false)?;
-    let gap_cycles = i64::from(config.deadline_cycles);
-    let dt = config.period_s();
-    let mut replayed: BTreeMap<i64, (Vec<f64>, u64)> = BTreeMap::new();
-    macro_rules! replay_with {
-        ($plugin:expr) => {{
-            let mut plugin = $plugin;
-            let mut last: Option<i64> = None;
-            for (&r, sp) in &first_setpoint {
-                // The newest state the IK had when it solved this setpoint.
-                let when = first_reference
-                    .get(&r)
-                    .map_or(sp.stamps.planner_ns, |x| x.stamps.ik_ns);
-                let newer = states.partition_point(|s| s.stamps.state_ns <= when);
-                let measured = &states[newer.saturating_sub(1)];
-                if last.is_none_or(|l| r > l + gap_cycles) {
-                    IkPlugin::reset(&mut plugin, &measured.q);
-                }
-                let periods = last.map_or(1, |l| (r - l).max(1));
-                last = Some(r);
-                let setpoint = ik::node::setpoint_of(&sp.to_msg(), default_structure);
-                let mut out = vec![0.0; 3 * n];
-                let started = Instant::now();
-                let (q, rest) = out.split_at_mut(n);
-                let (qd, qdd) = rest.split_at_mut(n);
-                let solved =
-                    IkPlugin::solve(&mut plugin, &setpoint, dt * periods as f64, q, qd, qdd);
-                let ns = started.elapsed().as_nanos() as u64;
-                if solved.is_ok() {
-                    replayed.insert(r, (out, ns));
-                }
-            }
-        }};
-    }
+    let mut replayed: Replayed = BTreeMap::new();
     let mut qp_recorded: BTreeMap<i64, bool> = BTreeMap::new();
     for c in &commands {
         if c.flags & flags::STALE == 0 && c.run_cycle >= 0 {
@@ -156,10 +173,18 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         }
         live_file = Some(path.display().to_string());
     } else {
-        match args.ik {
-            SolverKind::Polygon => replay_with!(PolygonIk::new(&arm)),
-            SolverKind::Pinv => replay_with!(PinvIk::new(&arm)),
-        }
+        let offline = Offline {
+            first_setpoint: &first_setpoint,
+            first_reference: &first_reference,
+            states: &states,
+            default_structure,
+            gap_cycles: i64::from(config.deadline_cycles),
+            dt: config.period_s(),
+        };
+        replayed = match args.ik {
+            SolverKind::Polygon => offline.solve(PolygonIk::new(&arm)),
+            SolverKind::Pinv => offline.solve(PinvIk::new(&arm)),
+        };
         // The safety filter on the replayed references, against the recorded states.
         let mut filter = FilterCycle::new(&config, arm, scene.obstacles.clone())?;
         let mut out = vec![0.0; n];

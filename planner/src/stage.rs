@@ -110,19 +110,24 @@ impl Stage {
                 .with_bend(d.bend * k)
         };
         let zero = ShapeParams::default();
+        // The tip's motion and the shape that makes it, in this stage.
+        let sample = |structure: Structure,
+                      (x, v, a): (Vector2<f64>, Vector2<f64>, Vector2<f64>),
+                      params: ShapeParams,
+                      (rates, accs): (ShapeParams, ShapeParams)| PlanSample {
+            position: x,
+            velocity: v,
+            acceleration: a,
+            structure,
+            params,
+            rates,
+            accelerations: accs,
+            stage: index,
+        };
         let shaped =
             |structure: Structure, params: ShapeParams, rates: ShapeParams, accs: ShapeParams| {
-                let (x, v, a) = structure.tip_motion(l, &params, &rates, &accs);
-                PlanSample {
-                    position: x,
-                    velocity: v,
-                    acceleration: a,
-                    structure,
-                    params,
-                    rates,
-                    accelerations: accs,
-                    stage: index,
-                }
+                let tip = structure.tip_motion(l, &params, &rates, &accs);
+                sample(structure, tip, params, (rates, accs))
             };
         // Tip-driven stages get their shape from the exact inverse, as the IK will.
         let tip_driven = |structure: Structure,
@@ -133,19 +138,10 @@ impl Stage {
             let params = structure
                 .inverse(l, x, line_angle)
                 .map_err(|e| stage_err(index, self.kind(), e))?;
-            let (rates, accs) = structure
+            let motion = structure
                 .inverse_rates(l, &params, v, a, &zero, &zero)
                 .unwrap_or((zero, zero));
-            Ok(PlanSample {
-                position: x,
-                velocity: v,
-                acceleration: a,
-                structure,
-                params,
-                rates,
-                accelerations: accs,
-                stage: index,
-            })
+            Ok(sample(structure, (x, v, a), params, motion))
         };
         match &self.motion {
             Motion::Shape {
