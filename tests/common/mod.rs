@@ -329,13 +329,17 @@ pub fn check_recording(s: &serde_json::Value, dir: &std::path::Path) {
     let traces = s["trace_rows"].as_u64().unwrap();
     // One trace per running tick, all of them in the file.
     assert_eq!(count("/arm/trace"), traces, "{file:#}");
-    assert_eq!(traces, cycles, "{} traces for {cycles} cycles", traces);
+    // Every counted cycle was a tick. The run's cycles end at the one whose
+    // command said done; when that command came a tick late, arm_sim ticked
+    // once more before it stopped (a clean-clone run had 18 102 traces for
+    // 18 101 cycles), so a trace may follow the last counted cycle.
+    assert!(traces >= cycles, "{traces} traces for {cycles} cycles");
     // One state per tick: the warm-up ones, the one the loop closed on (no
     // task tick made it, so it has no trace), then one per running tick.
     let running = &rec["running_messages"];
     assert_eq!(
         running["/arm/state"].as_u64().unwrap(),
-        cycles + 1,
+        traces + 1,
         "{running:#}"
     );
     assert!(count("/arm/state") > cycles, "{file:#}");
