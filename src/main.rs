@@ -12,6 +12,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 mod bench_cmd;
 mod bench_report;
 mod chaos_cmd;
+mod claims_cmd;
 mod figures;
 mod footprint;
 mod ik_cmd;
@@ -19,6 +20,7 @@ mod record_cmd;
 mod replay_cmd;
 mod replay_live;
 mod run_cmd;
+mod search_cmd;
 mod summary;
 mod supervisor;
 mod top_cmd;
@@ -53,8 +55,12 @@ enum Command {
     Replay(replay_cmd::ReplayArgs),
     /// Live view of a running stack: rates, CPU, per-hop latency, QP-active, stale and lost cycles.
     Top(top_cmd::TopArgs),
-    /// Solve one target with the polygon or pseudo-inverse IK.
+    /// Solve one target with the polygon, network or pseudo-inverse IK.
     Ik(ik_cmd::IkArgs),
+    /// The planner's stage search alone, with its cost (`--compare`: against the arc-first search).
+    Search(search_cmd::SearchArgs),
+    /// Measure the paper's claims for its network against the exact inverse and the pseudo-inverse.
+    Claims(claims_cmd::ClaimsArgs),
     /// Remove what a finished (or killed) stack left in /dev/shm and /tmp/iceoryx2.
     Clean {
         /// Namespace of the stack.
@@ -113,6 +119,8 @@ fn command() -> anyhow::Result<ExitCode> {
     }
     match cli.command {
         Some(Command::Ik(args)) => ik_cmd::run(args),
+        Some(Command::Claims(args)) => claims_cmd::run(args),
+        Some(Command::Search(args)) => search_cmd::run(args),
         Some(Command::Bench(args)) => bench_cmd::run(args),
         Some(Command::Chaos(args)) => chaos_cmd::run(args),
         Some(Command::Node { role, args }) => Ok(node(role, args)),

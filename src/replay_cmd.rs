@@ -184,6 +184,10 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         replayed = match args.ik {
             SolverKind::Polygon => offline.solve(PolygonIk::new(&arm)),
             SolverKind::Pinv => offline.solve(PinvIk::new(&arm)),
+            SolverKind::Nn => offline.solve(ik::NnIk::new(
+                &arm,
+                ik::Network::for_arm(n, config.ik.nn_weights.as_deref())?,
+            )?),
         };
         // The safety filter on the replayed references, against the recorded states.
         let mut filter = FilterCycle::new(&config, arm, scene.obstacles.clone())?;

@@ -90,6 +90,7 @@ pub fn play(
     config.ik.solver = match ik {
         SolverKind::Polygon => bus::IkSolver::Polygon,
         SolverKind::Pinv => bus::IkSolver::Pinv,
+        SolverKind::Nn => bus::IkSolver::Nn,
     };
     let run = dir.join(format!("replay-{}-live", ik.name()));
     std::fs::create_dir_all(&run).with_context(|| format!("creating {}", run.display()))?;

@@ -84,6 +84,8 @@ pub struct RunArgs {
 pub enum IkChoice {
     Polygon,
     Pinv,
+    /// The paper's neural network (the built-in weights for n, or `ik.nn_weights`).
+    Nn,
     /// Start every process but the IK; wait for one started by hand.
     External,
 }
@@ -93,6 +95,7 @@ impl IkChoice {
         match self {
             IkChoice::Polygon => "polygon",
             IkChoice::Pinv => "pinv",
+            IkChoice::Nn => "nn",
             IkChoice::External => "external",
         }
     }
@@ -103,6 +106,7 @@ impl From<ik::SolverKind> for IkChoice {
         match k {
             ik::SolverKind::Polygon => IkChoice::Polygon,
             ik::SolverKind::Pinv => IkChoice::Pinv,
+            ik::SolverKind::Nn => IkChoice::Nn,
         }
     }
 }
@@ -159,7 +163,7 @@ pub fn prepare(args: &RunArgs) -> anyhow::Result<Prepared> {
         overrides.push(format!("rate_hz={r}"));
     }
     match args.ik {
-        Some(ik @ (IkChoice::Polygon | IkChoice::Pinv)) => {
+        Some(ik @ (IkChoice::Polygon | IkChoice::Pinv | IkChoice::Nn)) => {
             overrides.push(format!("ik.solver=\"{}\"", ik.name()));
         }
         Some(IkChoice::External) => {

@@ -102,3 +102,95 @@ fn unreachable_and_bad_input_exit_2_with_one_line() {
         assert_eq!(stderr.lines().count(), 1, "{stderr}");
     }
 }
+
+#[test]
+fn nn_answer_is_the_networks_and_refuses_what_it_was_not_trained_for() {
+    let v = json(&[
+        "ik", "--links", "6", "--target", "2.5,2", "--solver", "nn", "--json",
+    ]);
+    assert_eq!(v["solver"], "nn");
+    assert_eq!(v["structure"], "P6");
+    // An approximation: near the exact answer, not at it.
+    let exact = json(&["ik", "--links", "6", "--target", "2.5,2", "--json"]);
+    let da = (v["alpha"].as_f64().unwrap() - exact["alpha"].as_f64().unwrap()).abs();
+    assert!(da > 1e-9 && da < 0.2, "α differs by {da}");
+    let e = v["error"].as_f64().unwrap();
+    assert!(e > 1e-9 && e < 1.0, "tip error {e}");
+    // n = 25 is beyond the largest built-in network (24): one line, exit 2.
+    let (code, _, stderr) = polyarm(&["ik", "--links", "25", "--target", "3,3", "--solver", "nn"]);
+    assert_eq!(code, 2);
+    assert!(
+        stderr.contains("no network covers an arc of 25 links"),
+        "{stderr}"
+    );
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+}
+
+#[test]
+fn claims_measure_the_network_against_the_exact_inverse() {
+    let v = json(&[
+        "claims",
+        "--links",
+        "3",
+        "--repeats",
+        "1",
+        "--pinv-every",
+        "20",
+        "--json",
+    ]);
+    let c = &v[0];
+    assert_eq!(c["links"], 3);
+    // m = 2..3, 199 α by 72 θ_rm, none on the training grid.
+    assert_eq!(c["grid_points"], 2 * 199 * 72);
+    let m = |name: &str| {
+        c["methods"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|m| m["method"] == name)
+            .unwrap()
+            .clone()
+    };
+    let (nn, exact, pinv) = (m("nn"), m("exact"), m("pinv"));
+    let f = |v: &serde_json::Value| v.as_f64().unwrap();
+    // The exact inverse: α to 1e-9 (it loses digits only near α = 1), tip to 1e-12.
+    assert!(f(&exact["alpha_error"]["max"]) < 1e-9);
+    assert!(f(&exact["tip_error_m"]["max"]) < 1e-12);
+    // The network with its 7·64 + 3 weights: off by far more.
+    assert_eq!(nn["stored_parameters"], 451);
+    assert_eq!(nn["control_parameters"], 2);
+    assert!(f(&nn["alpha_error"]["rms"]) > 1e3 * f(&exact["alpha_error"]["rms"]));
+    assert!(f(&nn["tip_error_m"]["rms"]) > 1e-3);
+    // The pseudo-inverse converges everywhere to its 1e-12 m tolerance.
+    assert_eq!(pinv["not_converged"], 0);
+    assert!(f(&pinv["tip_error_m"]["max"]) <= 1e-12 * 1.0001);
+    assert_eq!(pinv["control_parameters"], 3);
+    assert!(pinv["alpha_error"].is_null());
+    for m in [&nn, &exact, &pinv] {
+        assert!(f(&m["one_shot_ns"]) > 0.0 && f(&m["cycle_ns"]) > 0.0);
+    }
+}
+
+#[test]
+fn search_compares_with_the_arc_first_search() {
+    let v = json(&[
+        "search",
+        "--task",
+        "line-first",
+        "--compare",
+        "--repeats",
+        "1",
+        "--json",
+    ]);
+    assert_eq!(v[0]["found"], true, "{v}");
+    assert!(v[0]["structures"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|s| s.as_str().unwrap().starts_with('L')));
+    assert_eq!(v[1]["found"], false);
+    assert!(v[1]["error"]
+        .as_str()
+        .unwrap()
+        .contains("no structure from Pbar6"));
+}

@@ -64,6 +64,53 @@ fn structure_change_with_polygon_ik() {
     check_tracking("structure-change", "polygon");
 }
 
+/// A line-first sequence through the stack: the IK follows L_k P̄_m with link
+/// k bent during the changes, exactly (tasks/line-first.toml).
+#[test]
+fn line_first_task_with_polygon_ik() {
+    check_tracking("line-first", "polygon");
+}
+
+/// The paper's network as the IK: it is off by decimetres (see `polyarm
+/// claims`), but the stack stays within every limit and completes the circle.
+#[test]
+fn circle_with_nn_ik_stays_within_limits() {
+    let _guard = serial();
+    let ns = namespace("cirnn");
+    let (code, s, _) = run_stack(
+        &ns,
+        &["--task", "circle", "--ik", "nn", "--set", TEST_DEADLINE],
+    );
+    assert_eq!(code, 0, "summary: {s:#}");
+    assert_eq!(s["ok"], true, "{:?}", s["problems"]);
+    assert_eq!(s["ik"], "nn");
+    assert_eq!(s["lost_cycles"], 0);
+    assert!(s["max_joint_speed_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
+    let rms = s["rms_tip_error_m"].as_f64().unwrap();
+    assert!(rms > 1e-3 && rms < 1.0, "tip error rms {rms} m");
+    assert_no_leftovers(&ns);
+}
+
+/// The bottle with the network: no limit is exceeded and no link touches the
+/// glass, but the tip misses the inspection point by far more than 1 mm, so
+/// the run is not ok. The paper's "higher precision" does not hold here.
+#[test]
+fn bottle_with_nn_ik_is_safe_but_misses_the_point() {
+    let _guard = serial();
+    let ns = namespace("botnn");
+    let (code, s, _) = run_stack(&ns, &["--task", "bottle", "--ik", "nn", "--no-record"]);
+    assert_ne!(code, 0);
+    assert_eq!(s["ok"], false);
+    let problems = s["problems"].to_string();
+    assert!(problems.contains("from inspection point 1"), "{problems}");
+    assert!(!problems.contains("limit violations"), "{problems}");
+    assert!(!problems.contains("touched"), "{problems}");
+    assert_eq!(s["lost_cycles"], 0);
+    let nearest = s["inspection"][0]["nearest_m"].as_f64().unwrap();
+    assert!(nearest > 0.01, "the tip came {nearest} m from the point");
+    assert_no_leftovers(&ns);
+}
+
 /// The pseudo-inverse tracks the tip only. During a structure change the tip
 /// does not move, so the pinv arm does not change structure: it holds still.
 #[test]

@@ -14,6 +14,8 @@ pub enum IkSolver {
     Polygon,
     /// Damped Jacobian pseudo-inverse (eqs 3–4).
     Pinv,
+    /// The paper's neural network (eq 23) and its calculator.
+    Nn,
 }
 
 impl IkSolver {
@@ -21,6 +23,7 @@ impl IkSolver {
         match self {
             IkSolver::Polygon => "polygon",
             IkSolver::Pinv => "pinv",
+            IkSolver::Nn => "nn",
         }
     }
     pub fn code(self) -> u32 {
@@ -81,8 +84,12 @@ impl PerJoint {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct IkConfig {
-    /// `polygon` or `pinv`. Not part of the stack hash: IKs are swapped live.
+    /// `polygon`, `pinv` or `nn`. Not part of the stack hash: IKs are swapped live.
     pub solver: IkSolver,
+    /// With `nn`: a weights file (`docs/nn-weights.md`); unset, the built-in
+    /// network trained for the arm's n.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub nn_weights: Option<std::path::PathBuf>,
 }
 
 /// `[limits]`

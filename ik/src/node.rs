@@ -17,10 +17,11 @@ use kinematics::{Arm, Order, ShapeParams, Structure};
 use nalgebra::Vector2;
 use serde::Serialize;
 
+use crate::nn::{Network, NnIk};
 use crate::plugin::IkPlugin;
 use crate::solver::{PinvIk, PolygonIk, Setpoint};
 
-/// `ik [--solver polygon|pinv]` + the common arguments.
+/// `ik [--solver polygon|pinv|nn]` + the common arguments.
 #[derive(Debug, clap::Parser)]
 #[command(name = "ik", about = "polyarm IK: tip setpoints → joint references")]
 pub struct Args {
@@ -64,12 +65,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let solver = match args.solver {
         Some(crate::SolverKind::Polygon) => Some(IkSolver::Polygon),
         Some(crate::SolverKind::Pinv) => Some(IkSolver::Pinv),
+        Some(crate::SolverKind::Nn) => Some(IkSolver::Nn),
         None => None,
     };
     let config = args.common.load_config(&[])?;
     match solver.unwrap_or(config.ik.solver) {
         IkSolver::Polygon => run_plugin(args.common, args.floor, PolygonIk::new),
         IkSolver::Pinv => run_plugin(args.common, args.floor, PinvIk::new),
+        IkSolver::Nn => {
+            // Read and checked before the node is up: a bad file is a one-line error.
+            let arm = Arm::new(config.links, config.link_length)?;
+            let net = Network::for_arm(arm.links(), config.ik.nn_weights.as_deref())?;
+            let ik = NnIk::new(&arm, net)?;
+            tracing::info!(sha256 = ik.network().sha256(), "nn weights checked");
+            run_plugin(args.common, args.floor, move |_| ik)
+        }
     }
 }
 

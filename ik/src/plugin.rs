@@ -3,9 +3,10 @@
 //! config handshake, task order, re-sends of a repeated window, the restart
 //! from the measured joints after a gap, DONE, and the report.
 //!
-//! The built-in IKs ([`crate::PolygonIk`], [`crate::PinvIk`]) are plugins;
+//! The built-in IKs ([`crate::PolygonIk`], [`crate::PinvIk`], [`crate::NnIk`]) are plugins;
 //! `examples/custom_ik.rs` is a minimal one.
 
+use crate::nn::NnIk;
 use crate::solver::{IkError, PinvIk, PolygonIk, Setpoint};
 
 /// An inverse kinematics the stack can run.
@@ -78,5 +79,26 @@ impl IkPlugin for PinvIk {
         qdd: &mut [f64],
     ) -> Result<(), IkError> {
         self.solve_into(setpoint, elapsed, q, qd, qdd)
+    }
+}
+
+impl IkPlugin for NnIk {
+    const NAME: &'static str = "nn";
+    const CODE: u32 = 2;
+
+    fn reset(&mut self, measured_joints: &[f64]) {
+        self.reset_to(measured_joints);
+    }
+
+    /// Open loop at each setpoint, like the polygon IK: the elapsed time does not enter.
+    fn solve(
+        &mut self,
+        setpoint: &Setpoint,
+        _elapsed: f64,
+        q: &mut [f64],
+        qd: &mut [f64],
+        qdd: &mut [f64],
+    ) -> Result<(), IkError> {
+        self.solve_into(setpoint, q, qd, qdd)
     }
 }

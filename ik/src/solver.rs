@@ -20,6 +20,8 @@ pub enum SolverKind {
     Polygon,
     /// Damped Jacobian pseudo-inverse (eqs 3–4).
     Pinv,
+    /// The paper's neural network (eq 23) and its calculator (`ik::nn`).
+    Nn,
 }
 
 impl SolverKind {
@@ -27,6 +29,7 @@ impl SolverKind {
         match self {
             SolverKind::Polygon => "polygon",
             SolverKind::Pinv => "pinv",
+            SolverKind::Nn => "nn",
         }
     }
 }
@@ -39,6 +42,8 @@ pub enum IkError {
     Shape(#[from] ShapeError),
     #[error(transparent)]
     Pinv(#[from] PinvError),
+    #[error(transparent)]
+    Nn(#[from] crate::nn::NnError),
     #[error("structure {structure} has {links} links, the arm has {arm_links}")]
     StructureMismatch {
         structure: String,
@@ -72,7 +77,8 @@ pub struct Solution {
 }
 
 /// Solves one target from rest. The pseudo-inverse starts from the half-2n-gon
-/// P_n with α = 0 (well away from the straight singularity).
+/// P_n with α = 0 (well away from the straight singularity); the network is
+/// the built-in one for the arm's n.
 ///
 /// # Errors
 /// [`IkError`] on unreachable or non-finite targets or a structure that does not fit.
@@ -96,6 +102,13 @@ pub fn solve_once(
         SolverKind::Polygon => {
             fit(structure)?;
             let p = structure.inverse(arm.link_length(), target, line_angle)?;
+            structure.joint_angles_into(&p, &mut joints)?;
+            (Some(p), 0, true)
+        }
+        SolverKind::Nn => {
+            fit(structure)?;
+            let nn = crate::nn::NnIk::new(arm, crate::nn::Network::built_in(n)?)?;
+            let p = nn.shape(structure, target, line_angle, 0.0)?;
             structure.joint_angles_into(&p, &mut joints)?;
             (Some(p), 0, true)
         }

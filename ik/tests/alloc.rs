@@ -1,7 +1,8 @@
-//! Both IKs' cycle (`solve_into`) makes no heap allocation after warm-up.
+//! The IKs' cycle (`solve_into`: polygon, pinv, nn) makes no heap allocation after warm-up.
 
 use bus::alloc_count::{count, Counting};
 use ik::solver::{PinvIk, PolygonIk, Setpoint};
+use ik::{Network, NnIk};
 use kinematics::{Arm, ShapeParams, Structure};
 use nalgebra::Vector2;
 
@@ -33,6 +34,9 @@ fn an_ik_cycle_allocates_nothing() {
         let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
         let mut polygon = PolygonIk::new(&arm);
         let mut pinv = PinvIk::new(&arm);
+        // The network covers n ≤ 24; n = 100 runs it on a file trained to 24
+        // links only where it is refused, so it is timed up to 24.
+        let mut nn = (n <= 24).then(|| NnIk::new(&arm, Network::built_in(n).unwrap()).unwrap());
         let start = {
             let sp = setpoint(n, 0);
             let p = sp.structure.inverse(1.0, sp.position, 0.0).unwrap();
@@ -42,6 +46,11 @@ fn an_ik_cycle_allocates_nothing() {
         };
         polygon.reset_to(&start);
         pinv.reset_to(&start);
+        if let Some(nn) = nn.as_mut() {
+            nn.reset_to(&start);
+            nn.solve_into(&setpoint(n, 0), &mut q, &mut qd, &mut qdd)
+                .unwrap();
+        }
         polygon
             .solve_into(&setpoint(n, 0), &mut q, &mut qd, &mut qdd)
             .unwrap();
@@ -53,6 +62,9 @@ fn an_ik_cycle_allocates_nothing() {
                 polygon.solve_into(&sp, &mut q, &mut qd, &mut qdd).unwrap();
                 pinv.solve_into(&sp, 0.001, &mut q, &mut qd, &mut qdd)
                     .unwrap();
+                if let Some(nn) = nn.as_mut() {
+                    nn.solve_into(&sp, &mut q, &mut qd, &mut qdd).unwrap();
+                }
             }
         });
         assert_eq!(allocations, 0, "n = {n}");

@@ -1,10 +1,19 @@
-//! Structure change P_m L_k → P_{m+1} L_{k−1} and back (section III.C, paper-notes §10).
+//! Structure changes P_m L_k ↔ P_{m+1} L_{k−1} (section III.C, paper-notes §10)
+//! and, line first, L_k P_m ↔ L_{k−1} P_{m+1}.
 //!
-//! The distal end D of link m+1 and every link beyond it stay still. Link m+1
-//! turns about D by the angle β (its absolute direction); the tip of P_m follows
-//! its proximal end `E = D − l·(cos β, sin β)` (eqs 41–43), solved exactly by the
-//! P_m inverse. At the end the m+1 links form the P_{m+1} whose chord ends at D.
-//! Progress σ ∈ [0, 1] drives β linearly, so any time profile can be laid over it.
+//! Arc first: the distal end D of link m+1 and every link beyond it stay still.
+//! Link m+1 turns about D by the angle β (its absolute direction); the tip of
+//! P_m follows its proximal end `E = D − l·(cos β, sin β)` (eqs 41–43), solved
+//! exactly by the P_m inverse. At the end the m+1 links form the P_{m+1} whose
+//! chord ends at D.
+//!
+//! Line first, the same motion with base and tip swapped: the first k−1 links
+//! and the tip T stay still; link k turns about its proximal end B, and P_m
+//! spans from link k's distal end `B + l·(cos β, sin β)` to T. In both, P_m's
+//! chord is `C − l·(cos β, sin β)` with C = D or C = T − B, the chord of the
+//! P_{m+1} at the other end; only which end of P_{m+1} link m+1 (or k) becomes
+//! differs. Progress σ ∈ [0, 1] drives β linearly, so any time profile can be
+//! laid over it.
 
 use nalgebra::Vector2;
 use thiserror::Error;
@@ -18,8 +27,6 @@ use crate::structure::{Order, Structure, StructureError};
 #[derive(Debug, Clone, PartialEq, Error)]
 #[non_exhaustive]
 pub enum ChangeError {
-    #[error("structure change needs an arc-first structure P_m L_k, got {structure}")]
-    NotArcFirst { structure: String },
     #[error("{structure} has no line link to take into the arc")]
     NoLineLink { structure: String },
     #[error("{structure} cannot shrink: its arc would have fewer than 2 links")]
@@ -53,7 +60,7 @@ pub struct StructureChange {
     /// P_{m+1} L_{k−1} at the other end.
     large: Structure,
     large_params: ShapeParams,
-    /// D, the distal end of link m+1.
+    /// C: D, the distal end of link m+1 (arc first), or T − B (line first).
     pivot: Vector2<f64>,
     /// β at the P_m L_k end and at the P_{m+1} L_{k−1} end.
     start_angle: f64,
@@ -63,20 +70,15 @@ pub struct StructureChange {
 }
 
 impl StructureChange {
-    /// P_m L_k (params `from`) → P_{m+1} L_{k−1}.
+    /// P_m L_k (params `from`) → P_{m+1} L_{k−1}, or L_k P_m → L_{k−1} P_{m+1}.
     ///
     /// # Errors
-    /// [`ChangeError`] for a line-first structure, k = 0, or bad parameters.
+    /// [`ChangeError`] for k = 0 or bad parameters.
     pub fn grow(
         link_length: f64,
         from: Structure,
         params: ShapeParams,
     ) -> Result<Self, ChangeError> {
-        if from.order() != Order::ArcFirst {
-            return Err(ChangeError::NotArcFirst {
-                structure: from.to_string(),
-            });
-        }
         if from.line_links() == 0 {
             return Err(ChangeError::NoLineLink {
                 structure: from.to_string(),
@@ -87,20 +89,24 @@ impl StructureChange {
         let m = from.arc_links();
         let chord = from.tip(link_length, &params) - from.line_vector(link_length, &params);
         let beta0 = params.line_angle;
+        // P_m's chord plus link m+1 (or link k): the chord of P_{m+1}.
         let pivot = chord + link_length * Vector2::new(beta0.cos(), beta0.sin());
-        let large = Structure::new(
-            m + 1,
-            from.line_links() - 1,
-            Order::ArcFirst,
-            from.mirrored(),
-        )?;
+        let large = Structure::new(m + 1, from.line_links() - 1, from.order(), from.mirrored())?;
         let extension = extension_from_chord(m + 1, link_length, pivot.norm()).extension;
         let rotation = unwrap_angle(pivot.y.atan2(pivot.x), params.rotation);
         let sign = if from.mirrored() { -1.0 } else { 1.0 };
-        // Fact 2: link m+1 of P_{m+1} points along θ_rm − θ1_std. Of the two ways
-        // to turn link m+1 about D, take the shorter one along which E stays within
-        // P_m's reach.
-        let shortest = unwrap_angle(rotation - sign * first_joint_angle(m + 1, extension), beta0);
+        // Fact 2: the last link of P_{m+1} points along θ_rm − θ1_std (arc first:
+        // link m+1 ends the arc), its first along θ_rm + θ1_std (line first: link
+        // k starts it). Of the two ways to turn the link, take the shorter one
+        // along which P_m's chord stays within its reach.
+        let end_side = match from.order() {
+            Order::ArcFirst => -sign,
+            Order::LineFirst => sign,
+        };
+        let shortest = unwrap_angle(
+            rotation + end_side * first_joint_angle(m + 1, extension),
+            beta0,
+        );
         let other = shortest - std::f64::consts::TAU.copysign(shortest - beta0);
         let reach = m as f64 * link_length * (1.0 + 1e-12);
         let stays_in_reach = |end: f64| {
@@ -133,34 +139,52 @@ impl StructureChange {
     }
 
     /// P_{m+1} L_{k−1} (params `from`) → P_m L_k, the new line link aligned with
-    /// θ_rk (`from.line_angle`, also for k − 1 = 0, where it sets the new line's direction).
+    /// θ_rk (`from.line_angle`, also for k − 1 = 0, where it sets the new line's
+    /// direction). A line-first `from` shrinks line first; a pure arc shrinks
+    /// arc first (see [`StructureChange::shrink_to`]).
     ///
     /// # Errors
-    /// [`ChangeError`] for a line-first structure, m + 1 < 3, or when E is out of P_m's reach.
+    /// [`ChangeError`] for m + 1 < 3, or when P_m's chord is out of its reach.
     pub fn shrink(
         link_length: f64,
         from: Structure,
         params: ShapeParams,
     ) -> Result<Self, ChangeError> {
-        if from.order() != Order::ArcFirst {
-            return Err(ChangeError::NotArcFirst {
-                structure: from.to_string(),
-            });
-        }
+        Self::shrink_to(link_length, from, params, from.order())
+    }
+
+    /// [`StructureChange::shrink`] into `order`: for a pure arc P_{m+1},
+    /// [`Order::LineFirst`] gives L_1 P_m (the new line link at the base). A
+    /// structure that has a line keeps its own order.
+    ///
+    /// # Errors
+    /// As [`StructureChange::shrink`].
+    pub fn shrink_to(
+        link_length: f64,
+        from: Structure,
+        params: ShapeParams,
+        order: Order,
+    ) -> Result<Self, ChangeError> {
         if from.arc_links() < 3 {
             return Err(ChangeError::ArcTooShort {
                 structure: from.to_string(),
             });
         }
         from.check_params(&params)?;
+        let order = if from.line_links() > 0 {
+            from.order()
+        } else {
+            order
+        };
         let params = params.with_bend(0.0);
         let chord = from.tip(link_length, &params) - from.line_vector(link_length, &params);
         let beta = params.line_angle;
+        // P_m's chord once the new line link lies along θ_rk.
         let proximal = chord - link_length * Vector2::new(beta.cos(), beta.sin());
         let small = Structure::new(
             from.arc_links() - 1,
             from.line_links() + 1,
-            Order::ArcFirst,
+            order,
             from.mirrored(),
         )?;
         let arc = Structure::arc(small.arc_links(), small.mirrored())?;
@@ -200,7 +224,7 @@ impl StructureChange {
     pub fn sampled_structure(&self) -> Structure {
         self.small
     }
-    /// D, the fixed distal end of link m+1.
+    /// C: D, the fixed distal end of link m+1 (arc first), or T − B (line first).
     pub fn pivot(&self) -> Vector2<f64> {
         self.pivot
     }

@@ -21,9 +21,10 @@ pub struct ShapeParams {
     pub rotation: f64,
     /// Absolute direction θ_rk of the line, rad (eq 40; paper-notes §9). Unused when k = 0.
     pub line_angle: f64,
-    /// Bend b of the line's first link against θ_rk, rad, for P_m L_k only: link m+1
-    /// points along θ_rk + b. Zero except during a structure change (paper-notes §10),
-    /// where link m+1 turns about its distal end.
+    /// Bend b, rad, of the line link next to the arc against θ_rk: link m+1 of
+    /// P_m L_k (or link k of L_k P_m) points along θ_rk + b. Zero except during
+    /// a structure change (paper-notes §10), where that link turns about its
+    /// end away from the arc.
     pub bend: f64,
 }
 
@@ -134,9 +135,11 @@ impl Structure {
                 }
             }
             Order::LineFirst => {
+                // Link k, the line's last, points along θ_rk + b.
                 out[0] = p.line_angle;
                 out[1..k].fill(0.0);
-                out[k] = p.rotation + first - p.line_angle;
+                out[k - 1] += p.bend;
+                out[k] = p.rotation + first - p.line_angle - p.bend;
                 out[k + 1..].fill(inner);
             }
         }
@@ -149,14 +152,15 @@ impl Structure {
         Vector2::new(r * p.rotation.cos(), r * p.rotation.sin()) + self.line_vector(link_length, p)
     }
 
-    /// The line as two segments: (length, angle offset from θ_rk). The first is
-    /// link m+1 of an arc-first structure, which may bend; the rest is straight.
-    fn line_segments(&self, link_length: f64, bend: f64) -> [(f64, f64); 2] {
+    /// The line as two segments: (length, bent). The bent one is the link next
+    /// to the arc (link m+1 of P_m L_k, link k of L_k P_m), which turns by the
+    /// bend during a structure change; the rest is straight along θ_rk.
+    fn line_segments(&self, link_length: f64) -> [(f64, bool); 2] {
         let k = self.line_links() as f64;
-        if self.order() == Order::ArcFirst && self.line_links() > 0 {
-            [(link_length, bend), ((k - 1.0) * link_length, 0.0)]
-        } else {
-            [(0.0, 0.0), (k * link_length, 0.0)]
+        match (self.order(), self.line_links()) {
+            (_, 0) => [(0.0, false); 2],
+            (Order::ArcFirst, _) => [(link_length, true), ((k - 1.0) * link_length, false)],
+            (Order::LineFirst, _) => [((k - 1.0) * link_length, false), (link_length, true)],
         }
     }
 
@@ -165,10 +169,10 @@ impl Structure {
         if self.line_links() == 0 {
             return Vector2::zeros();
         }
-        self.line_segments(link_length, p.bend)
+        self.line_segments(link_length)
             .iter()
-            .map(|&(len, offset)| {
-                let a = p.line_angle + offset;
+            .map(|&(len, bent)| {
+                let a = p.line_angle + if bent { p.bend } else { 0.0 };
                 len * Vector2::new(a.cos(), a.sin())
             })
             .sum()
@@ -208,10 +212,10 @@ impl Structure {
         {
             return Err(ShapeError::NonFinite { what: "target" });
         }
-        let (line_angle, bend) = match (self.line_links(), self.order()) {
-            (0, _) => (0.0, 0.0),
-            (_, Order::LineFirst) => (line_angle, 0.0),
-            _ => (line_angle, bend),
+        let (line_angle, bend) = if self.line_links() == 0 {
+            (0.0, 0.0)
+        } else {
+            (line_angle, bend)
         };
         let line = ShapeParams::new(0.0, 0.0, line_angle).with_bend(bend);
         let chord = target - self.line_vector(link_length, &line);
@@ -277,16 +281,15 @@ impl Structure {
         if self.line_links() == 0 {
             line_rate = ShapeParams::default();
             line_acc = ShapeParams::default();
-        } else if self.order() == Order::LineFirst {
-            line_rate.bend = 0.0;
-            line_acc.bend = 0.0;
         }
         let mut chord_velocity = tip_velocity;
         let mut chord_acceleration = tip_acceleration;
-        let bends = [(p.bend, line_rate.bend, line_acc.bend), (0.0, 0.0, 0.0)];
-        for (&(len, _), (offset, offset_rate, offset_acc)) in
-            self.line_segments(link_length, p.bend).iter().zip(bends)
-        {
+        for &(len, bent) in &self.line_segments(link_length) {
+            let (offset, offset_rate, offset_acc) = if bent {
+                (p.bend, line_rate.bend, line_acc.bend)
+            } else {
+                (0.0, 0.0, 0.0)
+            };
             let (s, c) = (p.line_angle + offset).sin_cos();
             let w = line_rate.line_angle + offset_rate;
             let dw = line_acc.line_angle + offset_acc;
@@ -344,15 +347,13 @@ impl Structure {
         let mut velocity = r_rate * radial + r * w * tangential;
         let mut acceleration = (r_acc - r * w * w) * radial
             + (2.0 * r_rate * w + r * accelerations.rotation) * tangential;
-        let bends = if self.order() == Order::ArcFirst {
-            [(p.bend, rates.bend, accelerations.bend), (0.0, 0.0, 0.0)]
-        } else {
-            [(0.0, 0.0, 0.0); 2]
-        };
         if self.line_links() > 0 {
-            for (&(len, _), (offset, offset_rate, offset_acc)) in
-                self.line_segments(link_length, p.bend).iter().zip(bends)
-            {
+            for &(len, bent) in &self.line_segments(link_length) {
+                let (offset, offset_rate, offset_acc) = if bent {
+                    (p.bend, rates.bend, accelerations.bend)
+                } else {
+                    (0.0, 0.0, 0.0)
+                };
                 let (s, c) = (p.line_angle + offset).sin_cos();
                 let w = rates.line_angle + offset_rate;
                 let dw = accelerations.line_angle + offset_acc;

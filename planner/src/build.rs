@@ -1,7 +1,7 @@
 //! Stage specs turned into timed [`Stage`]s, one spec at a time, from the
 //! scene's start pose: each stage starts where the one before ended.
 
-use kinematics::{shortest_duration, Profile, ShapeParams, Structure, StructureChange};
+use kinematics::{shortest_duration, Order, Profile, ShapeParams, Structure, StructureChange};
 use nalgebra::Vector2;
 use scene::{ProfileName, Scene, StageSpec};
 
@@ -147,24 +147,38 @@ impl Builder<'_> {
                 let grow = matches!(spec, StageSpec::Grow { .. });
                 let kind = if grow { "grow" } else { "shrink" };
                 let mut from = params;
+                let mut order = Order::ArcFirst;
                 if let StageSpec::Shrink {
-                    line_angle: Some(a),
+                    line_angle,
+                    line_first,
                     ..
                 } = spec
                 {
-                    if structure.line_links() > 0 || !a.is_finite() {
+                    if structure.line_links() > 0 && (line_angle.is_some() || *line_first) {
                         return Err(stage_err(
                             i,
                             kind,
-                            format!("line_angle is only for shrinking a pure arc, and finite; {structure} has its own"),
+                            format!("line_angle and line_first are only for shrinking a pure arc; {structure} has its own"),
                         ));
                     }
-                    from.line_angle = *a;
+                    if let Some(a) = line_angle {
+                        if !a.is_finite() {
+                            return Err(stage_err(
+                                i,
+                                kind,
+                                format!("line_angle {a} is not finite"),
+                            ));
+                        }
+                        from.line_angle = *a;
+                    }
+                    if *line_first {
+                        order = Order::LineFirst;
+                    }
                 }
                 let change = if grow {
                     StructureChange::grow(l, structure, from)
                 } else {
-                    StructureChange::shrink(l, structure, from)
+                    StructureChange::shrink_to(l, structure, from, order)
                 }
                 .map_err(|e| stage_err(i, kind, e))?;
                 let (s, p_end) = (change.to_structure(), change.to_params());

@@ -6,8 +6,9 @@
 //!
 //! - a pure arc that has not been shaped yet may **rotate, then extend** to any
 //!   (α, θ_rm) on a grid (α = −0.9…0.9 by 0.1, θ_rm by 10°);
-//! - any arc-first structure with m ≥ 3 may **shrink** to P_{m−1} L_{k+1}; a pure
-//!   arc picks the new line's direction θ_rk from a 5° grid;
+//! - any structure with m ≥ 3 may **shrink**: P_m L_k to P_{m−1} L_{k+1}, L_k P_m
+//!   to L_{k+1} P_{m−1}; a pure arc picks the order (unless `line_first = false`)
+//!   and the new line's direction θ_rk from a 5° grid;
 //! - a structure with a line may **advance** the tip along θ_rk by 0.5 … 3 l;
 //! - any configuration may try the **final line** straight to the goal.
 //!
@@ -17,7 +18,7 @@
 //! only when it is taken from the queue. The queue orders by stages so far
 //! plus the remaining distance to the goal in link lengths, so the result has
 //! few stages but is not guaranteed to be the shortest. Configurations are
-//! merged on (structure, tip to 5 cm, θ_rk to 5°), and at most `max_checks`
+//! merged on (arc links, order, tip to 5 cm, θ_rk to 5°), and at most `max_checks`
 //! motions are sampled. Before any of this, every structure's pose at the
 //! goal (θ_rk by 1°) is checked: if none is clear, no sequence can exist and
 //! the search says so at once.
@@ -30,7 +31,7 @@ use std::cmp::Ordering;
 use std::collections::{BinaryHeap, HashSet};
 use std::f64::consts::PI;
 
-use kinematics::{collision, Arm, ShapeParams, Structure};
+use kinematics::{collision, Arm, Order, ShapeParams, Structure};
 use nalgebra::Vector2;
 use serde::Serialize;
 use thiserror::Error;
@@ -45,12 +46,13 @@ const SAMPLES_PER_STAGE: usize = 40;
 #[derive(Debug, Clone, PartialEq, Error)]
 #[non_exhaustive]
 pub enum SearchError {
-    #[error("inspection point {index} ({x:.3}, {y:.3}): no structure from {from} to {to} holds the tip there {clearance} m clear of the obstacles and itself (best: {best})")]
+    #[error("inspection point {index} ({x:.3}, {y:.3}): no structure from {from} ({to}) holds the tip there {clearance} m clear of the obstacles and itself (best: {best})")]
     NoPose {
         index: usize,
         x: f64,
         y: f64,
         from: String,
+        /// The structures it can shrink into, one range per order.
         to: String,
         clearance: f64,
         best: String,
@@ -134,6 +136,7 @@ struct Searcher<'a> {
     points: Vec<Vector2<f64>>,
     checked: usize,
     queued: usize,
+    line_first: bool,
 }
 
 /// Searches for stages reaching every `task.inspect` point in order.
@@ -177,6 +180,7 @@ pub fn find(
         points: Vec::with_capacity(arm.links() + 1),
         checked: 0,
         queued: 0,
+        line_first: spec.line_first,
     };
     let (structure, params) = (scene.start_structure, scene.start_params);
     let mut node = Node {
@@ -252,20 +256,35 @@ impl Searcher<'_> {
         Some((params, c))
     }
 
-    /// The arc-first structures the start can shrink into: P_m … P_2 L_{n−2}.
+    /// The orders a pure arc may shrink into.
+    fn orders(&self) -> &'static [Order] {
+        if self.line_first {
+            &[Order::ArcFirst, Order::LineFirst]
+        } else {
+            &[Order::ArcFirst]
+        }
+    }
+
+    /// The start and every structure it can shrink into, largest arc first:
+    /// from a pure arc P_n (or P̄_n) both chains P_{n−1} L_1 … P_2 L_{n−2} and
+    /// L_1 P_{n−1} … L_{n−2} P_2; from a structure with a line, its own order.
     fn chain(&self, start: Structure) -> Vec<Structure> {
-        (2..=start.arc_links())
-            .rev()
-            .filter_map(|m| {
-                Structure::new(
-                    m,
-                    start.links() - m,
-                    kinematics::Order::ArcFirst,
-                    start.mirrored(),
-                )
-                .ok()
-            })
-            .collect()
+        let orders: &[Order] = if start.line_links() == 0 {
+            self.orders()
+        } else if start.order() == Order::ArcFirst {
+            &[Order::ArcFirst]
+        } else {
+            &[Order::LineFirst]
+        };
+        let mut out = vec![start];
+        for m in (2..start.arc_links()).rev() {
+            for &order in orders {
+                if let Ok(s) = Structure::new(m, start.links() - m, order, start.mirrored()) {
+                    out.push(s);
+                }
+            }
+        }
+        out
     }
 
     fn goal_poses_exist(
@@ -304,8 +323,8 @@ impl Searcher<'_> {
             index,
             x: goal.x,
             y: goal.y,
-            from: chain.first().map(ToString::to_string).unwrap_or_default(),
-            to: chain.last().map(ToString::to_string).unwrap_or_default(),
+            from: start.to_string(),
+            to: chain_ranges(&chain),
             clearance: self.clearance,
             best: best.1,
         })
@@ -424,6 +443,7 @@ impl Searcher<'_> {
             };
             let key = (
                 node.structure.arc_links(),
+                node.structure.order() == Order::LineFirst,
                 node.shaped,
                 (node.tip.x / 0.05).round() as i64,
                 (node.tip.y / 0.05).round() as i64,
@@ -520,22 +540,27 @@ impl Searcher<'_> {
             } else {
                 vec![p.line_angle]
             };
-            for a in angles {
-                let mut from = p;
-                from.line_angle = a;
-                let Ok(change) = kinematics::StructureChange::shrink(l, s, from) else {
-                    continue;
-                };
-                let (to_s, to_p) = (change.to_structure(), change.to_params());
-                if self.pose_clearance(to_s, &to_p) < self.clearance {
-                    continue;
+            let orders: &[Order] = if pure { self.orders() } else { &[s.order()] };
+            for &order in orders {
+                for &a in &angles {
+                    let mut from = p;
+                    from.line_angle = a;
+                    let Ok(change) = kinematics::StructureChange::shrink_to(l, s, from, order)
+                    else {
+                        continue;
+                    };
+                    let (to_s, to_p) = (change.to_structure(), change.to_params());
+                    if self.pose_clearance(to_s, &to_p) < self.clearance {
+                        continue;
+                    }
+                    let stage = StageSpec::Shrink {
+                        line_angle: pure.then_some(a),
+                        line_first: pure && order == Order::LineFirst,
+                        duration: d,
+                        profile: None,
+                    };
+                    out.push(self.child(node, vec![stage], to_s, to_p, goal, true));
                 }
-                let stage = StageSpec::Shrink {
-                    line_angle: pure.then_some(a),
-                    duration: d,
-                    profile: None,
-                };
-                out.push(self.child(node, vec![stage], to_s, to_p, goal, true));
             }
         }
         if s.line_links() > 0 {
@@ -557,6 +582,28 @@ impl Searcher<'_> {
             }
         }
         out
+    }
+}
+
+/// "P5L1 … P2L4, L1P5 … L4P2": the chain below its start, one range per order.
+fn chain_ranges(chain: &[Structure]) -> String {
+    let ranges: Vec<String> = [Order::ArcFirst, Order::LineFirst]
+        .iter()
+        .filter_map(|&o| {
+            let mut of = chain[1.min(chain.len())..]
+                .iter()
+                .filter(|s| s.order() == o);
+            let first = of.next()?;
+            Some(match of.last() {
+                Some(last) => format!("{first} … {last}"),
+                None => first.to_string(),
+            })
+        })
+        .collect();
+    if ranges.is_empty() {
+        "it cannot shrink".into()
+    } else {
+        ranges.join(", ")
     }
 }
 

@@ -111,7 +111,10 @@ fn too_narrow_a_neck_fails_before_anything_moves() {
         "{err:?}"
     );
     let text = err.to_string();
-    assert!(text.contains("no structure from P6 to P2L4"), "{text}");
+    assert!(
+        text.contains("no structure from P6 (P5L1 … P2L4, L1P5 … L4P2)"),
+        "{text}"
+    );
     assert!(!text.contains('\n'));
 }
 

@@ -15,6 +15,7 @@ pub const BUILTIN: &[(&str, &str)] = &[
         include_str!("../../tasks/structure-change.toml"),
     ),
     ("bottle", include_str!("../../tasks/bottle.toml")),
+    ("line-first", include_str!("../../tasks/line-first.toml")),
 ];
 
 /// Profile names in task files and on the command line.
@@ -85,19 +86,24 @@ pub enum StageSpec {
         #[serde(default)]
         profile: Option<ProfileName>,
     },
-    /// P_m L_k → P_{m+1} L_{k−1} (section III.C).
+    /// P_m L_k → P_{m+1} L_{k−1} (section III.C), or L_k P_m → L_{k−1} P_{m+1}.
     Grow {
         #[serde(default)]
         duration: Option<f64>,
         #[serde(default)]
         profile: Option<ProfileName>,
     },
-    /// P_{m+1} L_{k−1} → P_m L_k.
+    /// P_{m+1} L_{k−1} → P_m L_k, or L_{k−1} P_{m+1} → L_k P_m.
     Shrink {
         /// Direction θ_rk (rad) of the new line when shrinking a pure arc P_n;
         /// a structure that has a line keeps its own.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         line_angle: Option<f64>,
+        /// Shrinking a pure arc P_n: true puts the new line link at the base
+        /// (L_1 P_{n−1}), false at the tip (P_{n−1} L_1). A structure that has a
+        /// line keeps its own order.
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+        line_first: bool,
         #[serde(default)]
         duration: Option<f64>,
         #[serde(default)]
@@ -193,6 +199,12 @@ pub struct SearchSpec {
     /// Stage motions the search may check before it gives up.
     #[serde(default = "default_max_checks")]
     pub max_checks: usize,
+    /// Whether a pure arc may shrink line first (L_1 P_{n−1}, the line at
+    /// the base), besides arc first. False restricts the search to the
+    /// arc-first chain P_n → P_{n−1} L_1 → … (the search before line-first
+    /// changes, kept to compare costs).
+    #[serde(default = "default_line_first")]
+    pub line_first: bool,
 }
 
 impl Default for SearchSpec {
@@ -201,8 +213,13 @@ impl Default for SearchSpec {
             clearance: default_search_clearance(),
             stage_duration: None,
             max_checks: default_max_checks(),
+            line_first: default_line_first(),
         }
     }
+}
+
+fn default_line_first() -> bool {
+    true
 }
 
 fn default_search_clearance() -> f64 {
@@ -210,7 +227,8 @@ fn default_search_clearance() -> f64 {
 }
 
 fn default_max_checks() -> usize {
-    4000
+    // The bottle takes 5922 with line-first changes (2876 without).
+    12000
 }
 
 /// One obstacle: a polyline (repeat the first point to close it).
