@@ -385,6 +385,19 @@ pub fn table(all: &[Claims]) -> String {
             [stat(nn, &p), stat(exact, &p), stat(pinv, &p)],
         );
         row(
+            "not converged / median iterations",
+            [
+                "—".into(),
+                "—".into(),
+                format!(
+                    "{} of {} / {}",
+                    pinv.not_converged.unwrap_or(0),
+                    pinv.tip_error_m.count,
+                    pinv.median_iterations.unwrap_or(0)
+                ),
+            ],
+        );
+        row(
             "control parameters / stored parameters",
             [nn, exact, pinv]
                 .map(|m| format!("{} / {}", m.control_parameters, m.stored_parameters)),

@@ -193,6 +193,13 @@ pub fn prepare(args: &RunArgs) -> anyhow::Result<Prepared> {
     let config = StackConfig::load(args.config.as_deref(), &overrides)?;
     crate::footprint::check_shm_fits(&config)?;
     let arm = Arm::new(config.links, config.link_length)?;
+    if config.ik.solver == bus::IkSolver::Nn && args.ik != Some(IkChoice::External) {
+        // The IK checks it too; here a bad file stops the run before anything starts.
+        ik::NnIk::new(
+            &arm,
+            ik::Network::for_arm(arm.links(), config.ik.nn_weights.as_deref())?,
+        )?;
+    }
     let limits = config.velocity_limits();
     let planning = Instant::now();
     let plan = Plan::new(&task, arm, &limits, args.profile)?;

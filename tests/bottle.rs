@@ -185,7 +185,7 @@ fn too_narrow_a_neck_is_refused_before_any_process_starts() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(err.lines().count(), 1, "{err}");
     assert!(
-        err.contains("no structure from P6 to P2L4 holds the tip there"),
+        err.contains("no structure from P6 (P5L1 … P2L4, L1P5 … L4P2) holds the tip there"),
         "{err}"
     );
     assert_eq!(

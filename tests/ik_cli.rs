@@ -194,3 +194,34 @@ fn search_compares_with_the_arc_first_search() {
         .unwrap()
         .contains("no structure from Pbar6"));
 }
+
+#[test]
+fn a_bad_weights_file_stops_the_run_before_anything_starts() {
+    let dir = std::env::temp_dir().join(format!("polyarm-badnn-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("nn.json");
+    // The committed n = 6 file with one weight changed: the hash no longer fits.
+    let text = include_str!("../ik/nn/vsrp-nn-n6.json");
+    let mut doc: serde_json::Value = serde_json::from_str(text).unwrap();
+    doc["b2"][0] = serde_json::json!(doc["b2"][0].as_f64().unwrap() + 1e-9);
+    std::fs::write(&file, doc.to_string()).unwrap();
+    let set = format!("ik.nn_weights=\"{}\"", file.display());
+    let (code, _, stderr) = polyarm(&[
+        "run",
+        "--ik",
+        "nn",
+        "--task",
+        "circle",
+        "--no-record",
+        "--set",
+        &set,
+        "--out",
+        dir.join("run").to_str().unwrap(),
+    ]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("hash to"), "{stderr}");
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    // Nothing started, so no run folder was made.
+    assert!(!dir.join("run").exists());
+    std::fs::remove_dir_all(&dir).ok();
+}

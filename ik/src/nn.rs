@@ -164,7 +164,7 @@ impl Network {
         if all.iter().any(|p| p.iter().any(|v| !v.is_finite())) {
             return bad("a number is not finite".into());
         }
-        if f.input_scale.iter().any(|s| *s == 0.0) {
+        if f.input_scale.contains(&0.0) {
             return bad("an input scale is 0".into());
         }
         let computed = digest(

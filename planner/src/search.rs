@@ -594,7 +594,7 @@ fn chain_ranges(chain: &[Structure]) -> String {
                 .iter()
                 .filter(|s| s.order() == o);
             let first = of.next()?;
-            Some(match of.last() {
+            Some(match of.next_back() {
                 Some(last) => format!("{first} … {last}"),
                 None => first.to_string(),
             })
