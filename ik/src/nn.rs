@@ -13,7 +13,7 @@
 
 use std::path::Path;
 
-use kinematics::{unwrap_angle, Arm, ShapeError, ShapeParams, Structure};
+use kinematics::{Arm, ShapeError, ShapeParams, Structure};
 use nalgebra::Vector2;
 use serde::Deserialize;
 use sha2::{Digest, Sha256};
@@ -331,8 +331,13 @@ impl NnIk {
         line_angle: f64,
         bend: f64,
     ) -> Result<ShapeParams, IkError> {
-        // The exact inverse's checks and line handling; only (α, θ_rm) differ.
-        let exact = structure.inverse_bent(self.link_length, target, line_angle, bend)?;
+        if !(target.x.is_finite()
+            && target.y.is_finite()
+            && line_angle.is_finite()
+            && bend.is_finite())
+        {
+            return Err(ShapeError::NonFinite { what: "target" }.into());
+        }
         let m = structure.arc_links();
         if m < self.net.min_arc_links || m > self.net.max_arc_links {
             return Err(NnError::NotCovered {
@@ -341,7 +346,13 @@ impl NnIk {
             }
             .into());
         }
-        let chord = target - structure.line_vector(self.link_length, &exact);
+        // As the exact inverse: the line is known, the network sees the chord.
+        let line = if structure.line_links() == 0 {
+            ShapeParams::default()
+        } else {
+            ShapeParams::new(0.0, 0.0, line_angle).with_bend(bend)
+        };
+        let chord = target - structure.line_vector(self.link_length, &line);
         let reach = m as f64 * self.link_length;
         if chord.norm() > reach * (1.0 + REACH_SLACK) {
             return Err(ShapeError::OutOfReach {
@@ -357,7 +368,7 @@ impl NnIk {
         Ok(ShapeParams {
             extension: alpha.clamp(-1.0, 1.0),
             rotation: theta,
-            ..exact
+            ..line
         })
     }
 
@@ -382,29 +393,6 @@ impl NnIk {
             });
         }
         let p = self.shape(s, sp.position, sp.line.line_angle, sp.line.bend)?;
-        s.joint_angles_into(&p, q)?;
-        for (a, &b) in q.iter_mut().zip(&self.previous) {
-            *a = unwrap_angle(*a, b);
-        }
-        match s.inverse_rates(
-            self.link_length,
-            &p,
-            sp.velocity,
-            sp.acceleration,
-            &sp.line_rates,
-            &sp.line_accelerations,
-        ) {
-            Ok((rates, accs)) => {
-                s.joint_rates_into(&rates, qd)?;
-                s.joint_rates_into(&accs, qdd)?;
-            }
-            Err(ShapeError::Singular { .. }) => {
-                qd.fill(0.0);
-                qdd.fill(0.0);
-            }
-            Err(e) => return Err(e.into()),
-        }
-        self.previous.copy_from_slice(q);
-        Ok(())
+        crate::solver::calculator(sp, self.link_length, &p, &mut self.previous, q, qd, qdd)
     }
 }

@@ -214,29 +214,46 @@ impl PolygonIk {
             sp.line.line_angle,
             sp.line.bend,
         )?;
-        s.joint_angles_into(&p, q)?;
-        unwrap_against(q, &self.previous);
-        match s.inverse_rates(
-            self.link_length,
-            &p,
-            sp.velocity,
-            sp.acceleration,
-            &sp.line_rates,
-            &sp.line_accelerations,
-        ) {
-            Ok((rates, accs)) => {
-                s.joint_rates_into(&rates, qd)?;
-                s.joint_rates_into(&accs, qdd)?;
-            }
-            Err(ShapeError::Singular { .. }) => {
-                qd.fill(0.0);
-                qdd.fill(0.0);
-            }
-            Err(e) => return Err(e.into()),
-        }
-        self.previous.copy_from_slice(q);
-        Ok(())
+        calculator(sp, self.link_length, &p, &mut self.previous, q, qd, qdd)
     }
+}
+
+/// The calculator after an inverse (eqs 6–7, 34–35): joints of shape `p`
+/// kept within π of `previous`, and rates and accelerations from the tip's
+/// velocity and acceleration at that shape (zero at a velocity singularity);
+/// `previous` becomes q.
+pub(crate) fn calculator(
+    sp: &Setpoint,
+    link_length: f64,
+    p: &ShapeParams,
+    previous: &mut [f64],
+    q: &mut [f64],
+    qd: &mut [f64],
+    qdd: &mut [f64],
+) -> Result<(), IkError> {
+    let s = &sp.structure;
+    s.joint_angles_into(p, q)?;
+    unwrap_against(q, previous);
+    match s.inverse_rates(
+        link_length,
+        p,
+        sp.velocity,
+        sp.acceleration,
+        &sp.line_rates,
+        &sp.line_accelerations,
+    ) {
+        Ok((rates, accs)) => {
+            s.joint_rates_into(&rates, qd)?;
+            s.joint_rates_into(&accs, qdd)?;
+        }
+        Err(ShapeError::Singular { .. }) => {
+            qd.fill(0.0);
+            qdd.fill(0.0);
+        }
+        Err(e) => return Err(e.into()),
+    }
+    previous.copy_from_slice(q);
+    Ok(())
 }
 
 /// The pseudo-inverse IK at one cycle. It keeps its own reference q_ref and moves
