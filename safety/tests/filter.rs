@@ -426,7 +426,16 @@ proptest! {
         };
         match outcome {
             Outcome::BoxActiveSet | Outcome::RowDual => {
-                prop_assert_eq!(reference, Outcome::Qp);
+                // Clarabel is the reference where it converges. On a rare
+                // near-degenerate case it stops at its iteration cap (one is in
+                // the regressions file: n = 3, three barrier rows; it also
+                // stops there with 1000 iterations); there only the rows and
+                // the KKT conditions below are checked.
+                let reference_ok = reference == Outcome::Qp;
+                prop_assert!(
+                    reference_ok || reference == Outcome::Fallback(clarabel::solver::SolverStatus::MaxIterations),
+                    "reference {:?}", reference
+                );
                 let (lo, hi) = (fast.bounds_lo(), fast.bounds_hi());
                 for j in 0..n {
                     prop_assert!(x[j] >= lo[j] && x[j] <= hi[j], "joint {} outside its box", j);
@@ -441,12 +450,14 @@ proptest! {
                 let bound = fast.tip_bound();
                 prop_assert!(vx.abs() <= bound + 1e-9 && vy.abs() <= bound + 1e-9, "tip ({}, {}) vs {}", vx, vy, bound);
                 binding |= vx.abs() >= bound - 1e-9 || vy.abs() >= bound - 1e-9;
-                prop_assert!(cost(&x) <= cost(&y) + 1e-9 * (1.0 + cost(&y)), "cost {} vs Clarabel {}", cost(&x), cost(&y));
-                // The cost's Hessian is ≥ I: a feasible y lies within
-                // √(2·(cost(y) − cost(x*))) of the optimum x*.
-                let gap = (cost(&y) - cost(&x)).max(0.0);
-                let dist2: f64 = x.iter().zip(&y).map(|(a, b)| (a - b) * (a - b)).sum();
-                prop_assert!(0.5 * dist2 <= gap + 1e-9 * (1.0 + cost(&y)), "½‖x − y‖² = {} > cost gap {} ({:?})", 0.5 * dist2, gap, slow.last_status());
+                if reference_ok {
+                    prop_assert!(cost(&x) <= cost(&y) + 1e-9 * (1.0 + cost(&y)), "cost {} vs Clarabel {}", cost(&x), cost(&y));
+                    // The cost's Hessian is ≥ I: a feasible y lies within
+                    // √(2·(cost(y) − cost(x*))) of the optimum x*.
+                    let gap = (cost(&y) - cost(&x)).max(0.0);
+                    let dist2: f64 = x.iter().zip(&y).map(|(a, b)| (a - b) * (a - b)).sum();
+                    prop_assert!(0.5 * dist2 <= gap + 1e-9 * (1.0 + cost(&y)), "½‖x − y‖² = {} > cost gap {} ({:?})", 0.5 * dist2, gap, slow.last_status());
+                }
                 if !binding {
                     let (ex, ey) = (vx - tx, vy - ty);
                     for j in 0..n {
