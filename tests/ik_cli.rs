@@ -206,8 +206,12 @@ fn a_bad_weights_file_stops_the_run_before_anything_starts() {
     doc["b2"][0] = serde_json::json!(doc["b2"][0].as_f64().unwrap() + 1e-9);
     std::fs::write(&file, doc.to_string()).unwrap();
     let set = format!("ik.nn_weights=\"{}\"", file.display());
+    // A namespace of its own, though nothing should start.
+    let ns = format!("namespace=\"badnn{}\"", std::process::id());
     let (code, _, stderr) = polyarm(&[
         "run",
+        "--set",
+        &ns,
         "--ik",
         "nn",
         "--task",
