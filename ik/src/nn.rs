@@ -385,13 +385,7 @@ impl NnIk {
         qdd: &mut [f64],
     ) -> Result<(), IkError> {
         let s = &sp.structure;
-        if s.links() != q.len() {
-            return Err(IkError::StructureMismatch {
-                structure: s.to_string(),
-                links: s.links(),
-                arm_links: q.len(),
-            });
-        }
+        crate::solver::fits(s, q.len())?;
         let p = self.shape(s, sp.position, sp.line.line_angle, sp.line.bend)?;
         crate::solver::calculator(sp, self.link_length, &p, &mut self.previous, q, qd, qdd)
     }

@@ -201,13 +201,7 @@ impl PolygonIk {
         qdd: &mut [f64],
     ) -> Result<(), IkError> {
         let s = &sp.structure;
-        if s.links() != q.len() {
-            return Err(IkError::StructureMismatch {
-                structure: s.to_string(),
-                links: s.links(),
-                arm_links: q.len(),
-            });
-        }
+        fits(s, q.len())?;
         let p = s.inverse_bent(
             self.link_length,
             sp.position,
@@ -216,6 +210,18 @@ impl PolygonIk {
         )?;
         calculator(sp, self.link_length, &p, &mut self.previous, q, qd, qdd)
     }
+}
+
+/// [`IkError::StructureMismatch`] unless `structure` has `links` links.
+pub(crate) fn fits(structure: &Structure, links: usize) -> Result<(), IkError> {
+    if structure.links() != links {
+        return Err(IkError::StructureMismatch {
+            structure: structure.to_string(),
+            links: structure.links(),
+            arm_links: links,
+        });
+    }
+    Ok(())
 }
 
 /// The calculator after an inverse (eqs 6–7, 34–35): joints of shape `p`
