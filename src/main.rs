@@ -136,8 +136,8 @@ fn command() -> anyhow::Result<ExitCode> {
                 return Ok(ExitCode::from(1));
             }
             println!(
-                "namespace '{namespace}': removed {} dead node(s), global segment removed: {}",
-                c.dead_removed, c.segment_removed
+                "namespace '{namespace}': removed {} dead node(s), {} orphaned service config(s), global segment removed: {}",
+                c.dead_removed, c.orphaned_services, c.segment_removed
             );
             Ok(ExitCode::SUCCESS)
         }

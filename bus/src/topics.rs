@@ -180,6 +180,9 @@ pub struct Cleanup {
     pub dead_removed: usize,
     /// Whether the namespace's global management segment was removed.
     pub segment_removed: bool,
+    /// Static service configs left without an owner (a process that died
+    /// while it created the service), removed once no node was alive.
+    pub orphaned_services: usize,
 }
 
 /// Removes what dead processes of `namespace` left behind and, when no node of the
@@ -213,6 +216,11 @@ pub fn clean_namespace(namespace: &str) -> Result<Cleanup, BusError> {
         }
     }
     if cleanup.alive == 0 {
+        // A process killed while it created a service leaves its static
+        // config, which no dead node's files name; the next process to open
+        // the service then waits on it forever (`HangsInCreation`). With no
+        // node alive, no service of the namespace is in use or in creation.
+        cleanup.orphaned_services = remove_service_configs(&config);
         // SAFETY: no node of this namespace is alive, and the namespace's prefix
         // is used by polyarm alone, so no process uses the segment.
         cleanup.segment_removed =
@@ -220,6 +228,29 @@ pub fn clean_namespace(namespace: &str) -> Result<Cleanup, BusError> {
                 .unwrap_or(false);
     }
     Ok(cleanup)
+}
+
+/// Removes the namespace's static service configs; how many.
+fn remove_service_configs(config: &Config) -> usize {
+    let dir = std::path::PathBuf::from(config.global.service_dir().to_string());
+    let prefix = config.global.prefix.to_string();
+    let suffix = config
+        .global
+        .service
+        .static_config_storage_suffix
+        .to_string();
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return 0;
+    };
+    entries
+        .flatten()
+        .filter(|e| {
+            let name = e.file_name();
+            let name = name.to_string_lossy();
+            name.starts_with(&prefix) && name.ends_with(&suffix)
+        })
+        .filter(|e| std::fs::remove_file(e.path()).is_ok())
+        .count()
 }
 
 /// Whether a node named `role` of `namespace` is alive. A stopped (SIGSTOP)
