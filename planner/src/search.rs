@@ -256,12 +256,13 @@ impl Searcher<'_> {
         Some((params, c))
     }
 
-    /// The orders a pure arc may shrink into.
-    fn orders(&self) -> &'static [Order] {
-        if self.line_first {
-            &[Order::ArcFirst, Order::LineFirst]
-        } else {
-            &[Order::ArcFirst]
+    /// The orders `s` may shrink into: a pure arc either (unless the task
+    /// turns line-first changes off), a structure with a line its own.
+    fn shrink_orders(&self, s: Structure) -> &'static [Order] {
+        match (s.line_links(), s.order()) {
+            (0, _) if self.line_first => &[Order::ArcFirst, Order::LineFirst],
+            (0, _) | (_, Order::ArcFirst) => &[Order::ArcFirst],
+            (_, Order::LineFirst) => &[Order::LineFirst],
         }
     }
 
@@ -269,13 +270,7 @@ impl Searcher<'_> {
     /// from a pure arc P_n (or P̄_n) both chains P_{n−1} L_1 … P_2 L_{n−2} and
     /// L_1 P_{n−1} … L_{n−2} P_2; from a structure with a line, its own order.
     fn chain(&self, start: Structure) -> Vec<Structure> {
-        let orders: &[Order] = if start.line_links() == 0 {
-            self.orders()
-        } else if start.order() == Order::ArcFirst {
-            &[Order::ArcFirst]
-        } else {
-            &[Order::LineFirst]
-        };
+        let orders = self.shrink_orders(start);
         let mut out = vec![start];
         for m in (2..start.arc_links()).rev() {
             for &order in orders {
@@ -540,8 +535,7 @@ impl Searcher<'_> {
             } else {
                 vec![p.line_angle]
             };
-            let orders: &[Order] = if pure { self.orders() } else { &[s.order()] };
-            for &order in orders {
+            for &order in self.shrink_orders(s) {
                 for &a in &angles {
                     let mut from = p;
                     from.line_angle = a;
