@@ -260,6 +260,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             sample_every: 60.0,
             quiet: true,
             respawn: false,
+            only: Vec::new(),
+            link: None,
+            listen: Vec::new(),
+            connect: Vec::new(),
             floor: c.kind == "floor",
         };
         match (c.build, &args.baseline) {

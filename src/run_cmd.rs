@@ -70,6 +70,21 @@ pub struct RunArgs {
     /// task resumes from where the arm braked. A dead arm_sim ends the run.
     #[arg(long)]
     pub respawn: bool,
+    /// Run only these roles, one half of a stack split over two hosts, e.g.
+    /// `--only arm_sim,safety` on the arm's host and `--only planner,ik` on
+    /// the other; needs `--link`. Each half judges what it runs.
+    #[arg(long, value_delimiter = ',', value_name = "ROLES")]
+    pub only: Vec<String>,
+    /// How this half reaches the other: `zenoh` (the iceoryx2 tunnel, run by
+    /// `polyarm-link`, built with `cargo build --release -p polyarm-link`).
+    #[arg(long, value_enum)]
+    pub link: Option<LinkChoice>,
+    /// Zenoh endpoint this half listens on, e.g. `tcp/10.0.0.1:7447` (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Zenoh endpoint of the other half, e.g. `tcp/10.0.0.1:7447` (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
     /// Print nothing (for `polyarm bench`, which reads `--summary`).
     #[arg(skip)]
     pub quiet: bool,
@@ -77,6 +92,25 @@ pub struct RunArgs {
     /// config key or command-line flag of `polyarm run` reaches it.
     #[arg(skip)]
     pub floor: bool,
+}
+
+/// The carrier between the two halves of a split stack.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LinkChoice {
+    Zenoh,
+}
+
+/// The link process, beside the `polyarm` binary.
+pub fn link_exe() -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the polyarm binary")?;
+    let link = exe.with_file_name("polyarm-link");
+    if !link.is_file() {
+        bail!(
+            "{} is not built: `cargo build --release -p polyarm-link` builds it (it carries Zenoh; the stack on one host does not need it)",
+            link.display()
+        );
+    }
+    Ok(link)
 }
 
 /// The IK `polyarm run` starts: a built-in one, or none (`external`).
@@ -125,7 +159,7 @@ extern "C" fn on_signal(_: libc::c_int) {
     STOP.store(true, Ordering::SeqCst);
 }
 
-const ROLES: [&str; 4] = ["arm_sim", "safety", "ik", "planner"];
+const ROLES: [&str; 4] = bus::half::ROLES;
 
 /// The merged configuration and task of a run, validated before anything starts.
 pub struct Prepared {
@@ -190,7 +224,34 @@ pub fn prepare(args: &RunArgs) -> anyhow::Result<Prepared> {
     if let Some(l) = task.link_length {
         overrides.push(format!("link_length={l}"));
     }
+    let quoted = |v: &[String]| {
+        let items: Vec<String> = v.iter().map(|x| format!("{:?}", x.trim())).collect();
+        format!("[{}]", items.join(", "))
+    };
+    match (args.link, args.only.is_empty()) {
+        (Some(LinkChoice::Zenoh), false) => {
+            overrides.push("link.carrier=\"zenoh\"".into());
+            overrides.push(format!("link.roles={}", quoted(&args.only)));
+            if !args.listen.is_empty() {
+                overrides.push(format!("link.listen={}", quoted(&args.listen)));
+            }
+            if !args.connect.is_empty() {
+                overrides.push(format!("link.connect={}", quoted(&args.connect)));
+            }
+        }
+        (Some(_), true) => bail!("--link joins one half of a stack to the other: say which roles run here with --only, e.g. --only arm_sim,safety"),
+        (None, false) => bail!("--only runs part of the stack: the rest needs --link zenoh and --listen or --connect to reach it"),
+        (None, true) if !(args.listen.is_empty() && args.connect.is_empty()) => {
+            bail!("--listen and --connect need --link zenoh and --only")
+        }
+        (None, true) => {}
+    }
     let config = StackConfig::load(args.config.as_deref(), &overrides)?;
+    // The launcher sizes the shared memory of this half as its processes will open it.
+    bus::half::set_half(&config.link);
+    if config.link.linked() {
+        link_exe()?;
+    }
     crate::footprint::check_shm_fits(&config)?;
     let arm = Arm::new(config.links, config.link_length)?;
     if config.ik.solver == bus::IkSolver::Nn && args.ik != Some(IkChoice::External) {
@@ -279,7 +340,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         plan,
         plan_ms,
     } = prepared;
-    let run_dir = args.out.join(format!("{}-{}", task.name, timestamp()));
+    // A half's folder names its roles: two halves on one machine never share one.
+    let half = if config.link.linked() {
+        format!("-{}", config.link.roles.join("+"))
+    } else {
+        String::new()
+    };
+    let run_dir = args
+        .out
+        .join(format!("{}-{}{half}", task.name, timestamp()));
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
     let config_path = run_dir.join("stack.toml");
     std::fs::write(&config_path, config.to_toml())?;
@@ -324,13 +393,30 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     };
     let mut children: Vec<(&str, Child)> = Vec::new();
     let mut pgid: i32 = 0;
-    for role in ROLES.into_iter().filter(|r| !(external_ik && *r == "ik")) {
+    let here = ROLES
+        .into_iter()
+        .filter(|r| config.link.runs(r) && !(external_ik && *r == "ik"));
+    for role in here {
         let child = spawner.spawn(role, pgid, 0)?;
         if pgid == 0 {
             pgid = child.id() as i32;
         }
         children.push((role, child));
     }
+    if config.link.linked() {
+        // After the stages: it relays between the services they opened.
+        let child = spawner.spawn_link(&link_exe()?, pgid)?;
+        if pgid == 0 {
+            pgid = child.id() as i32;
+        }
+        children.push((bus::half::LINK_ROLE, child));
+    }
+    let roles_here: Vec<String> = children.iter().map(|(r, _)| r.to_string()).collect();
+    let clock_index = children.iter().position(|(r, _)| *r == "arm_sim");
+    let link_index = children
+        .iter()
+        .position(|(r, _)| *r == bus::half::LINK_ROLE);
+    let mut link_stop: Option<Instant> = None;
     write_pids(&run_dir, &children)?;
     if !args.json && !args.quiet {
         if let Some(found) = &plan.search {
@@ -353,6 +439,26 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             config.namespace,
             run_dir.display()
         );
+        if config.link.linked() {
+            eprintln!(
+                "polyarm: this half runs {}; the other half is reached over Zenoh ({})",
+                config.link.roles.join(", "),
+                config
+                    .link
+                    .listen
+                    .iter()
+                    .map(|e| format!("listening on {e}"))
+                    .chain(
+                        config
+                            .link
+                            .connect
+                            .iter()
+                            .map(|e| format!("connecting to {e}"))
+                    )
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
     }
 
     // Supervise. A dying planner, IK or safety is respawned (--respawn) or the
@@ -435,8 +541,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
                 .unwrap_or_default();
             let at_s = started.elapsed().as_secs_f64();
             let count = respawns.entry(role).or_insert(0);
-            let clock_alive = statuses[0].is_none();
-            let respawn = args.respawn && role != "arm_sim" && *count < MAX_RESPAWNS && clock_alive;
+            // On a half without the clock, the clock is the other half's.
+            let clock_alive = clock_index.is_none_or(|c| statuses[c].is_none());
+            let respawn = args.respawn
+                && role != "arm_sim"
+                && role != bus::half::LINK_ROLE
+                && *count < MAX_RESPAWNS
+                && clock_alive;
             faults.push(serde_json::json!({
                 "process": role,
                 "status": describe(status),
@@ -469,6 +580,23 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         if statuses.iter().all(Option::is_some) {
             break;
         }
+        // Every stage of this half is done: the link carries what is still in
+        // flight (the state that says DONE) for a moment, then stops.
+        if let Some(l) = link_index {
+            let stages_done = statuses
+                .iter()
+                .enumerate()
+                .all(|(i, st)| i == l || st.is_some());
+            if stages_done && statuses[l].is_none() {
+                let since = *link_stop.get_or_insert_with(Instant::now);
+                if since.elapsed() > Duration::from_millis(500) {
+                    crate::supervisor::signal(&children[l].1, libc::SIGTERM);
+                }
+                if since.elapsed() > Duration::from_secs(5) {
+                    crate::supervisor::signal(&children[l].1, libc::SIGKILL);
+                }
+            }
+        }
         let interrupted = STOP.load(Ordering::SeqCst);
         if stop.is_none() && (failure.is_some() || interrupted || started.elapsed() > limit) {
             if failure.is_none() {
@@ -478,10 +606,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
                     format!("run did not finish within {:.0} s", limit.as_secs_f64())
                 });
             }
-            stop = Some(OrderedStop::begin(&children, &statuses, rest_bound_s));
+            stop = Some(OrderedStop::begin(
+                &children,
+                &statuses,
+                clock_index,
+                rest_bound_s,
+            ));
         }
         if let Some(s) = &mut stop {
-            s.advance(&children, &statuses, pgid);
+            s.advance(&children, &statuses, clock_index, pgid);
         }
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -566,6 +699,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         safety: &reports[1],
         ik_report: &reports[2],
         planner: &reports[3],
+        roles: &roles_here,
+        link: &read_json(&run_dir.join("link.json")),
     });
     std::fs::write(
         run_dir.join("summary.json"),

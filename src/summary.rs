@@ -36,6 +36,11 @@ pub struct RunInfo<'a> {
     pub safety: &'a Value,
     pub ik_report: &'a Value,
     pub planner: &'a Value,
+    /// The roles this launcher ran: all four, or one half of a split stack,
+    /// which judges only what it runs (the other half judges the rest).
+    pub roles: &'a [String],
+    /// `polyarm-link`'s report (null: no link).
+    pub link: &'a Value,
 }
 
 /// Tolerance on `max_joint_speed_ratio ≤ 1`: the last bits of a clamp.
@@ -50,8 +55,10 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
     let num = |v: &Value, k: &str| v.get(k).cloned().unwrap_or(Value::Null);
     let lost = a["lost_cycles"].as_u64();
     let ratio = a["max_joint_speed_ratio"].as_f64();
-    let completed =
-        a["completed"].as_bool() == Some(true) && p["completed"].as_bool() == Some(true);
+    let runs = |role: &str| info.roles.iter().any(|r| r == role);
+    let (clock_here, planner_here) = (runs("arm_sim"), runs("planner"));
+    let completed = (!clock_here || a["completed"].as_bool() == Some(true))
+        && (!planner_here || p["completed"].as_bool() == Some(true));
     let mut problems: Vec<String> = Vec::new();
     if let Some(f) = info.failure {
         problems.push(f.to_string());
@@ -65,7 +72,9 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         .iter()
         .map(|k| violations[k]["count"].as_u64().unwrap_or(0))
         .sum();
-    if violations.is_null() {
+    if !clock_here {
+        // The other half, which runs the arm, judges limits, cycles and contact.
+    } else if violations.is_null() {
         problems.push("limit violations unknown: no report from arm_sim".into());
     } else if violation_count > 0 {
         problems.push(format!(
@@ -77,13 +86,13 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
     }
     // While a respawned process was down nobody could answer: those cycles are
     // lost by definition, reported, and not a failure of the recovered run.
-    if lost != Some(0) && !respawned {
+    if clock_here && lost != Some(0) && !respawned {
         problems.push(format!(
             "{} lost cycles",
             lost.map_or("unknown".into(), |l| l.to_string())
         ));
     }
-    if a["contact"].as_bool() == Some(true) {
+    if clock_here && a["contact"].as_bool() == Some(true) {
         problems.push(format!(
             "a link touched an obstacle (min clearance {} m)",
             a["min_clearance_m"]
@@ -120,7 +129,7 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
             a["min_self_clearance_m"]
         ));
     }
-    if ratio.is_none_or(|r| r > 1.0 + RATIO_SLACK) {
+    if clock_here && ratio.is_none_or(|r| r > 1.0 + RATIO_SLACK) {
         problems.push(format!(
             "max_joint_speed_ratio {}",
             ratio.map_or("unknown".into(), |r| format!("{r:.6}"))
@@ -145,6 +154,7 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "max_tip_error_undisturbed_m": num(p, "max_tip_error_undisturbed_m"),
         "undisturbed_cycles": num(p, "undisturbed_cycles"),
         "tracked_cycles": num(p, "tracked_cycles"),
+        "planner_superseded_states": num(p, "superseded_states"),
         "final_tip_error_m": num(p, "final_tip_error_m"),
         "max_joint_speed_ratio": num(a, "max_joint_speed_ratio"),
         "max_joint_accel_ratio": num(a, "max_joint_accel_ratio"),
@@ -234,6 +244,8 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "stages": num(p, "stages"),
         "final_joints": num(a, "final_joints"),
         "run_dir": info.run_dir.display().to_string(),
+        "roles": info.roles,
+        "link": info.link,
         "ok": ok,
         "problems": problems,
     })
@@ -424,6 +436,38 @@ pub fn human(s: &Value) -> String {
             e(&rec["tip"]["rms_m"]),
             e(&rec["tip"]["undisturbed_max_m"]),
         );
+    }
+    let link = &s["link"];
+    if link.is_object() {
+        out +=
+            &format!(
+            "  this half runs {}; the link carries {} (peer connected after {} s, lost {} times)\n",
+            s["roles"]
+                .as_array()
+                .map(|r| r.iter().filter_map(|x| x.as_str()).collect::<Vec<_>>().join(", "))
+                .unwrap_or_default(),
+            link["crossing"]
+                .as_array()
+                .map(|r| r.iter().filter_map(|x| x.as_str()).collect::<Vec<_>>().join(", "))
+                .unwrap_or_default(),
+            link["peer_connected_after_s"]
+                .as_f64()
+                .map_or("-".into(), |t| format!("{t:.2}")),
+            link["peer_losses"]
+        );
+        if let Some(inbound) = link["inbound"].as_object() {
+            for (topic, i) in inbound {
+                let l = &i["latency_ns"];
+                out += &format!(
+                    "    link in {topic:<17} {} samples  µs p50 {}  p99 {}  max {}  longest gap {:.1} ms\n",
+                    i["received"],
+                    us(&l["p50"]),
+                    us(&l["p99"]),
+                    us(&l["max"]),
+                    i["longest_gap_ms"].as_f64().unwrap_or(f64::NAN)
+                );
+            }
+        }
     }
     out += &format!("  run folder {}\n", s["run_dir"].as_str().unwrap_or("?"));
     if let Some(files) = s["files"].as_array() {

@@ -92,6 +92,24 @@ impl Spawner {
     }
 }
 
+impl Spawner {
+    /// Starts `polyarm-link` for this half, with the half's stack.toml.
+    pub fn spawn_link(&self, link_exe: &Path, pgid: i32) -> anyhow::Result<Child> {
+        let mut cmd = Command::new(link_exe);
+        cmd.arg("--config")
+            .arg(&self.config_path)
+            .arg("--report")
+            .arg(self.run_dir.join("link.json"));
+        let log = std::fs::File::create(self.run_dir.join("link.log"))?;
+        cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(log);
+        {
+            use std::os::unix::process::CommandExt;
+            cmd.process_group(pgid);
+        }
+        cmd.spawn().context("starting polyarm-link")
+    }
+}
+
 pub fn write_pids(run_dir: &Path, children: &[(&str, Child)]) -> anyhow::Result<()> {
     let pids: std::collections::BTreeMap<String, u32> = children
         .iter()
@@ -105,7 +123,9 @@ pub fn write_pids(run_dir: &Path, children: &[(&str, Child)]) -> anyhow::Result<
 
 /// Stopping a stack in order: arm_sim first (SIGTERM is its controlled stop:
 /// it brakes the arm to rest within the limits, then exits), then safety, the
-/// IK and the planner. Whoever outlasts its grace is killed.
+/// IK and the planner, and the link to another half last. On a half without
+/// arm_sim the others are signalled at once. Whoever outlasts its grace is
+/// killed.
 pub struct OrderedStop {
     since: Instant,
     /// arm_sim may take the braking bound plus this long before it is killed.
@@ -117,10 +137,11 @@ impl OrderedStop {
     pub fn begin(
         children: &[(&str, Child)],
         statuses: &[Option<std::process::ExitStatus>],
+        clock: Option<usize>,
         rest_bound_s: f64,
     ) -> Self {
-        if statuses[0].is_none() {
-            signal(&children[0].1, libc::SIGTERM);
+        if let Some(c) = clock.filter(|c| statuses[*c].is_none()) {
+            signal(&children[c].1, libc::SIGTERM);
         }
         Self {
             since: Instant::now(),
@@ -133,19 +154,37 @@ impl OrderedStop {
         &mut self,
         children: &[(&str, Child)],
         statuses: &[Option<std::process::ExitStatus>],
+        clock: Option<usize>,
         pgid: i32,
     ) {
-        let clock_gone = statuses[0].is_some();
-        if !clock_gone && self.since.elapsed() > self.clock_grace {
-            signal(&children[0].1, libc::SIGKILL);
+        let clock_gone = clock.is_none_or(|c| statuses[c].is_some());
+        if let Some(c) = clock.filter(|_| !clock_gone) {
+            if self.since.elapsed() > self.clock_grace {
+                signal(&children[c].1, libc::SIGKILL);
+            }
         }
+        let is_link = |role: &str| role == bus::half::LINK_ROLE;
         if clock_gone && self.others_signalled.is_none() {
-            for (i, (_, child)) in children.iter().enumerate().skip(1) {
-                if statuses[i].is_none() {
+            for (i, (role, child)) in children.iter().enumerate() {
+                if Some(i) != clock && !is_link(role) && statuses[i].is_none() {
                     signal(child, libc::SIGTERM);
                 }
             }
             self.others_signalled = Some(Instant::now());
+        }
+        // The link last, once the stages are gone (or have had a second).
+        if let Some(t) = self.others_signalled {
+            let stages_gone = children
+                .iter()
+                .zip(statuses)
+                .all(|((role, _), st)| is_link(role) || st.is_some());
+            if stages_gone || t.elapsed() > Duration::from_secs(1) {
+                for (i, (role, child)) in children.iter().enumerate() {
+                    if is_link(role) && statuses[i].is_none() {
+                        signal(child, libc::SIGTERM);
+                    }
+                }
+            }
         }
         if self
             .others_signalled
@@ -158,7 +197,7 @@ impl OrderedStop {
 }
 
 /// Sends `sig` to one child by its PID.
-fn signal(child: &Child, sig: libc::c_int) {
+pub fn signal(child: &Child, sig: libc::c_int) {
     // SAFETY: the PID is this launcher's own child, not yet reaped.
     unsafe { libc::kill(child.id() as i32, sig) };
 }

@@ -227,6 +227,12 @@ impl Stage for ArmSimStage<'_> {
         }
         clock.publish(self.state, &self.sim, self.timer)?;
         clock.trace(self.trace, &self.sim);
+        if clock.done && clock.notify_pending {
+            // The last state says DONE: wake its readers now, not at a tick
+            // that never comes (a link to another host relays on the wake).
+            clock.notify_pending = false;
+            self.state.notify()?;
+        }
         if at_rest {
             let (since, now) = (clock.stop_requested_ns.unwrap_or(0), now_ns());
             clock.report.time_to_rest_s = Some(now.saturating_sub(since) as f64 * 1e-9);

@@ -244,6 +244,8 @@ pub struct StackConfig {
     pub safety: SafetyConfig,
     pub arm: ArmConfig,
     pub node: NodeConfig,
+    /// The half of a stack split over two hosts (see [`crate::half`]).
+    pub link: crate::half::LinkConfig,
 }
 
 impl Default for StackConfig {
@@ -262,6 +264,7 @@ impl Default for StackConfig {
             safety: SafetyConfig::default(),
             arm: ArmConfig::default(),
             node: NodeConfig::default(),
+            link: crate::half::LinkConfig::default(),
         }
     }
 }
@@ -462,7 +465,7 @@ impl StackConfig {
                 format!("= {} must be >= 0", self.arm.actuator_lag_s),
             );
         }
-        Ok(())
+        self.link.validate()
     }
 
     /// Cycle period, seconds.
@@ -506,11 +509,14 @@ impl StackConfig {
     /// FNV-1a over the canonical TOML of everything that must agree across the
     /// stack. `ik.solver` is left out: it is the one thing a live swap changes;
     /// so is `startup_timeout_s`, which only arm_sim reads (`polyarm run --ik
-    /// external` raises it, and an IK started by hand need not know).
+    /// external` raises it, and an IK started by hand need not know), and the
+    /// `link` table, which says which half of a split stack this host runs.
     pub fn stack_hash(&self) -> u64 {
         let mut shared = self.clone();
         shared.ik = IkConfig::default();
         shared.startup_timeout_s = Self::default().startup_timeout_s;
+        // The two halves of a split stack differ in it, and only in it.
+        shared.link = crate::half::LinkConfig::default();
         fnv1a(shared.to_toml().as_bytes())
     }
 }

@@ -5,11 +5,13 @@
 //! into it in place and sends it; receivers read each sample in place
 //! ([`ports::SliceInlet::drain`]).
 //!
-//! This is the only crate that touches iceoryx2. It holds no control logic and
+//! This is the only crate of the control stack that touches iceoryx2
+//! (`polyarm-link` bridges it to another host). It holds no control logic and
 //! must never decide what the arm does; it only carries what others decided.
 
 pub mod alloc_count;
 pub mod config;
+pub mod half;
 pub mod messages;
 pub mod node;
 pub mod ports;

@@ -24,6 +24,10 @@ pub struct CommonArgs {
 }
 
 impl CommonArgs {
+    /// Loads the config, and sets this process's half of a split stack
+    /// ([`crate::half::set_half`]), so that it opens crossing topics with
+    /// room for the link's ports, as every process of its half does.
+    ///
     /// # Errors
     /// [`ConfigError`] from the file or an override.
     pub fn load_config(&self, extra: &[String]) -> Result<StackConfig, ConfigError> {
@@ -32,7 +36,9 @@ impl CommonArgs {
         if let Some(ns) = &self.namespace {
             overrides.push(format!("namespace=\"{ns}\""));
         }
-        StackConfig::load(self.config.as_deref(), &overrides)
+        let config = StackConfig::load(self.config.as_deref(), &overrides)?;
+        crate::half::set_half(&config.link);
+        Ok(config)
     }
 }
 

@@ -11,7 +11,9 @@
 //!   is not called: a stage brakes on the clock's states, not on wall time);
 //! - a stage that is not the clock stops cleanly once the clock's node
 //!   (`arm_sim`) is gone from the namespace, and not while it is merely
-//!   stalled, nor before it ever came (a stage may start first);
+//!   stalled, nor before it ever came (a stage may start first). On the half
+//!   of a split stack without the clock, the link's node stands for it: the
+//!   link exits when the other half has been gone for `link.peer_timeout_s`;
 //! - SIGINT/SIGTERM go to [`Stage::terminate`], which may keep the loop
 //!   running (the clock brakes the arm to rest before it exits).
 
@@ -119,6 +121,17 @@ impl<'a> RuntimeBuilder<'a> {
         }
     }
 
+    /// The node whose end means the clock is gone: `arm_sim`, or on a half
+    /// of a split stack without it, the link to the half that has it.
+    fn clock_node(&self) -> &'static str {
+        let half = &self.config.link;
+        if half.linked() && !half.runs(CLOCK_ROLE) {
+            crate::half::LINK_ROLE
+        } else {
+            CLOCK_ROLE
+        }
+    }
+
     /// # Errors
     /// [`BusError::Node`] if the WaitSet cannot be created.
     pub fn create(self) -> Result<Runtime, BusError> {
@@ -131,6 +144,7 @@ impl<'a> RuntimeBuilder<'a> {
             })?;
         Ok(Runtime {
             role: self.role,
+            clock_node: self.clock_node(),
             namespace: self.config.namespace.clone(),
             waitset,
             waiter: Waiter::new(self.config),
@@ -143,6 +157,8 @@ impl<'a> RuntimeBuilder<'a> {
 /// The loop of one process.
 pub struct Runtime {
     role: &'static str,
+    /// The node whose end means the clock is gone ([`RuntimeBuilder`]).
+    clock_node: &'static str,
     namespace: String,
     waitset: WaitSet<ipc::Service>,
     waiter: Waiter,
@@ -181,6 +197,7 @@ impl Runtime {
         // Every input starts at the clock, so one proves the clock was there.
         let mut clock_seen = false;
         let (role, namespace, watch_clock) = (self.role, self.namespace.clone(), self.watch_clock);
+        let clock_node = self.clock_node;
         let report = &mut self.report;
         let due = std::cell::Cell::new(Due::Idle);
         loop {
@@ -215,13 +232,13 @@ impl Runtime {
                     report.silent_wakes += 1;
                     report.longest_silence_ms =
                         report.longest_silence_ms.max(quiet.as_millis() as u64);
-                    if watch_clock && !clock_seen && topics::node_alive(&namespace, CLOCK_ROLE) {
+                    if watch_clock && !clock_seen && topics::node_alive(&namespace, clock_node) {
                         clock_seen = true;
                     } else if watch_clock
                         && clock_seen
-                        && !topics::node_alive(&namespace, CLOCK_ROLE)
+                        && !topics::node_alive(&namespace, clock_node)
                     {
-                        tracing::warn!("{role}: {CLOCK_ROLE} is gone: exiting");
+                        tracing::warn!("{role}: {clock_node} is gone: exiting");
                         report.clock_gone = true;
                         return CallbackProgression::Stop;
                     }

@@ -42,6 +42,9 @@ pub struct Topic {
     pub max_subscribers: usize,
     /// Who publishes it, for error messages.
     pub publisher_role: &'static str,
+    /// The roles that consume it (observers aside): a topic crosses to the
+    /// other half of a split stack when one of them runs there.
+    pub consumers: &'static [&'static str],
     /// Payload values per link (the slice is this × n long; 0 for a fixed struct).
     pub values_per_link: usize,
 }
@@ -54,6 +57,7 @@ pub const STATE: Topic = Topic {
     path: "arm/state",
     max_subscribers: 3 + OBSERVERS,
     publisher_role: "arm_sim",
+    consumers: &["planner", "ik", "safety"],
     values_per_link: 2,
 };
 /// planner → ik (+ observers).
@@ -61,6 +65,7 @@ pub const SETPOINT: Topic = Topic {
     path: "planner/setpoint",
     max_subscribers: 1 + OBSERVERS,
     publisher_role: "planner",
+    consumers: &["ik"],
     values_per_link: 0,
 };
 /// ik → safety (+ observers).
@@ -68,6 +73,7 @@ pub const REFERENCE: Topic = Topic {
     path: "ik/reference",
     max_subscribers: 1 + OBSERVERS,
     publisher_role: "ik",
+    consumers: &["safety"],
     values_per_link: 3,
 };
 /// safety → arm_sim (+ observers).
@@ -75,6 +81,7 @@ pub const COMMAND: Topic = Topic {
     path: "safety/command",
     max_subscribers: 1 + OBSERVERS,
     publisher_role: "safety",
+    consumers: &["arm_sim"],
     values_per_link: 1,
 };
 /// arm_sim → observers only: what each tick did (off the loop).
@@ -82,6 +89,7 @@ pub const TRACE: Topic = Topic {
     path: "arm/trace",
     max_subscribers: OBSERVERS,
     publisher_role: "arm_sim",
+    consumers: &[],
     values_per_link: 4,
 };
 
@@ -90,6 +98,7 @@ pub const TRACKING: Topic = Topic {
     path: "planner/tracking",
     max_subscribers: OBSERVERS,
     publisher_role: "planner",
+    consumers: &[],
     values_per_link: 0,
 };
 
@@ -123,7 +132,10 @@ pub fn shm_bound_bytes(links: usize) -> u64 {
     let data: u64 = ALL
         .iter()
         .map(|t| {
-            let samples = (t.max_subscribers * (BUFFER + 2) + 2) as u64;
+            let extra = crate::half::extra_ports(t);
+            let subscribers = t.max_subscribers + extra.subscribers;
+            let publishers = (1 + extra.publishers) as u64;
+            let samples = publishers * (subscribers * (BUFFER + 2) + 2) as u64;
             let payload = (header(t) + t.values_per_link * links * 8) as u64;
             samples * (payload + SAMPLE_OVERHEAD_BOUND)
         })
@@ -335,11 +347,13 @@ fn event_ports(
     topic: &Topic,
 ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, BusError> {
     let full = service_name(namespace, topic);
+    let extra = crate::half::extra_ports(topic);
     node.service_builder(&name_of(namespace, topic)?)
         .event()
-        // One publisher per topic, so one notifier: a second is refused.
-        .max_notifiers(1)
-        .max_listeners(topic.max_subscribers)
+        // One publisher per topic, so one notifier: a second is refused
+        // (but for the link's, on a topic that crosses to another host).
+        .max_notifiers(1 + extra.notifiers)
+        .max_listeners(topic.max_subscribers + extra.listeners)
         .max_nodes(MAX_NODES)
         .open_or_create()
         .map_err(|e| BusError::Service {
@@ -365,12 +379,13 @@ fn publisher_error(namespace: &str, topic: &Topic, e: PublisherCreateError) -> B
 macro_rules! open_pubsub {
     ($node:expr, $ns:expr, $topic:expr, $payload:ty, $header:ty) => {{
         let full = service_name($ns, &$topic);
+        let extra = crate::half::extra_ports(&$topic);
         $node
             .service_builder(&name_of($ns, &$topic)?)
             .publish_subscribe::<$payload>()
             .user_header::<$header>()
-            .max_publishers(1)
-            .max_subscribers($topic.max_subscribers)
+            .max_publishers(1 + extra.publishers)
+            .max_subscribers($topic.max_subscribers + extra.subscribers)
             .max_nodes(MAX_NODES)
             .history_size(0)
             .subscriber_max_buffer_size(BUFFER)
@@ -563,4 +578,59 @@ pub fn tap(node: &Node<ipc::Service>, namespace: &str) -> Result<Taps, BusError>
         command: tap_port!(SliceTap, node, namespace, COMMAND, [f64], CommandHeader),
         trace: tap_port!(SliceTap, node, namespace, TRACE, [f64], TraceHeader),
     })
+}
+
+/// `polyarm-link`'s hold on the topics that cross: a tap on each (the link's
+/// measure of what came across) and a listener on each event service (the
+/// wake for what a local publisher sent). Opening them first, with this
+/// half's QoS, makes every crossing service local before the tunnel looks:
+/// it then never mirrors one with iceoryx2's defaults, which the stages'
+/// QoS (buffer 128, …) would not fit.
+pub struct CrossingPorts {
+    pub state: Option<SliceTap<StateHeader>>,
+    pub setpoint: Option<StructTap<SetpointMsg>>,
+    pub reference: Option<SliceTap<ReferenceHeader>>,
+    pub command: Option<SliceTap<CommandHeader>>,
+    /// One per crossing topic, in the order of `crossing`.
+    pub listeners: Vec<(Topic, iceoryx2::port::listener::Listener<ipc::Service>)>,
+}
+
+/// Opens [`CrossingPorts`] for `crossing` (observer-only topics never cross).
+///
+/// # Errors
+/// [`BusError`] naming the service.
+pub fn crossing_ports(
+    node: &Node<ipc::Service>,
+    namespace: &str,
+    crossing: &[Topic],
+) -> Result<CrossingPorts, BusError> {
+    let has = |t: &Topic| crossing.iter().any(|c| c.path == t.path);
+    // A tap on `$topic` if it crosses.
+    macro_rules! tap_if {
+        ($tap:ident, $topic:expr, $payload:ty, $header:ty) => {
+            if has(&$topic) {
+                Some(tap_port!($tap, node, namespace, $topic, $payload, $header))
+            } else {
+                None
+            }
+        };
+    }
+    let mut ports = CrossingPorts {
+        state: tap_if!(SliceTap, STATE, [f64], StateHeader),
+        setpoint: tap_if!(StructTap, SETPOINT, SetpointMsg, ()),
+        reference: tap_if!(SliceTap, REFERENCE, [f64], ReferenceHeader),
+        command: tap_if!(SliceTap, COMMAND, [f64], CommandHeader),
+        listeners: Vec::with_capacity(crossing.len()),
+    };
+    for topic in crossing {
+        let listener = event_ports(node, namespace, topic)?
+            .listener_builder()
+            .create()
+            .map_err(|e| BusError::Port {
+                service: service_name(namespace, topic),
+                reason: format!("listener: {e:?}"),
+            })?;
+        ports.listeners.push((*topic, listener));
+    }
+    Ok(ports)
 }

@@ -1,0 +1,151 @@
+//! What the link measures on the samples it carried in: one-way latency from
+//! the sending stage's stamp on the other host to the sample in this host's
+//! shared memory, and the longest gap between two arrivals (a dropped link
+//! shows here). The stamps are CLOCK_MONOTONIC: comparable only while both
+//! halves share one clock (one machine, as in the tests); across real hosts
+//! read the planner's tip error and safety's lead margin instead.
+
+use std::collections::BTreeMap;
+
+use bus::stats::{latency_histogram, Histogram, Percentiles};
+use bus::topics::{CrossingPorts, Topic};
+use serde::Serialize;
+
+/// One topic the link carries in from the other half.
+struct Inbound {
+    topic: Topic,
+    latency: Histogram<u64>,
+    received: u64,
+    last_ns: u64,
+    longest_gap_ns: u64,
+}
+
+impl Inbound {
+    fn arrived(&mut self, now: u64, sent_ns: u64) {
+        self.received += 1;
+        if sent_ns > 0 && now >= sent_ns {
+            let _ = self.latency.record((now - sent_ns).max(1));
+        }
+        if self.last_ns > 0 {
+            self.longest_gap_ns = self.longest_gap_ns.max(now.saturating_sub(self.last_ns));
+        }
+        self.last_ns = now;
+    }
+}
+
+/// Per inbound topic, what its samples took.
+pub struct Measure {
+    inbound: Vec<Inbound>,
+}
+
+/// One inbound topic in the link's report.
+#[derive(Debug, Clone, Serialize)]
+pub struct InboundReport {
+    /// The stamp the latency runs from.
+    pub from_stamp: &'static str,
+    pub received: u64,
+    pub latency_ns: Percentiles,
+    pub longest_gap_ms: f64,
+}
+
+impl Measure {
+    /// Measures the crossing topics whose publisher runs on the other half.
+    pub fn new(inbound: &[Topic]) -> Self {
+        Self {
+            inbound: inbound
+                .iter()
+                .map(|t| Inbound {
+                    topic: *t,
+                    latency: latency_histogram(),
+                    received: 0,
+                    last_ns: 0,
+                    longest_gap_ns: 0,
+                })
+                .collect(),
+        }
+    }
+
+    /// Reads every new sample of the inbound topics off their taps.
+    pub fn drain(&mut self, ports: &CrossingPorts) {
+        let now = bus::time::now_ns();
+        for inbound in &mut self.inbound {
+            match inbound.topic.path {
+                "arm/state" => {
+                    if let Some(tap) = &ports.state {
+                        tap.drain(|h, _| inbound.arrived(now, h.stamps.state_ns));
+                    }
+                }
+                "planner/setpoint" => {
+                    if let Some(tap) = &ports.setpoint {
+                        tap.drain(|m| inbound.arrived(now, m.stamps.planner_ns));
+                    }
+                }
+                "ik/reference" => {
+                    if let Some(tap) = &ports.reference {
+                        tap.drain(|h, _| inbound.arrived(now, h.stamps.ik_ns));
+                    }
+                }
+                "safety/command" => {
+                    if let Some(tap) = &ports.command {
+                        tap.drain(|h, _| inbound.arrived(now, h.stamps.safety_ns));
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+
+    /// Drops what the taps of outbound topics hold (their samples are this
+    /// half's own), so their queues never fill.
+    pub fn discard_outbound(&self, ports: &CrossingPorts) {
+        let inbound = |p: &str| self.inbound.iter().any(|i| i.topic.path == p);
+        if !inbound("arm/state") {
+            if let Some(t) = &ports.state {
+                t.drain(|_, _| {});
+            }
+        }
+        if !inbound("planner/setpoint") {
+            if let Some(t) = &ports.setpoint {
+                t.drain(|_| {});
+            }
+        }
+        if !inbound("ik/reference") {
+            if let Some(t) = &ports.reference {
+                t.drain(|_, _| {});
+            }
+        }
+        if !inbound("safety/command") {
+            if let Some(t) = &ports.command {
+                t.drain(|_, _| {});
+            }
+        }
+    }
+
+    /// Samples received on all inbound topics.
+    pub fn received(&self) -> u64 {
+        self.inbound.iter().map(|i| i.received).sum()
+    }
+
+    pub fn report(&self) -> BTreeMap<String, InboundReport> {
+        self.inbound
+            .iter()
+            .map(|i| {
+                let from_stamp = match i.topic.path {
+                    "arm/state" => "state_ns (arm_sim's publish)",
+                    "planner/setpoint" => "planner_ns (the planner's publish)",
+                    "ik/reference" => "ik_ns (the IK's publish)",
+                    _ => "safety_ns (safety's publish)",
+                };
+                (
+                    i.topic.path.to_string(),
+                    InboundReport {
+                        from_stamp,
+                        received: i.received,
+                        latency_ns: Percentiles::of(&i.latency),
+                        longest_gap_ms: i.longest_gap_ns as f64 / 1e6,
+                    },
+                )
+            })
+            .collect()
+    }
+}
