@@ -59,8 +59,35 @@ fn can_make_hosts() -> Result<(), String> {
     Ok(())
 }
 
+/// `polyarm-link` beside `polyarm`, and no older than its sources: a test
+/// run of this package alone does not rebuild another package's binary.
+fn check_link_binary() {
+    let link = Path::new(POLYARM).with_file_name("polyarm-link");
+    let built = std::fs::metadata(&link)
+        .and_then(|m| m.modified())
+        .unwrap_or_else(|_| {
+            panic!(
+                "{} is missing: cargo test --workspace (or cargo build -p polyarm-link) builds it",
+                link.display()
+            )
+        });
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    for dir in ["link/src", "bus/src"] {
+        for e in std::fs::read_dir(root.join(dir)).unwrap().flatten() {
+            let changed = e.metadata().and_then(|m| m.modified()).unwrap();
+            assert!(
+                changed <= built,
+                "{} is older than {}: cargo test --workspace (or cargo build -p polyarm-link) rebuilds it",
+                link.display(),
+                e.path().display()
+            );
+        }
+    }
+}
+
 /// True when the test can run here; false (after saying why) when it may be skipped.
 fn hosts_available() -> bool {
+    check_link_binary();
     match can_make_hosts() {
         Ok(()) => true,
         Err(why) if std::env::var("CI").is_ok_and(|v| v == "true") => {
@@ -269,6 +296,9 @@ fn check_halves(a: &Value, b: &Value) {
         reference_in["received"].as_u64().unwrap_or(0) >= 3000,
         "{reference_in}"
     );
+    // Host A timed each reference's round trip on its own clock alone.
+    let round_trips = reference_in["round_trip_ns"]["count"].as_u64().unwrap_or(0);
+    assert!(round_trips >= 3000, "{reference_in}");
     for s in [a, b] {
         assert_eq!(
             s["link"]["crossing"],

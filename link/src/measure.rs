@@ -1,9 +1,11 @@
 //! What the link measures on the samples it carried in: one-way latency from
 //! the sending stage's stamp on the other host to the sample in this host's
 //! shared memory, and the longest gap between two arrivals (a dropped link
-//! shows here). The stamps are CLOCK_MONOTONIC: comparable only while both
-//! halves share one clock (one machine, as in the tests); across real hosts
-//! read the planner's tip error and safety's lead margin instead.
+//! shows here). The stamps are CLOCK_MONOTONIC: a one-way latency is
+//! comparable only while both halves share one clock (one machine, as in the
+//! tests). The round trip needs no common clock: on the arm's host, a
+//! reference (or setpoint) that came back carries the stamp of the state it
+//! started from, stamped by this host's arm_sim. The lead must cover it.
 
 use std::collections::BTreeMap;
 
@@ -15,6 +17,8 @@ use serde::Serialize;
 struct Inbound {
     topic: Topic,
     latency: Histogram<u64>,
+    /// From this host's state the answer started from (when arm_sim runs here).
+    round_trip: Option<Histogram<u64>>,
     received: u64,
     last_ns: u64,
     longest_gap_ns: u64,
@@ -31,6 +35,14 @@ impl Inbound {
         }
         self.last_ns = now;
     }
+
+    fn came_back(&mut self, now: u64, state_ns: u64) {
+        if let Some(h) = &mut self.round_trip {
+            if state_ns > 0 && now >= state_ns {
+                let _ = h.record((now - state_ns).max(1));
+            }
+        }
+    }
 }
 
 /// Per inbound topic, what its samples took.
@@ -45,18 +57,25 @@ pub struct InboundReport {
     pub from_stamp: &'static str,
     pub received: u64,
     pub latency_ns: Percentiles,
+    /// On the arm's host, for what the other half answered: from the state
+    /// it started from (this host's arm_sim stamp) to its arrival here.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub round_trip_ns: Option<Percentiles>,
     pub longest_gap_ms: f64,
 }
 
 impl Measure {
-    /// Measures the crossing topics whose publisher runs on the other half.
-    pub fn new(inbound: &[Topic]) -> Self {
+    /// Measures the crossing topics whose publisher runs on the other half;
+    /// `clock_here`: arm_sim runs on this half, so answers have a round trip.
+    pub fn new(inbound: &[Topic], clock_here: bool) -> Self {
+        let answers = |t: &Topic| matches!(t.path, "planner/setpoint" | "ik/reference");
         Self {
             inbound: inbound
                 .iter()
                 .map(|t| Inbound {
                     topic: *t,
                     latency: latency_histogram(),
+                    round_trip: (clock_here && answers(t)).then(latency_histogram),
                     received: 0,
                     last_ns: 0,
                     longest_gap_ns: 0,
@@ -77,12 +96,18 @@ impl Measure {
                 }
                 "planner/setpoint" => {
                     if let Some(tap) = &ports.setpoint {
-                        tap.drain(|m| inbound.arrived(now, m.stamps.planner_ns));
+                        tap.drain(|m| {
+                            inbound.arrived(now, m.stamps.planner_ns);
+                            inbound.came_back(now, m.stamps.state_ns);
+                        });
                     }
                 }
                 "ik/reference" => {
                     if let Some(tap) = &ports.reference {
-                        tap.drain(|h, _| inbound.arrived(now, h.stamps.ik_ns));
+                        tap.drain(|h, _| {
+                            inbound.arrived(now, h.stamps.ik_ns);
+                            inbound.came_back(now, h.stamps.state_ns);
+                        });
                     }
                 }
                 "safety/command" => {
@@ -142,6 +167,7 @@ impl Measure {
                         from_stamp,
                         received: i.received,
                         latency_ns: Percentiles::of(&i.latency),
+                        round_trip_ns: i.round_trip.as_ref().map(Percentiles::of),
                         longest_gap_ms: i.longest_gap_ns as f64 / 1e6,
                     },
                 )

@@ -138,7 +138,7 @@ fn relay(
     }
     let _interval = waitset.attach_interval(DISCOVERY).map_err(attach)?;
 
-    let mut measure = Measure::new(inbound);
+    let mut measure = Measure::new(inbound, half.runs("arm_sim"));
     let started = Instant::now();
     let mut last_discovery: Option<Instant> = None;
     let mut peer_since: Option<Instant> = None;

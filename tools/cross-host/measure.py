@@ -16,6 +16,7 @@ Standard library only.
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -118,18 +119,31 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--leads", default="2,4,8")
     ap.add_argument("--out", default="/tmp/polyarm-cross-host")
+    ap.add_argument("--render", action="store_true",
+                    help="print the table again from the summaries already in --out")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="passed to every polyarm run, e.g. link.zenoh_config=\"f.json5\"")
     args = ap.parse_args()
     for kv in args.set:
         EXTRA.extend(["--set", kv])
-    if os.geteuid() != 0:
+    if os.geteuid() != 0 and not args.render:
         sys.exit("measure.py: network and mount namespaces need root")
     if not POLYARM.exists() or not POLYARM.with_name("polyarm-link").exists():
         sys.exit("measure.py: build first: cargo build --release --workspace")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     leads = [int(x) for x in args.leads.split(",")]
+    if args.render:
+        rows = []
+        for lead in leads:
+            rows.append(("one host", lead, load(out / f"local-{lead}.json"), None))
+            rows.append(("two hosts", lead, load(out / f"split-{lead}-a.json"),
+                         load(out / f"split-{lead}-b.json")))
+        rows.append(("two hosts, link down 1 s", leads[-1],
+                      load(out / f"split-{leads[-1]}-drop-a.json"),
+                      load(out / f"split-{leads[-1]}-drop-b.json")))
+        render(rows, "")
+        return
     hosts = Hosts()
     rows = []
     try:
@@ -143,27 +157,37 @@ def main():
         hosts.close()
     git = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
                          capture_output=True, text=True).stdout.strip()
-    print(f"commit {git}, circle task (3 s, 1 kHz), one run per row\n")
+    render(rows, git)
+
+
+def render(rows, git):
+    print(f"commit {git or '(as recorded)'}, circle task (3 s, 1 kHz), one run per row\n")
     print("| run | lead | ok A / B | lost | limit violations | stale stops | lead misses "
-          "| lead margin min, ms | e2e p50 / p99, µs | link A→B state p50 / p99, µs "
-          "| link B→A reference p50 / p99, µs | longest gap B→A, ms |")
-    print("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "| sense→act e2e p50 / p99, µs |")
+    print("|---|---:|---|---:|---:|---:|---:|---:|")
     for name, lead, a, b in rows:
         viol = sum((v or {}).get("count", 0) for v in (a.get("limit_violations") or {}).values())
         e2e = (a.get("latency_ns") or {}).get("end_to_end") or {}
-        cells = [name, str(lead), f"{a.get('ok')}" + (f" / {b.get('ok')}" if b is not None else ""),
-                 str(a.get("lost_cycles")), str(viol), str(a.get("stale_stops")),
-                 str(a.get("lead_misses")), ms((a.get("lead_margin_ns") or {}).get("min")),
-                 f"{us(e2e.get('p50'))} / {us(e2e.get('p99'))}"]
+        ok = f"{a.get('ok')}" + (f" / {b.get('ok')}" if b is not None else "")
+        print(f"| {name} | {lead} | {ok} | {a.get('lost_cycles')} | {viol} | {a.get('stale_stops')} "
+              f"| {a.get('lead_misses')} | {us(e2e.get('p50'))} / {us(e2e.get('p99'))} |")
+    print()
+    print("| run | lead | link A→B, state p50 / p99, µs | link B→A, reference p50 / p99, µs "
+          "| round trip on A p50 / p99 / max, ms | lead it needs, cycles (p99 / max) "
+          "| longest gap B→A, ms |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for name, lead, a, b in rows:
         if b is None:
-            cells += ["-", "-", "-"]
-        else:
-            ref = a["link"]["inbound"]["ik/reference"]
-            state = b["link"]["inbound"]["arm/state"]
-            cells += [f"{us(state['latency_ns']['p50'])} / {us(state['latency_ns']['p99'])}",
-                      f"{us(ref['latency_ns']['p50'])} / {us(ref['latency_ns']['p99'])}",
-                      f"{ref['longest_gap_ms']:.1f}"]
-        print("| " + " | ".join(cells) + " |")
+            continue
+        ref = a["link"]["inbound"]["ik/reference"]
+        state = b["link"]["inbound"]["arm/state"]
+        rt = ref.get("round_trip_ns") or {}
+        period = 1e9 / (a.get("rate_hz") or 1000.0)
+        need = " / ".join(str(math.ceil(rt[k] / period)) for k in ("p99", "max")) if rt else "-"
+        print(f"| {name} | {lead} | {us(state['latency_ns']['p50'])} / {us(state['latency_ns']['p99'])} "
+              f"| {us(ref['latency_ns']['p50'])} / {us(ref['latency_ns']['p99'])} "
+              f"| {' / '.join(ms(rt.get(k)) for k in ('p50', 'p99', 'max'))} | {need} "
+              f"| {ref['longest_gap_ms']:.1f} |")
     for name, lead, a, b in rows:
         for s in (a, b):
             if s and not s.get("ok"):
