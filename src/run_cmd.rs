@@ -230,6 +230,14 @@ pub fn prepare(args: &RunArgs) -> anyhow::Result<Prepared> {
     };
     match (args.link, args.only.is_empty()) {
         (Some(LinkChoice::Zenoh), false) => {
+            let in_config = args
+                .config
+                .as_deref()
+                .and_then(|p| std::fs::read_to_string(p).ok())
+                .is_some_and(|t| t.contains("listen") || t.contains("connect"));
+            if args.listen.is_empty() && args.connect.is_empty() && !in_config {
+                bail!("--link zenoh needs an endpoint: --listen tcp/ADDRESS:PORT on one half, --connect tcp/ADDRESS:PORT on the other");
+            }
             overrides.push("link.carrier=\"zenoh\"".into());
             overrides.push(format!("link.roles={}", quoted(&args.only)));
             if !args.listen.is_empty() {

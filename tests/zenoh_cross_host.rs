@@ -459,3 +459,64 @@ fn host_a_brakes_the_arm_and_stops_when_host_b_dies() {
     );
     split.close();
 }
+
+/// Needs no root: a split the launcher cannot run stops it in one line, with
+/// exit code 2, before anything starts.
+#[test]
+fn a_split_that_cannot_run_is_refused_in_one_line() {
+    let refused = |args: &[&str], says: &str| {
+        let out = Command::new(POLYARM)
+            .arg("run")
+            .args(["--task", "circle", "--set", "namespace=\"zsplitargs\""])
+            .args(args)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        let lines: Vec<&str> = err.lines().collect();
+        assert_eq!(lines.len(), 1, "{err}");
+        assert!(
+            lines[0].starts_with("error: ") && lines[0].contains(says),
+            "{err}"
+        );
+    };
+    refused(&["--only", "arm_sim,safety"], "--link zenoh");
+    refused(&["--link", "zenoh"], "--only");
+    refused(
+        &["--only", "arm_sim,safety", "--link", "zenoh"],
+        "needs an endpoint",
+    );
+    refused(
+        &[
+            "--only",
+            "arm_sim,planner",
+            "--link",
+            "zenoh",
+            "--listen",
+            "tcp/10.1.1.1:7447",
+        ],
+        "sense→act",
+    );
+    refused(
+        &[
+            "--only",
+            "arm_sim,safety,ik,planner",
+            "--link",
+            "zenoh",
+            "--listen",
+            "tcp/10.1.1.1:7447",
+        ],
+        "not none or all",
+    );
+    refused(
+        &[
+            "--only",
+            "planner,ik",
+            "--link",
+            "zenoh",
+            "--connect",
+            "10.1.1.1:7447",
+        ],
+        "not a Zenoh endpoint",
+    );
+}
