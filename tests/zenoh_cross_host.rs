@@ -520,3 +520,29 @@ fn a_split_that_cannot_run_is_refused_in_one_line() {
         "not a Zenoh endpoint",
     );
 }
+
+#[test]
+fn host_b_stops_its_stages_when_host_a_dies() {
+    if !hosts_available() {
+        return;
+    }
+    let _guard = serial();
+    let mut split = Split::start("j");
+    split.after_loop_closed(Duration::from_millis(1000));
+    for pid in split.hosts.pids_inside(0) {
+        // SAFETY: a process in a namespace only this test uses.
+        unsafe { libc::kill(pid, libc::SIGKILL) };
+    }
+    let (codes, _, b) = split.finish(Duration::from_secs(60));
+    assert_eq!(codes[1], 1, "host B: {b:#}");
+    let problems = b["problems"].to_string();
+    assert!(
+        problems.contains("the other half has been gone for 3.0 s"),
+        "{problems}"
+    );
+    // The planner and the IK ended cleanly: their clock (the link) was gone.
+    for role in ["planner", "ik"] {
+        assert_eq!(b["exits"][role], "exited with status 0", "{}", b["exits"]);
+    }
+    split.close();
+}
