@@ -45,6 +45,11 @@ impl Inbound {
     }
 }
 
+/// The inbound topic at `path`, if it is one.
+fn slot<'a>(inbound: &'a mut [Inbound], path: &str) -> Option<&'a mut Inbound> {
+    inbound.iter_mut().find(|i| i.topic.path == path)
+}
+
 /// Per inbound topic, what its samples took.
 pub struct Measure {
     inbound: Vec<Inbound>,
@@ -84,65 +89,38 @@ impl Measure {
         }
     }
 
-    /// Reads every new sample of the inbound topics off their taps.
+    /// Drains every tap once: a sample of an inbound topic is measured, one
+    /// of an outbound topic (this half's own) is dropped, so no queue fills.
     pub fn drain(&mut self, ports: &CrossingPorts) {
         let now = bus::time::now_ns();
-        for inbound in &mut self.inbound {
-            match inbound.topic.path {
-                "arm/state" => {
-                    if let Some(tap) = &ports.state {
-                        tap.drain(|h, _| inbound.arrived(now, h.stamps.state_ns));
-                    }
-                }
-                "planner/setpoint" => {
-                    if let Some(tap) = &ports.setpoint {
-                        tap.drain(|m| {
-                            inbound.arrived(now, m.stamps.planner_ns);
-                            inbound.came_back(now, m.stamps.state_ns);
-                        });
-                    }
-                }
-                "ik/reference" => {
-                    if let Some(tap) = &ports.reference {
-                        tap.drain(|h, _| {
-                            inbound.arrived(now, h.stamps.ik_ns);
-                            inbound.came_back(now, h.stamps.state_ns);
-                        });
-                    }
-                }
-                "safety/command" => {
-                    if let Some(tap) = &ports.command {
-                        tap.drain(|h, _| inbound.arrived(now, h.stamps.safety_ns));
-                    }
-                }
-                _ => {}
-            }
+        if let Some(tap) = &ports.state {
+            let mut i = slot(&mut self.inbound, "arm/state");
+            tap.drain(|h, _| i.iter_mut().for_each(|i| i.arrived(now, h.stamps.state_ns)));
         }
-    }
-
-    /// Drops what the taps of outbound topics hold (their samples are this
-    /// half's own), so their queues never fill.
-    pub fn discard_outbound(&self, ports: &CrossingPorts) {
-        let inbound = |p: &str| self.inbound.iter().any(|i| i.topic.path == p);
-        if !inbound("arm/state") {
-            if let Some(t) = &ports.state {
-                t.drain(|_, _| {});
-            }
+        if let Some(tap) = &ports.setpoint {
+            let mut i = slot(&mut self.inbound, "planner/setpoint");
+            tap.drain(|m| {
+                i.iter_mut().for_each(|i| {
+                    i.arrived(now, m.stamps.planner_ns);
+                    i.came_back(now, m.stamps.state_ns);
+                })
+            });
         }
-        if !inbound("planner/setpoint") {
-            if let Some(t) = &ports.setpoint {
-                t.drain(|_| {});
-            }
+        if let Some(tap) = &ports.reference {
+            let mut i = slot(&mut self.inbound, "ik/reference");
+            tap.drain(|h, _| {
+                i.iter_mut().for_each(|i| {
+                    i.arrived(now, h.stamps.ik_ns);
+                    i.came_back(now, h.stamps.state_ns);
+                })
+            });
         }
-        if !inbound("ik/reference") {
-            if let Some(t) = &ports.reference {
-                t.drain(|_, _| {});
-            }
-        }
-        if !inbound("safety/command") {
-            if let Some(t) = &ports.command {
-                t.drain(|_, _| {});
-            }
+        if let Some(tap) = &ports.command {
+            let mut i = slot(&mut self.inbound, "safety/command");
+            tap.drain(|h, _| {
+                i.iter_mut()
+                    .for_each(|i| i.arrived(now, h.stamps.safety_ns))
+            });
         }
     }
 

@@ -203,7 +203,6 @@ fn relay(
                 tracing::warn!("link: propagation failed: {e}");
             }
             measure.drain(&ports);
-            measure.discard_outbound(&ports);
             CallbackProgression::Continue
         });
         match result {
