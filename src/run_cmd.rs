@@ -467,6 +467,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
                     .join(", ")
             );
         }
+        if let Some(domain) = &config.link.domain {
+            eprintln!("polyarm: iceoryx2 domain '{domain}' (files iox2_{domain}_…)");
+        }
     }
 
     // Supervise. A dying planner, IK or safety is respawned (--respawn) or the

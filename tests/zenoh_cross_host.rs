@@ -4,60 +4,30 @@
 //! The two hosts are two network namespaces this test makes, joined by a
 //! veth pair with addresses it picks, and each half runs in a mount
 //! namespace of its own with a fresh tmpfs on /dev/shm and /tmp/iceoryx2:
-//! the two iceoryx2 domains share no file, only the Zenoh session. Needs
-//! root (CI runs as root), `ip` (iproute2) and `unshare` (util-linux); as
-//! another user it says why and passes, except under CI=true, where it fails.
+//! the two iceoryx2 domains share no file, only the Zenoh session. That
+//! needs root (CI runs as root), `ip` (iproute2) and `unshare` (util-linux);
+//! without them the halves are two iceoryx2 domains (`link.domain`) over
+//! loopback, and the test says so ([`hosts`]).
 //!
 //! `polyarm-link` comes from the workspace's `polyarm-link` package, which
 //! `cargo test --workspace` builds beside `polyarm` (its own integration
 //! test makes cargo build the binary).
 
 mod common;
+#[path = "zenoh_cross_host/hosts.rs"]
+mod hosts;
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use common::*;
+use hosts::Hosts;
 use serde_json::Value;
 
 /// A lead that covers two link crossings and the two stages on the other
 /// host with room for this VM's stalls (the README's table: measured need).
 const LEAD: &str = "lead_cycles=8";
-
-/// Two network namespaces joined by a veth pair, removed on drop with every
-/// process the test started in them.
-struct Hosts {
-    names: [String; 2],
-    addresses: [String; 2],
-    children: Vec<(String, Child)>,
-}
-
-fn sh(cmd: &[&str]) {
-    let out = Command::new(cmd[0]).args(&cmd[1..]).output().unwrap();
-    assert!(
-        out.status.success(),
-        "{cmd:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
-
-fn can_make_hosts() -> Result<(), String> {
-    // SAFETY: geteuid has no preconditions.
-    if unsafe { libc::geteuid() } != 0 {
-        return Err("network and mount namespaces need root".into());
-    }
-    for tool in ["ip", "unshare", "mount"] {
-        let found = Command::new("sh")
-            .args(["-c", &format!("command -v {tool}")])
-            .output()
-            .is_ok_and(|o| o.status.success());
-        if !found {
-            return Err(format!("{tool} is not installed"));
-        }
-    }
-    Ok(())
-}
 
 /// `polyarm-link` beside `polyarm`, and no older than its sources: a test
 /// run of this package alone does not rebuild another package's binary.
@@ -85,149 +55,10 @@ fn check_link_binary() {
     }
 }
 
-/// True when the test can run here; false (after saying why) when it may be skipped.
-fn hosts_available() -> bool {
+/// Checks the link binary and says how the two hosts are made (see [`hosts`]).
+fn hosts_ready() {
     check_link_binary();
-    match can_make_hosts() {
-        Ok(()) => true,
-        Err(why) if std::env::var("CI").is_ok_and(|v| v == "true") => {
-            panic!("the cross-host test must run under CI: {why}")
-        }
-        Err(why) => {
-            eprintln!("skipped: {why}");
-            false
-        }
-    }
-}
-
-impl Hosts {
-    fn new(tag: &str) -> Self {
-        // Interface names have at most 15 bytes.
-        let id = std::process::id() % 100_000;
-        let names = [format!("pa{id}{tag}a"), format!("pa{id}{tag}b")];
-        let subnet = 1 + id % 250;
-        let addresses = [format!("10.213.{subnet}.1"), format!("10.213.{subnet}.2")];
-        let veth = [format!("v{id}{tag}a"), format!("v{id}{tag}b")];
-        let hosts = Hosts {
-            names: names.clone(),
-            addresses: addresses.clone(),
-            children: Vec::new(),
-        };
-        for n in &names {
-            sh(&["ip", "netns", "add", n]);
-        }
-        sh(&[
-            "ip", "link", "add", &veth[0], "type", "veth", "peer", "name", &veth[1],
-        ]);
-        for i in 0..2 {
-            sh(&["ip", "link", "set", &veth[i], "netns", &names[i]]);
-            sh(&[
-                "ip",
-                "-n",
-                &names[i],
-                "addr",
-                "add",
-                &format!("{}/24", addresses[i]),
-                "dev",
-                &veth[i],
-            ]);
-            sh(&["ip", "-n", &names[i], "link", "set", &veth[i], "up"]);
-            sh(&["ip", "-n", &names[i], "link", "set", "lo", "up"]);
-        }
-        hosts
-    }
-
-    fn veth(&self, host: usize) -> String {
-        let id = std::process::id() % 100_000;
-        let tag = &self.names[host][format!("pa{id}").len()..self.names[host].len() - 1];
-        format!("v{id}{tag}{}", ["a", "b"][host])
-    }
-
-    /// Starts `polyarm <args>` on `host` (0: A, 1: B) in a mount namespace
-    /// with its own /dev/shm and /tmp/iceoryx2. `ip netns exec`, `unshare`
-    /// and the shell each exec the next, so the child's PID is polyarm's.
-    fn start(&mut self, host: usize, log: &Path, args: &[String]) {
-        let script = "mount -t tmpfs -o size=256m polyarm-shm /dev/shm \
-             && mkdir -p /tmp/iceoryx2 && mount -t tmpfs polyarm-iox2 /tmp/iceoryx2 \
-             && exec \"$@\"";
-        let child = Command::new("ip")
-            .args(["netns", "exec", &self.names[host]])
-            .args(["unshare", "--mount", "--propagation", "private"])
-            .args(["sh", "-c", script, "sh", POLYARM])
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(log).unwrap())
-            .spawn()
-            .unwrap();
-        self.children.push((["A", "B"][host].to_string(), child));
-    }
-
-    /// Waits for both halves; their exit codes.
-    fn wait(&mut self, limit: Duration) -> Vec<i32> {
-        let deadline = Instant::now() + limit;
-        let mut codes = vec![None; self.children.len()];
-        while codes.iter().any(Option::is_none) && Instant::now() < deadline {
-            for (i, (_, c)) in self.children.iter_mut().enumerate() {
-                if codes[i].is_none() {
-                    if let Ok(Some(st)) = c.try_wait() {
-                        codes[i] = Some(st.code().unwrap_or(-1));
-                    }
-                }
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        codes.into_iter().map(|c| c.unwrap_or(-1)).collect()
-    }
-
-    fn pids_inside(&self, host: usize) -> Vec<i32> {
-        Command::new("ip")
-            .args(["netns", "pids", &self.names[host]])
-            .output()
-            .map(|o| {
-                String::from_utf8_lossy(&o.stdout)
-                    .split_whitespace()
-                    .filter_map(|p| p.parse().ok())
-                    .collect()
-            })
-            .unwrap_or_default()
-    }
-}
-
-impl Drop for Hosts {
-    fn drop(&mut self) {
-        // Every process in these namespaces is one this test started: the
-        // launchers first (SIGTERM: they stop their stages in order), then
-        // whatever outlived them, by PID.
-        for (_, c) in &mut self.children {
-            if matches!(c.try_wait(), Ok(None)) {
-                // SAFETY: our own child, not yet reaped.
-                unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
-            }
-        }
-        let deadline = Instant::now() + Duration::from_secs(10);
-        while Instant::now() < deadline
-            && self
-                .children
-                .iter_mut()
-                .any(|(_, c)| matches!(c.try_wait(), Ok(None)))
-        {
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        for host in 0..2 {
-            for pid in self.pids_inside(host) {
-                // SAFETY: a process in a namespace only this test uses.
-                unsafe { libc::kill(pid, libc::SIGKILL) };
-            }
-        }
-        for (_, c) in &mut self.children {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-        for n in &self.names {
-            let _ = Command::new("ip").args(["netns", "del", n]).output();
-        }
-    }
+    hosts::mode();
 }
 
 fn summary(path: &Path) -> Value {
@@ -238,9 +69,8 @@ fn summary(path: &Path) -> Value {
 }
 
 /// The arguments of one half of the circle across the two hosts.
-fn half(ns: &str, dir: &Path, host: usize, addr_a: &str) -> (Vec<String>, PathBuf) {
+fn half(ns: &str, dir: &Path, host: usize, hosts: &Hosts) -> (Vec<String>, PathBuf) {
     let summary = dir.join(format!("{}.json", ["a", "b"][host]));
-    let endpoint = format!("tcp/{addr_a}:7447");
     let mut args: Vec<String> = [
         "run",
         "--task",
@@ -257,9 +87,9 @@ fn half(ns: &str, dir: &Path, host: usize, addr_a: &str) -> (Vec<String>, PathBu
     .map(|s| s.to_string())
     .collect();
     if host == 0 {
-        args.extend(["--only", "arm_sim,safety", "--listen", &endpoint].map(String::from));
+        args.extend(["--only", "arm_sim,safety", "--listen", &hosts.listen].map(String::from));
     } else {
-        args.extend(["--only", "planner,ik", "--connect", &endpoint].map(String::from));
+        args.extend(["--only", "planner,ik", "--connect", &hosts.connect].map(String::from));
     }
     args.extend([
         "--out".to_string(),
@@ -325,7 +155,6 @@ fn loop_closed(runs: &Path) -> bool {
 /// One circle split over two fresh hosts: A runs arm_sim + safety, B the
 /// planner + IK, both started at once.
 struct Split {
-    ns: String,
     dir: PathBuf,
     hosts: Hosts,
     summaries: [PathBuf; 2],
@@ -335,14 +164,12 @@ impl Split {
     fn start(tag: &str) -> Self {
         let ns = namespace(&format!("z{tag}"));
         let dir = scratch(&ns);
-        let mut hosts = Hosts::new(tag);
-        let addr_a = hosts.addresses[0].clone();
-        let (args_a, sum_a) = half(&ns, &dir, 0, &addr_a);
-        let (args_b, sum_b) = half(&ns, &dir, 1, &addr_a);
+        let mut hosts = Hosts::new(&ns, tag);
+        let (args_a, sum_a) = half(&ns, &dir, 0, &hosts);
+        let (args_b, sum_b) = half(&ns, &dir, 1, &hosts);
         hosts.start(0, &dir.join("a.log"), &args_a);
         hosts.start(1, &dir.join("b.log"), &args_b);
         Split {
-            ns,
             dir,
             hosts,
             summaries: [sum_a, sum_b],
@@ -375,42 +202,33 @@ impl Split {
         )
     }
 
-    /// Ends the hosts, then checks that no shared-memory file reached this
-    /// machine's own /dev/shm or /tmp/iceoryx2: each half had its own tmpfs.
-    fn close(self) {
-        let ns = self.ns.clone();
-        drop(self.hosts);
-        assert_no_leftovers(&ns);
+    /// Ends the hosts, then checks that no shared-memory file of the test is
+    /// left in this machine's /dev/shm or /tmp/iceoryx2 (see [`Hosts::close`]).
+    fn close(self, killed: Option<usize>) {
+        self.hosts.close(killed);
     }
 }
 
 #[test]
 fn circle_across_two_hosts_over_zenoh() {
-    if !hosts_available() {
-        return;
-    }
+    hosts_ready();
     let _guard = serial();
     let mut split = Split::start("c");
     let (codes, a, b) = split.finish(Duration::from_secs(120));
     assert_eq!(codes, vec![0, 0], "A: {a:#}\nB: {b:#}");
     check_halves(&a, &b);
     assert_eq!(a["link"]["peer_losses"], 0);
-    split.close();
+    split.close(None);
 }
 
 #[test]
 fn zenoh_link_dropped_for_a_second_brakes_and_resumes() {
-    if !hosts_available() {
-        return;
-    }
+    hosts_ready();
     let _guard = serial();
     let mut split = Split::start("d");
     // A second into the circle, host A's end of the link goes down for 1 s.
     split.after_loop_closed(Duration::from_millis(1000));
-    let (netns_a, veth_a) = (split.hosts.names[0].clone(), split.hosts.veth(0));
-    sh(&["ip", "-n", &netns_a, "link", "set", &veth_a, "down"]);
-    std::thread::sleep(Duration::from_millis(1000));
-    sh(&["ip", "-n", &netns_a, "link", "set", &veth_a, "up"]);
+    split.hosts.drop_link(Duration::from_millis(1000));
     let (codes, a, b) = split.finish(Duration::from_secs(120));
     assert_eq!(codes, vec![0, 0], "A: {a:#}\nB: {b:#}");
     check_halves(&a, &b);
@@ -422,22 +240,17 @@ fn zenoh_link_dropped_for_a_second_brakes_and_resumes() {
         .as_f64()
         .unwrap();
     assert!(gap >= 900.0, "the longest gap in states on B was {gap} ms");
-    split.close();
+    split.close(None);
 }
 
 #[test]
 fn host_a_brakes_the_arm_and_stops_when_host_b_dies() {
-    if !hosts_available() {
-        return;
-    }
+    hosts_ready();
     let _guard = serial();
     let mut split = Split::start("k");
     split.after_loop_closed(Duration::from_millis(1000));
-    // Host B dies: every process in its namespace, at once.
-    for pid in split.hosts.pids_inside(1) {
-        // SAFETY: a process in a namespace only this test uses.
-        unsafe { libc::kill(pid, libc::SIGKILL) };
-    }
+    // Host B dies: every process of it, at once.
+    split.hosts.kill_host(1);
     let (codes, a, _) = split.finish(Duration::from_secs(60));
     assert_eq!(codes[0], 1, "host A: {a:#}");
     let problems = a["problems"].to_string();
@@ -457,7 +270,7 @@ fn host_a_brakes_the_arm_and_stops_when_host_b_dies() {
         speeds.iter().all(|v| v.as_f64().unwrap().abs() < 1e-9),
         "the arm did not come to rest: {speeds:?}"
     );
-    split.close();
+    split.close(Some(1));
 }
 
 /// Needs no root: a split the launcher cannot run stops it in one line, with
@@ -523,16 +336,11 @@ fn a_split_that_cannot_run_is_refused_in_one_line() {
 
 #[test]
 fn host_b_stops_its_stages_when_host_a_dies() {
-    if !hosts_available() {
-        return;
-    }
+    hosts_ready();
     let _guard = serial();
     let mut split = Split::start("j");
     split.after_loop_closed(Duration::from_millis(1000));
-    for pid in split.hosts.pids_inside(0) {
-        // SAFETY: a process in a namespace only this test uses.
-        unsafe { libc::kill(pid, libc::SIGKILL) };
-    }
+    split.hosts.kill_host(0);
     let (codes, _, b) = split.finish(Duration::from_secs(60));
     assert_eq!(codes[1], 1, "host B: {b:#}");
     let problems = b["problems"].to_string();
@@ -544,5 +352,5 @@ fn host_b_stops_its_stages_when_host_a_dies() {
     for role in ["planner", "ik"] {
         assert_eq!(b["exits"][role], "exited with status 0", "{}", b["exits"]);
     }
-    split.close();
+    split.close(Some(0));
 }

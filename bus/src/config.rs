@@ -360,12 +360,7 @@ impl StackConfig {
                 format!("= {} is outside 1..=20000", self.rate_hz),
             );
         }
-        let ns_ok = !self.namespace.is_empty()
-            && self.namespace.len() <= 32
-            && self
-                .namespace
-                .bytes()
-                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+        let ns_ok = crate::half::valid_name(&self.namespace);
         if !ns_ok {
             return bad(
                 "namespace",

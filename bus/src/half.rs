@@ -51,6 +51,12 @@ pub struct LinkConfig {
     /// With the other half gone this long (no Zenoh peer), the link exits and
     /// the half stops: safety brakes the arm, or the planner and IK exit, s.
     pub peer_timeout_s: f64,
+    /// The iceoryx2 domain of this half: its files are `iox2_<domain>_…`
+    /// instead of `iox2_<namespace>_…`. Unset: the namespace. Two halves on
+    /// one machine with different domains share no file: only the link joins
+    /// them (the services keep the namespace's names).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub domain: Option<String>,
 }
 
 impl Default for LinkConfig {
@@ -62,6 +68,7 @@ impl Default for LinkConfig {
             connect: Vec::new(),
             zenoh_config: None,
             peer_timeout_s: 3.0,
+            domain: None,
         }
     }
 }
@@ -105,6 +112,12 @@ impl LinkConfig {
                 return bad("roles", format!("names '{r}' twice"));
             }
         }
+        if let Some(d) = self.domain.as_deref().filter(|d| !valid_name(d)) {
+            return bad(
+                "domain",
+                format!("'{d}' must be 1-32 characters of A-Z a-z 0-9 _ -"),
+            );
+        }
         match self.carrier {
             Carrier::None if self.roles.len() != ROLES.len() => bad(
                 "roles",
@@ -142,6 +155,16 @@ impl LinkConfig {
     }
 }
 
+/// A namespace or domain: 1–32 characters of `[A-Za-z0-9_-]`, so that it
+/// makes a valid file prefix and service name.
+pub fn valid_name(name: &str) -> bool {
+    !name.is_empty()
+        && name.len() <= 32
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+}
+
 /// `proto/host:port` (Zenoh's locator), e.g. `tcp/10.0.0.1:7447`.
 fn valid_endpoint(e: &str) -> bool {
     e.split_once('/').is_some_and(|(proto, addr)| {
@@ -170,12 +193,19 @@ pub struct ExtraPorts {
 }
 
 static CROSSING: OnceLock<Vec<&'static str>> = OnceLock::new();
+static DOMAIN: OnceLock<Option<String>> = OnceLock::new();
 
-/// Sets, once per process, which topics of this half cross: every process of
-/// a half must open them with the same QoS. Called by
-/// [`crate::node::CommonArgs::load_config`]; a later call is ignored.
+/// Sets, once per process, which topics of this half cross (every process of
+/// a half must open them with the same QoS) and the half's iceoryx2 domain.
+/// Called by [`crate::node::CommonArgs::load_config`]; a later call is ignored.
 pub fn set_half(half: &LinkConfig) {
     let _ = CROSSING.set(half.crossing().iter().map(|t| t.path).collect());
+    let _ = DOMAIN.set(half.domain.clone());
+}
+
+/// This process's iceoryx2 domain (`link.domain`), if [`set_half`] set one.
+pub fn domain() -> Option<&'static str> {
+    DOMAIN.get().and_then(|d| d.as_deref())
 }
 
 /// Room a topic's services keep for the link's ports (none unless it crosses).
@@ -246,5 +276,17 @@ mod tests {
             ..LinkConfig::default()
         };
         assert!(split.validate().is_err());
+    }
+
+    #[test]
+    fn a_domain_is_a_file_prefix_or_refused() {
+        let mut h = half(&["ik", "planner"]);
+        h.domain = Some("host-b_2".into());
+        assert!(h.validate().is_ok());
+        for bad in ["", "a/b", "dot.ted", &"x".repeat(33)] {
+            h.domain = Some(bad.into());
+            let e = h.validate().unwrap_err().to_string();
+            assert!(e.starts_with("config key 'link.domain'"), "{bad:?}: {e}");
+        }
     }
 }

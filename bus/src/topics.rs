@@ -164,9 +164,11 @@ pub fn service_name(namespace: &str, topic: &Topic) -> String {
     format!("polyarm/{namespace}/{}", topic.path)
 }
 
-/// File prefix of everything this namespace puts in /dev/shm and /tmp/iceoryx2.
+/// File prefix of everything this namespace puts in /dev/shm and /tmp/iceoryx2:
+/// `iox2_<namespace>_`, or `iox2_<domain>_` in a half with `link.domain`
+/// ([`crate::half::domain`]).
 pub fn file_prefix(namespace: &str) -> String {
-    format!("iox2_{namespace}_")
+    format!("iox2_{}_", crate::half::domain().unwrap_or(namespace))
 }
 
 /// The iceoryx2 configuration of a namespace: defaults with the namespace's file prefix.
