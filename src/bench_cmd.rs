@@ -260,10 +260,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             sample_every: 60.0,
             quiet: true,
             respawn: false,
-            only: Vec::new(),
-            link: None,
-            listen: Vec::new(),
-            connect: Vec::new(),
+            split: crate::split_args::SplitArgs::default(),
             floor: c.kind == "floor",
         };
         match (c.build, &args.baseline) {

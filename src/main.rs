@@ -21,6 +21,7 @@ mod replay_cmd;
 mod replay_live;
 mod run_cmd;
 mod search_cmd;
+mod split_args;
 mod summary;
 mod supervisor;
 mod top_cmd;

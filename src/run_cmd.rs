@@ -11,6 +11,7 @@ use kinematics::Arm;
 use planner::{Plan, ProfileName, TaskSpec};
 use serde_json::Value;
 
+use crate::split_args::{link_exe, SplitArgs};
 use crate::supervisor::{describe, last_error_line, write_pids, OrderedStop, Spawner};
 
 /// Default task of `polyarm run` and of `cargo run --release`.
@@ -70,21 +71,9 @@ pub struct RunArgs {
     /// task resumes from where the arm braked. A dead arm_sim ends the run.
     #[arg(long)]
     pub respawn: bool,
-    /// Run only these roles, one half of a stack split over two hosts, e.g.
-    /// `--only arm_sim,safety` on the arm's host and `--only planner,ik` on
-    /// the other; needs `--link`. Each half judges what it runs.
-    #[arg(long, value_delimiter = ',', value_name = "ROLES")]
-    pub only: Vec<String>,
-    /// How this half reaches the other: `zenoh` (the iceoryx2 tunnel, run by
-    /// `polyarm-link`, built with `cargo build --release -p polyarm-link`).
-    #[arg(long, value_enum)]
-    pub link: Option<LinkChoice>,
-    /// Zenoh endpoint this half listens on, e.g. `tcp/10.0.0.1:7447` (repeatable).
-    #[arg(long, value_name = "ENDPOINT")]
-    pub listen: Vec<String>,
-    /// Zenoh endpoint of the other half, e.g. `tcp/10.0.0.1:7447` (repeatable).
-    #[arg(long, value_name = "ENDPOINT")]
-    pub connect: Vec<String>,
+    /// One half of a stack split over two hosts (`--only`, `--link`, …).
+    #[command(flatten)]
+    pub split: SplitArgs,
     /// Print nothing (for `polyarm bench`, which reads `--summary`).
     #[arg(skip)]
     pub quiet: bool,
@@ -92,25 +81,6 @@ pub struct RunArgs {
     /// config key or command-line flag of `polyarm run` reaches it.
     #[arg(skip)]
     pub floor: bool,
-}
-
-/// The carrier between the two halves of a split stack.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum LinkChoice {
-    Zenoh,
-}
-
-/// The link process, beside the `polyarm` binary.
-pub fn link_exe() -> anyhow::Result<PathBuf> {
-    let exe = std::env::current_exe().context("locating the polyarm binary")?;
-    let link = exe.with_file_name("polyarm-link");
-    if !link.is_file() {
-        bail!(
-            "{} is not built: `cargo build --release -p polyarm-link` builds it (it carries Zenoh; the stack on one host does not need it)",
-            link.display()
-        );
-    }
-    Ok(link)
 }
 
 /// The IK `polyarm run` starts: a built-in one, or none (`external`).
@@ -224,36 +194,7 @@ pub fn prepare(args: &RunArgs) -> anyhow::Result<Prepared> {
     if let Some(l) = task.link_length {
         overrides.push(format!("link_length={l}"));
     }
-    let quoted = |v: &[String]| {
-        let items: Vec<String> = v.iter().map(|x| format!("{:?}", x.trim())).collect();
-        format!("[{}]", items.join(", "))
-    };
-    match (args.link, args.only.is_empty()) {
-        (Some(LinkChoice::Zenoh), false) => {
-            let in_config = args
-                .config
-                .as_deref()
-                .and_then(|p| std::fs::read_to_string(p).ok())
-                .is_some_and(|t| t.contains("listen") || t.contains("connect"));
-            if args.listen.is_empty() && args.connect.is_empty() && !in_config {
-                bail!("--link zenoh needs an endpoint: --listen tcp/ADDRESS:PORT on one half, --connect tcp/ADDRESS:PORT on the other");
-            }
-            overrides.push("link.carrier=\"zenoh\"".into());
-            overrides.push(format!("link.roles={}", quoted(&args.only)));
-            if !args.listen.is_empty() {
-                overrides.push(format!("link.listen={}", quoted(&args.listen)));
-            }
-            if !args.connect.is_empty() {
-                overrides.push(format!("link.connect={}", quoted(&args.connect)));
-            }
-        }
-        (Some(_), true) => bail!("--link joins one half of a stack to the other: say which roles run here with --only, e.g. --only arm_sim,safety"),
-        (None, false) => bail!("--only runs part of the stack: the rest needs --link zenoh and --listen or --connect to reach it"),
-        (None, true) if !(args.listen.is_empty() && args.connect.is_empty()) => {
-            bail!("--listen and --connect need --link zenoh and --only")
-        }
-        (None, true) => {}
-    }
+    overrides.extend(args.split.overrides(args.config.as_deref())?);
     let config = StackConfig::load(args.config.as_deref(), &overrides)?;
     // The launcher sizes the shared memory of this half as its processes will open it.
     bus::half::set_half(&config.link);

@@ -270,6 +270,33 @@ pub fn problems_text(s: &Value) -> Option<String> {
     })
 }
 
+/// The arm's lines: cycles, timing, limit violations.
+fn arm_lines(s: &Value, out: &mut String) {
+    *out += &format!(
+        "  cycles {}  late {}  lost {}  missed ticks {}  achieved {:.1} Hz  start-up {} ms\n",
+        s["cycles"],
+        s["late_cycles"],
+        s["lost_cycles"],
+        s["missed_ticks"],
+        s["achieved_rate_hz"].as_f64().unwrap_or(0.0),
+        s["startup_ms"]
+            .as_f64()
+            .map_or("-".into(), |m| format!("{m:.0}"))
+    );
+    let v = &s["limit_violations"];
+    *out += &format!(
+        "  limit violations: velocity {} (worst {:.3}), acceleration {} (worst {:.3}), position {}  superseded {}  stalls {} (longest gap {} cycles)\n",
+        v["velocity"]["count"],
+        v["velocity"]["worst_ratio"].as_f64().unwrap_or(f64::NAN),
+        v["acceleration"]["count"],
+        v["acceleration"]["worst_ratio"].as_f64().unwrap_or(f64::NAN),
+        v["position"]["count"],
+        s["superseded_cycles"],
+        s["disturbance"]["stalls"],
+        s["disturbance"]["longest_gap_cycles"]
+    );
+}
+
 /// The summary for a person.
 pub fn human(s: &Value) -> String {
     let mut out = String::new();
@@ -287,29 +314,16 @@ pub fn human(s: &Value) -> String {
             format!("NOT OK ({})", problems_text(s).unwrap_or_default())
         }
     );
-    out += &format!(
-        "  cycles {}  late {}  lost {}  missed ticks {}  achieved {:.1} Hz  start-up {} ms\n",
-        s["cycles"],
-        s["late_cycles"],
-        s["lost_cycles"],
-        s["missed_ticks"],
-        s["achieved_rate_hz"].as_f64().unwrap_or(0.0),
-        s["startup_ms"]
-            .as_f64()
-            .map_or("-".into(), |m| format!("{m:.0}"))
-    );
-    let v = &s["limit_violations"];
-    out += &format!(
-        "  limit violations: velocity {} (worst {:.3}), acceleration {} (worst {:.3}), position {}  superseded {}  stalls {} (longest gap {} cycles)\n",
-        v["velocity"]["count"],
-        v["velocity"]["worst_ratio"].as_f64().unwrap_or(f64::NAN),
-        v["acceleration"]["count"],
-        v["acceleration"]["worst_ratio"].as_f64().unwrap_or(f64::NAN),
-        v["position"]["count"],
-        s["superseded_cycles"],
-        s["disturbance"]["stalls"],
-        s["disturbance"]["longest_gap_cycles"]
-    );
+    // A half of a split stack reports only what it runs: the arm's figures
+    // where arm_sim runs, the tracking where the planner does.
+    let runs = |role: &str| {
+        s["roles"]
+            .as_array()
+            .is_none_or(|r| r.iter().any(|x| x == role))
+    };
+    if runs("arm_sim") {
+        arm_lines(s, &mut out);
+    }
     if let Some(faults) = s["faults"].as_array().filter(|f| !f.is_empty()) {
         for f in faults {
             out += &format!(
@@ -332,13 +346,18 @@ pub fn human(s: &Value) -> String {
             s["rest_bound_s"].as_f64().unwrap_or(f64::NAN)
         );
     }
-    out += &format!(
-        "  tip error max {} m  rms {} m  undisturbed max {} m over {} cycles\n",
-        e(&s["max_tip_error_m"]),
-        e(&s["rms_tip_error_m"]),
-        e(&s["max_tip_error_undisturbed_m"]),
-        s["undisturbed_cycles"]
-    );
+    if runs("planner") {
+        out += &format!(
+            "  tip error max {} m  rms {} m  undisturbed max {} m over {} cycles\n",
+            e(&s["max_tip_error_m"]),
+            e(&s["rms_tip_error_m"]),
+            e(&s["max_tip_error_undisturbed_m"]),
+            s["undisturbed_cycles"]
+        );
+    }
+    if !runs("safety") {
+        return finish_human(s, out);
+    }
     out += &format!(
         "  max |q̇|/limit {:.3}  QP active {} cycles ({} by box active set, {} by row dual)  fallbacks {}  stale stops {}  α̇_max {:.3} /s (set by {})\n",
         s["max_joint_speed_ratio"].as_f64().unwrap_or(f64::NAN),
@@ -377,6 +396,11 @@ pub fn human(s: &Value) -> String {
             );
         }
     }
+    finish_human(s, out)
+}
+
+/// The lines every half has: memory, geometry, recording, link, run folder.
+fn finish_human(s: &Value, mut out: String) -> String {
     let mem = &s["memory"];
     if let Some(rss) = mem["peak_rss_kib"].as_object() {
         let parts: Vec<String> = rss

@@ -295,6 +295,20 @@ fn a_split_that_cannot_run_is_refused_in_one_line() {
     };
     refused(&["--only", "arm_sim,safety"], "--link zenoh");
     refused(&["--link", "zenoh"], "--only");
+    refused(&["--domain", "zsplitargsA"], "--domain need --link zenoh");
+    refused(
+        &[
+            "--only",
+            "planner,ik",
+            "--link",
+            "zenoh",
+            "--connect",
+            "tcp/10.1.1.1:7447",
+            "--domain",
+            "a.b",
+        ],
+        "link.domain",
+    );
     refused(
         &["--only", "arm_sim,safety", "--link", "zenoh"],
         "needs an endpoint",

@@ -26,8 +26,31 @@ pub fn namespace(tag: &str) -> String {
     format!("t{}{}", std::process::id(), tag)
 }
 
+/// A fresh folder for the test's run folders and logs, under
+/// `$TMPDIR/polyarm-tests`. The first call of a test binary removes the
+/// folders of test processes that are gone (`t<pid>…`), so that runs do not
+/// pile up there (about 1 GiB a suite); a failed test's folder stays, to be
+/// read, until the next test binary starts.
 pub fn scratch(ns: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join("polyarm-tests").join(ns);
+    let root = std::env::temp_dir().join("polyarm-tests");
+    static SWEPT: std::sync::Once = std::sync::Once::new();
+    SWEPT.call_once(|| {
+        for e in std::fs::read_dir(&root).into_iter().flatten().flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let pid: Option<u32> = name
+                .strip_prefix('t')
+                .map(|rest| {
+                    rest.chars()
+                        .take_while(char::is_ascii_digit)
+                        .collect::<String>()
+                })
+                .and_then(|digits| digits.parse().ok());
+            if pid.is_some_and(|p| p != std::process::id() && !alive(p)) {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+    });
+    let dir = root.join(ns);
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir

@@ -5,7 +5,7 @@
 //!   namespace with a fresh tmpfs on /dev/shm and /tmp/iceoryx2. The halves
 //!   share no file and no network but the veth.
 //! - **Domains** (anything else): the halves run in this machine's network
-//!   namespace as two iceoryx2 domains (`link.domain`: different file
+//!   namespace as two iceoryx2 domains (`--domain`, `link.domain`: different file
 //!   prefixes, so they share no file), over loopback through a forwarder of
 //!   the test's own, which can hold the link.
 //!
@@ -212,10 +212,7 @@ impl Hosts {
             }
             Mode::Domains => {
                 let mut c = Command::new(POLYARM);
-                c.args(args).args([
-                    "--set".to_string(),
-                    format!("link.domain=\"{}\"", self.domains[host]),
-                ]);
+                c.args(args).args(["--domain", &self.domains[host]]);
                 c
             }
         };
