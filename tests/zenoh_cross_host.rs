@@ -162,11 +162,17 @@ struct Split {
 
 impl Split {
     fn start(tag: &str) -> Self {
+        Self::start_with(tag, &[])
+    }
+
+    /// With `extra_b` on host B's command line, e.g. `--respawn`.
+    fn start_with(tag: &str, extra_b: &[&str]) -> Self {
         let ns = namespace(&format!("z{tag}"));
         let dir = scratch(&ns);
         let mut hosts = Hosts::new(&ns, tag);
         let (args_a, sum_a) = half(&ns, &dir, 0, &hosts);
-        let (args_b, sum_b) = half(&ns, &dir, 1, &hosts);
+        let (mut args_b, sum_b) = half(&ns, &dir, 1, &hosts);
+        args_b.extend(extra_b.iter().map(|a| a.to_string()));
         hosts.start(0, &dir.join("a.log"), &args_a);
         hosts.start(1, &dir.join("b.log"), &args_b);
         Split {
@@ -185,6 +191,32 @@ impl Split {
         }
         assert!(loop_closed(&runs), "the loop never closed");
         std::thread::sleep(then);
+    }
+
+    /// The PID of `role` on `host` (0: A, 1: B), from its launcher's pids.json.
+    fn pid(&self, host: usize, role: &str) -> i32 {
+        let suffix = ["-arm_sim+safety", "-planner+ik"][host];
+        let runs = self.dir.join("runs");
+        let deadline = Instant::now() + Duration::from_secs(10);
+        loop {
+            let found = std::fs::read_dir(&runs)
+                .into_iter()
+                .flatten()
+                .flatten()
+                .filter(|d| d.file_name().to_string_lossy().ends_with(suffix))
+                .find_map(|d| {
+                    let text = std::fs::read_to_string(d.path().join("pids.json")).ok()?;
+                    serde_json::from_str::<Value>(&text).ok()?[role].as_i64()
+                });
+            if let Some(pid) = found {
+                return pid as i32;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "no {role} in host {host}'s pids.json"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
     }
 
     /// Both halves' exit codes and summaries.
@@ -218,6 +250,80 @@ fn circle_across_two_hosts_over_zenoh() {
     assert_eq!(codes, vec![0, 0], "A: {a:#}\nB: {b:#}");
     check_halves(&a, &b);
     assert_eq!(a["link"]["peer_losses"], 0);
+    split.close(None);
+}
+
+/// A moment of the circle between 0.2 and 1.5 s after the loop closed, new
+/// each run (said on stderr, so that a failure can be replayed).
+fn random_moment() -> Duration {
+    use rand::{RngExt, SeedableRng};
+    let seed = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    let ms = rand::rngs::StdRng::seed_from_u64(seed).random_range(200..1500);
+    eprintln!("fault {ms} ms after the loop closed (seed {seed})");
+    Duration::from_millis(ms)
+}
+
+/// One host's link stopped (SIGSTOP) for 500 ms at a random moment, then
+/// continued: whatever waited crosses late, safety brakes if references
+/// stop, and both halves end ok with 0 lost cycles and 0 limit violations.
+fn link_stalled(host: usize, tag: &str) {
+    hosts_ready();
+    let _guard = serial();
+    let mut split = Split::start(tag);
+    split.after_loop_closed(random_moment());
+    let link = split.pid(host, "link");
+    // SAFETY: a link process this test's launcher started (pids.json).
+    unsafe { libc::kill(link, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(500));
+    // SAFETY: as above.
+    unsafe { libc::kill(link, libc::SIGCONT) };
+    let (codes, a, b) = split.finish(Duration::from_secs(120));
+    assert_eq!(codes, vec![0, 0], "A: {a:#}\nB: {b:#}");
+    check_halves(&a, &b);
+    // The stall happened: nothing crossed for its 500 ms, and safety braked.
+    let gap = |s: &Value, topic: &str| {
+        s["link"]["inbound"][topic]["longest_gap_ms"]
+            .as_f64()
+            .unwrap_or(0.0)
+    };
+    let (to_b, to_a) = (gap(&b, "arm/state"), gap(&a, "ik/reference"));
+    assert!(to_b >= 450.0 && to_a >= 450.0, "gaps {to_b} / {to_a} ms");
+    assert!(a["stale_stops"].as_u64().unwrap_or(0) >= 1);
+    split.close(None);
+}
+
+#[test]
+fn host_a_link_stopped_for_half_a_second_both_halves_ok() {
+    link_stalled(0, "sa");
+}
+
+#[test]
+fn host_b_link_stopped_for_half_a_second_both_halves_ok() {
+    link_stalled(1, "sb");
+}
+
+/// Host B's IK killed at a random moment under `--respawn`: host B starts
+/// another, which gets the window the planner sends again; host A brakes
+/// while no reference comes, and both halves end ok.
+#[test]
+fn host_b_ik_killed_and_respawned_both_halves_ok() {
+    hosts_ready();
+    let _guard = serial();
+    let mut split = Split::start_with("r", &["--respawn"]);
+    split.after_loop_closed(random_moment());
+    let ik = split.pid(1, "ik");
+    // SAFETY: the IK this test's launcher started (pids.json).
+    unsafe { libc::kill(ik, libc::SIGKILL) };
+    let (codes, a, b) = split.finish(Duration::from_secs(120));
+    assert_eq!(codes, vec![0, 0], "A: {a:#}\nB: {b:#}");
+    check_halves(&a, &b);
+    let faults = b["faults"].to_string();
+    assert!(
+        faults.contains("\"process\":\"ik\"") && faults.contains("\"respawned\":true"),
+        "{faults}"
+    );
     split.close(None);
 }
 
