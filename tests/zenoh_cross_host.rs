@@ -403,55 +403,47 @@ fn a_split_that_cannot_run_is_refused_in_one_line() {
     refused(&["--link", "zenoh"], "--only");
     refused(&["--domain", "zsplitargsA"], "--domain need --link zenoh");
     refused(
-        &[
-            "--only",
-            "planner,ik",
-            "--link",
-            "zenoh",
-            "--connect",
-            "tcp/10.1.1.1:7447",
-            "--domain",
-            "a.b",
-        ],
-        "link.domain",
-    );
-    refused(
         &["--only", "arm_sim,safety", "--link", "zenoh"],
         "needs an endpoint",
     );
-    refused(
-        &[
-            "--only",
-            "arm_sim,planner",
-            "--link",
-            "zenoh",
-            "--listen",
-            "tcp/10.1.1.1:7447",
-        ],
-        "sense→act",
-    );
-    refused(
-        &[
-            "--only",
-            "arm_sim,safety,ik,planner",
-            "--link",
-            "zenoh",
-            "--listen",
-            "tcp/10.1.1.1:7447",
-        ],
-        "not none or all",
-    );
-    refused(
-        &[
-            "--only",
-            "planner,ik",
-            "--link",
-            "zenoh",
-            "--connect",
-            "10.1.1.1:7447",
-        ],
-        "not a Zenoh endpoint",
-    );
+    // --only ROLES --link zenoh FLAG ENDPOINT, then `more`.
+    let split =
+        |roles: &'static str, flag: &'static str, endpoint: &'static str, more: &[&'static str]| {
+            let mut args = vec!["--only", roles, "--link", "zenoh", flag, endpoint];
+            args.extend_from_slice(more);
+            args
+        };
+    let cases = [
+        (
+            split("arm_sim,planner", "--listen", "tcp/10.1.1.1:7447", &[]),
+            "sense→act",
+        ),
+        (
+            split(
+                "arm_sim,safety,ik,planner",
+                "--listen",
+                "tcp/10.1.1.1:7447",
+                &[],
+            ),
+            "not none or all",
+        ),
+        (
+            split("planner,ik", "--connect", "10.1.1.1:7447", &[]),
+            "not a Zenoh endpoint",
+        ),
+        (
+            split(
+                "planner,ik",
+                "--connect",
+                "tcp/10.1.1.1:7447",
+                &["--domain", "a.b"],
+            ),
+            "link.domain",
+        ),
+    ];
+    for (args, says) in &cases {
+        refused(args, says);
+    }
 }
 
 #[test]

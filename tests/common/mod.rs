@@ -141,6 +141,19 @@ pub fn leftovers(ns: &str) -> Vec<String> {
     found
 }
 
+/// `polyarm clean --namespace ns`, which must succeed (no node of it alive).
+pub fn clean(ns: &str) {
+    let out = Command::new(POLYARM)
+        .args(["clean", "--namespace", ns])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "clean {ns}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 pub fn assert_no_leftovers(ns: &str) {
     let left = leftovers(ns);
     assert!(
@@ -285,15 +298,7 @@ impl Procs {
     }
 
     pub fn clean(&self) {
-        let out = Command::new(POLYARM)
-            .args(["clean", "--namespace", &self.ns])
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "clean: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        clean(&self.ns);
     }
 }
 

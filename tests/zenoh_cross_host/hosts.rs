@@ -315,15 +315,7 @@ impl Hosts {
                 !crate::common::leftovers(domain).is_empty(),
                 "killed host {host} left no file: nothing to prove"
             );
-            let out = Command::new(POLYARM)
-                .args(["clean", "--namespace", domain])
-                .output()
-                .unwrap();
-            assert!(
-                out.status.success(),
-                "clean {domain}: {}",
-                String::from_utf8_lossy(&out.stderr)
-            );
+            crate::common::clean(domain);
         }
         assert_no_leftovers(&self.ns);
         for d in &self.domains {
