@@ -86,7 +86,7 @@ pub struct ChaosArgs {
     pub json: Option<PathBuf>,
 }
 
-const ROLES: [&str; 4] = ["arm_sim", "safety", "ik", "planner"];
+use bus::half::ROLES;
 
 /// One trial's plan.
 struct Trial {

@@ -12,7 +12,7 @@ use planner::{Plan, ProfileName, TaskSpec};
 use serde_json::Value;
 
 use crate::split_args::{link_exe, SplitArgs};
-use crate::supervisor::{describe, last_error_line, write_pids, OrderedStop, Spawner};
+use crate::supervisor::{describe, last_error_line, write_pids, LinkStop, OrderedStop, Spawner};
 
 /// Default task of `polyarm run` and of `cargo run --release`.
 pub const DEFAULT_TASK: &str = "bottle";
@@ -129,7 +129,7 @@ extern "C" fn on_signal(_: libc::c_int) {
     STOP.store(true, Ordering::SeqCst);
 }
 
-const ROLES: [&str; 4] = bus::half::ROLES;
+use bus::half::ROLES;
 
 /// The merged configuration and task of a run, validated before anything starts.
 pub struct Prepared {
@@ -362,10 +362,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     }
     let roles_here: Vec<String> = children.iter().map(|(r, _)| r.to_string()).collect();
     let clock_index = children.iter().position(|(r, _)| *r == "arm_sim");
-    let link_index = children
-        .iter()
-        .position(|(r, _)| *r == bus::half::LINK_ROLE);
-    let mut link_stop: Option<Instant> = None;
+    let mut link_stop = LinkStop::new(&children);
     write_pids(&run_dir, &children)?;
     if !args.json && !args.quiet {
         if let Some(found) = &plan.search {
@@ -532,22 +529,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         if statuses.iter().all(Option::is_some) {
             break;
         }
-        // Every stage of this half is done: the link carries what is still in
-        // flight (the state that says DONE) for a moment, then stops.
-        if let Some(l) = link_index {
-            let stages_done = statuses
-                .iter()
-                .enumerate()
-                .all(|(i, st)| i == l || st.is_some());
-            if stages_done && statuses[l].is_none() {
-                let since = *link_stop.get_or_insert_with(Instant::now);
-                if since.elapsed() > Duration::from_millis(500) {
-                    crate::supervisor::signal(&children[l].1, libc::SIGTERM);
-                }
-                if since.elapsed() > Duration::from_secs(5) {
-                    crate::supervisor::signal(&children[l].1, libc::SIGKILL);
-                }
-            }
+        if let Some(l) = &mut link_stop {
+            l.advance(&children, &statuses);
         }
         let interrupted = STOP.load(Ordering::SeqCst);
         if stop.is_none() && (failure.is_some() || interrupted || started.elapsed() > limit) {

@@ -399,6 +399,18 @@ pub fn human(s: &Value) -> String {
     finish_human(s, out)
 }
 
+/// The strings of a JSON array, joined by ", ".
+fn joined(list: &Value) -> String {
+    list.as_array()
+        .map(|r| {
+            r.iter()
+                .filter_map(Value::as_str)
+                .collect::<Vec<_>>()
+                .join(", ")
+        })
+        .unwrap_or_default()
+}
+
 /// The lines every half has: memory, geometry, recording, link, run folder.
 fn finish_human(s: &Value, mut out: String) -> String {
     let mem = &s["memory"];
@@ -463,17 +475,10 @@ fn finish_human(s: &Value, mut out: String) -> String {
     }
     let link = &s["link"];
     if link.is_object() {
-        out +=
-            &format!(
+        out += &format!(
             "  this half runs {}; the link carries {} (peer connected after {} s, lost {} times)\n",
-            s["roles"]
-                .as_array()
-                .map(|r| r.iter().filter_map(|x| x.as_str()).collect::<Vec<_>>().join(", "))
-                .unwrap_or_default(),
-            link["crossing"]
-                .as_array()
-                .map(|r| r.iter().filter_map(|x| x.as_str()).collect::<Vec<_>>().join(", "))
-                .unwrap_or_default(),
+            joined(&s["roles"]),
+            joined(&link["crossing"]),
             link["peer_connected_after_s"]
                 .as_f64()
                 .map_or("-".into(), |t| format!("{t:.2}")),

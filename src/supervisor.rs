@@ -82,13 +82,24 @@ impl Spawner {
         } else {
             format!("{role}.{attempt}.log")
         };
-        let log = std::fs::File::create(dir.join(log_name))?;
+        self.start(cmd, &log_name, pgid, role)
+    }
+
+    /// Starts `cmd` in process group `pgid`, its stderr to `log_name` in the run folder.
+    fn start(
+        &self,
+        mut cmd: Command,
+        log_name: &str,
+        pgid: i32,
+        what: &str,
+    ) -> anyhow::Result<Child> {
+        let log = std::fs::File::create(self.run_dir.join(log_name))?;
         cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(log);
         {
             use std::os::unix::process::CommandExt;
             cmd.process_group(pgid);
         }
-        cmd.spawn().with_context(|| format!("starting {role}"))
+        cmd.spawn().with_context(|| format!("starting {what}"))
     }
 }
 
@@ -100,13 +111,7 @@ impl Spawner {
             .arg(&self.config_path)
             .arg("--report")
             .arg(self.run_dir.join("link.json"));
-        let log = std::fs::File::create(self.run_dir.join("link.log"))?;
-        cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(log);
-        {
-            use std::os::unix::process::CommandExt;
-            cmd.process_group(pgid);
-        }
-        cmd.spawn().context("starting polyarm-link")
+        self.start(cmd, "link.log", pgid, "polyarm-link")
     }
 }
 
@@ -123,9 +128,9 @@ pub fn write_pids(run_dir: &Path, children: &[(&str, Child)]) -> anyhow::Result<
 
 /// Stopping a stack in order: arm_sim first (SIGTERM is its controlled stop:
 /// it brakes the arm to rest within the limits, then exits), then safety, the
-/// IK and the planner, and the link to another half last. On a half without
-/// arm_sim the others are signalled at once. Whoever outlasts its grace is
-/// killed.
+/// IK and the planner; the link to another half is [`LinkStop`]'s. On a half
+/// without arm_sim the stages are signalled at once. Whoever outlasts its
+/// grace is killed.
 pub struct OrderedStop {
     since: Instant,
     /// arm_sim may take the braking bound plus this long before it is killed.
@@ -172,20 +177,6 @@ impl OrderedStop {
             }
             self.others_signalled = Some(Instant::now());
         }
-        // The link last, once the stages are gone (or have had a second).
-        if let Some(t) = self.others_signalled {
-            let stages_gone = children
-                .iter()
-                .zip(statuses)
-                .all(|((role, _), st)| is_link(role) || st.is_some());
-            if stages_gone || t.elapsed() > Duration::from_secs(1) {
-                for (i, (role, child)) in children.iter().enumerate() {
-                    if is_link(role) && statuses[i].is_none() {
-                        signal(child, libc::SIGTERM);
-                    }
-                }
-            }
-        }
         if self
             .others_signalled
             .is_some_and(|t| t.elapsed() > Duration::from_secs(5))
@@ -196,8 +187,56 @@ impl OrderedStop {
     }
 }
 
+/// The link to the other half stops after this half's stages, whatever ended
+/// them: SIGTERM 0.5 s after the last stage is gone, so that what is still in
+/// flight (the state that says DONE, the last reference) crosses; SIGKILL
+/// 5 s after the stages.
+pub struct LinkStop {
+    index: usize,
+    stages_gone_at: Option<Instant>,
+    signalled: [bool; 2],
+}
+
+impl LinkStop {
+    /// `None` when no child is the link (a whole stack on one host).
+    pub fn new(children: &[(&str, Child)]) -> Option<Self> {
+        let index = children
+            .iter()
+            .position(|(r, _)| *r == bus::half::LINK_ROLE)?;
+        Some(Self {
+            index,
+            stages_gone_at: None,
+            signalled: [false; 2],
+        })
+    }
+
+    pub fn advance(
+        &mut self,
+        children: &[(&str, Child)],
+        statuses: &[Option<std::process::ExitStatus>],
+    ) {
+        let stages_gone = (0..statuses.len()).all(|i| i == self.index || statuses[i].is_some());
+        if !stages_gone || statuses[self.index].is_some() {
+            return;
+        }
+        let since = self
+            .stages_gone_at
+            .get_or_insert_with(Instant::now)
+            .elapsed();
+        for (k, (after, sig)) in [(0.5, libc::SIGTERM), (5.0, libc::SIGKILL)]
+            .into_iter()
+            .enumerate()
+        {
+            if !self.signalled[k] && since > Duration::from_secs_f64(after) {
+                self.signalled[k] = true;
+                signal(&children[self.index].1, sig);
+            }
+        }
+    }
+}
+
 /// Sends `sig` to one child by its PID.
-pub fn signal(child: &Child, sig: libc::c_int) {
+fn signal(child: &Child, sig: libc::c_int) {
     // SAFETY: the PID is this launcher's own child, not yet reaped.
     unsafe { libc::kill(child.id() as i32, sig) };
 }

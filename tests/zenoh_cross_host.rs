@@ -349,21 +349,33 @@ fn zenoh_link_dropped_for_a_second_brakes_and_resumes() {
     split.close(None);
 }
 
-#[test]
-fn host_a_brakes_the_arm_and_stops_when_host_b_dies() {
+/// A second into the circle every process of host `victim` dies at once; the
+/// other host ends NOT ok (exit 1) once its link gives up on the peer. The
+/// split (to close) and the survivor's summary.
+fn survivor_of(victim: usize, tag: &str) -> (Split, Value) {
     hosts_ready();
-    let _guard = serial();
-    let mut split = Split::start("k");
+    let mut split = Split::start(tag);
     split.after_loop_closed(Duration::from_millis(1000));
-    // Host B dies: every process of it, at once.
-    split.hosts.kill_host(1);
-    let (codes, a, _) = split.finish(Duration::from_secs(60));
-    assert_eq!(codes[0], 1, "host A: {a:#}");
-    let problems = a["problems"].to_string();
+    split.hosts.kill_host(victim);
+    let (codes, a, b) = split.finish(Duration::from_secs(60));
+    let (code, survivor) = if victim == 0 {
+        (codes[1], b)
+    } else {
+        (codes[0], a)
+    };
+    assert_eq!(code, 1, "survivor: {survivor:#}");
+    let problems = survivor["problems"].to_string();
     assert!(
         problems.contains("the other half has been gone for 3.0 s"),
         "{problems}"
     );
+    (split, survivor)
+}
+
+#[test]
+fn host_a_brakes_the_arm_and_stops_when_host_b_dies() {
+    let _guard = serial();
+    let (split, a) = survivor_of(1, "k");
     // Safety braked the arm within its limits on its own. The cycles from
     // B's death on never got a command from the pipeline: they are the lost
     // ones, no more than the 3 s the link waits and the stop (1 kHz).
@@ -448,18 +460,8 @@ fn a_split_that_cannot_run_is_refused_in_one_line() {
 
 #[test]
 fn host_b_stops_its_stages_when_host_a_dies() {
-    hosts_ready();
     let _guard = serial();
-    let mut split = Split::start("j");
-    split.after_loop_closed(Duration::from_millis(1000));
-    split.hosts.kill_host(0);
-    let (codes, _, b) = split.finish(Duration::from_secs(60));
-    assert_eq!(codes[1], 1, "host B: {b:#}");
-    let problems = b["problems"].to_string();
-    assert!(
-        problems.contains("the other half has been gone for 3.0 s"),
-        "{problems}"
-    );
+    let (split, b) = survivor_of(0, "j");
     // The planner and the IK ended cleanly: their clock (the link) was gone.
     for role in ["planner", "ik"] {
         assert_eq!(b["exits"][role], "exited with status 0", "{}", b["exits"]);

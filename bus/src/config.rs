@@ -360,14 +360,10 @@ impl StackConfig {
                 format!("= {} is outside 1..=20000", self.rate_hz),
             );
         }
-        let ns_ok = crate::half::valid_name(&self.namespace);
-        if !ns_ok {
+        if !crate::half::valid_name(&self.namespace) {
             return bad(
                 "namespace",
-                format!(
-                    "'{}' must be 1-32 characters of A-Z a-z 0-9 _ -",
-                    self.namespace
-                ),
+                format!("'{}' must be {}", self.namespace, crate::half::NAME_RULE),
             );
         }
         if !(1..=100).contains(&self.deadline_cycles) {

@@ -113,10 +113,7 @@ impl LinkConfig {
             }
         }
         if let Some(d) = self.domain.as_deref().filter(|d| !valid_name(d)) {
-            return bad(
-                "domain",
-                format!("'{d}' must be 1-32 characters of A-Z a-z 0-9 _ -"),
-            );
+            return bad("domain", format!("'{d}' must be {NAME_RULE}"));
         }
         match self.carrier {
             Carrier::None if self.roles.len() != ROLES.len() => bad(
@@ -154,6 +151,9 @@ impl LinkConfig {
         }
     }
 }
+
+/// What [`valid_name`] accepts, for messages.
+pub const NAME_RULE: &str = "1-32 characters of A-Z a-z 0-9 _ -";
 
 /// A namespace or domain: 1–32 characters of `[A-Za-z0-9_-]`, so that it
 /// makes a valid file prefix and service name.
