@@ -1,8 +1,10 @@
 //! `polyarm chaos`: a fault matrix against a real stack. Each trial is one
 //! `polyarm run` in a namespace of its own; at a random moment one process is
 //! stopped for a while (SIGSTOP, then SIGCONT) or killed (SIGKILL), with or
-//! without `--respawn`. The table says what held: completion, limit
-//! violations, time to rest, cycles to recover, crashed survivors, files left.
+//! without `--respawn`. The table says what held: completion, limit and
+//! clearance violations, the smallest clearance, time to rest, cycles to
+//! recover, crashed survivors, files left. `--load` runs busy processes beside
+//! every trial's stack, `--lag` gives the simulated arm an actuator lag.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -84,7 +86,23 @@ pub struct ChaosArgs {
     /// Also write the JSON report here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Busy processes (`sh -c 'while :; do :; done'`) beside every trial's
+    /// stack, for the whole trial; ended by PID when the trial ends.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub load: usize,
+    /// Actuator lag of the simulated arm in every trial, seconds (`--set
+    /// arm.actuator_lag_s=S`; overrides the config's).
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        value_name = "S",
+        allow_negative_numbers = true
+    )]
+    pub lag: f64,
 }
+
+/// The config key `--lag` sets.
+const LAG_KEY: &str = "arm.actuator_lag_s";
 
 use bus::half::ROLES;
 
@@ -102,6 +120,19 @@ pub fn run(args: ChaosArgs) -> anyhow::Result<std::process::ExitCode> {
         if !ROLES.contains(&p.as_str()) {
             bail!("--processes: '{p}' is not one of {}", ROLES.join(", "));
         }
+    }
+    if !(args.lag.is_finite() && args.lag >= 0.0) {
+        bail!(
+            "--lag must be a finite number of seconds >= 0, not {}",
+            args.lag
+        );
+    }
+    if args
+        .set
+        .iter()
+        .any(|s| s.split_once('=').is_some_and(|(k, _)| k.trim() == LAG_KEY))
+    {
+        bail!("--set {LAG_KEY}: give the lag as --lag (the report records it)");
     }
     let duration = task_seconds(&args)?;
     let mut rng = StdRng::seed_from_u64(args.seed);
@@ -130,10 +161,12 @@ pub fn run(args: ChaosArgs) -> anyhow::Result<std::process::ExitCode> {
     let dir = args.out.join(format!("chaos-{}", timestamp()));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     eprintln!(
-        "polyarm chaos: {} trials of {} ({} s each) into {}",
+        "polyarm chaos: {} trials of {} ({} s each, load {}, lag {} s) into {}",
         trials.len(),
         args.task,
         duration,
+        args.load,
+        args.lag,
         dir.display()
     );
     let mut results = Vec::new();
@@ -163,6 +196,8 @@ pub fn run(args: ChaosArgs) -> anyhow::Result<std::process::ExitCode> {
         "duration_s": duration,
         "trials_per_cell": args.trials,
         "seed": args.seed,
+        "load": args.load,
+        "lag_s": args.lag,
         "table": table,
         "trials": results,
     });
@@ -226,10 +261,75 @@ fn task_seconds(args: &ChaosArgs) -> anyhow::Result<f64> {
         config: args.config.clone(),
         task: args.task.clone(),
         links: args.links,
-        set: args.set.clone(),
+        set: trial_sets(args),
         ..<crate::run_cmd::RunArgs as clap::Parser>::parse_from(["polyarm run"])
     })?;
     Ok(prepared.plan.duration_s())
+}
+
+/// The `--set`s of every trial: the user's, then the lag (`{:?}` keeps a
+/// TOML float: `0.0`, not the integer `0`).
+fn trial_sets(args: &ChaosArgs) -> Vec<String> {
+    let mut sets = args.set.clone();
+    sets.push(format!("{LAG_KEY}={:?}", args.lag));
+    sets
+}
+
+/// The busy processes of one trial (`--load`). Dropping it ends each by its
+/// PID (SIGKILL) and reaps it, on every path out of the trial; nothing else
+/// is ever signalled.
+struct Load {
+    children: Vec<Child>,
+}
+
+impl Load {
+    fn start(n: usize) -> anyhow::Result<Load> {
+        use std::os::unix::process::CommandExt;
+        let mut load = Load {
+            children: Vec::with_capacity(n),
+        };
+        let parent = std::process::id();
+        for _ in 0..n {
+            let mut cmd = Command::new("sh");
+            cmd.args(["-c", "while :; do :; done"])
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(Stdio::null());
+            // SAFETY: prctl and getppid are async-signal-safe. Should chaos
+            // itself die without unwinding (SIGKILL, an uncaught SIGINT),
+            // the kernel ends the loop with it instead of leaving it spinning.
+            unsafe {
+                cmd.pre_exec(move || {
+                    if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                        return Err(std::io::Error::last_os_error());
+                    }
+                    if libc::getppid() as u32 != parent {
+                        return Err(std::io::Error::other("chaos ended before its load started"));
+                    }
+                    Ok(())
+                })
+            };
+            // On an error the ones already started are ended by the drop.
+            load.children
+                .push(cmd.spawn().context("starting a --load process (sh)")?);
+        }
+        Ok(load)
+    }
+
+    fn pids(&self) -> Vec<u32> {
+        self.children.iter().map(Child::id).collect()
+    }
+}
+
+impl Drop for Load {
+    fn drop(&mut self) {
+        for child in &mut self.children {
+            // Child::kill signals this child's own PID, which stays ours
+            // (unreaped) until the wait below.
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
 }
 
 fn run_trial(
@@ -269,7 +369,7 @@ fn run_trial(
     if let Some(c) = &args.config {
         cmd.arg("--config").arg(c);
     }
-    for s in &args.set {
+    for s in trial_sets(args) {
         cmd.arg("--set").arg(s);
     }
     if t.fault == Fault::KillRespawn {
@@ -278,6 +378,9 @@ fn run_trial(
     cmd.stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::null());
+    // The load runs from before the stack starts until the trial is over.
+    let load = Load::start(args.load)?;
+    let load_pids = load.pids();
     let mut launcher: Child = cmd.spawn().context("starting polyarm run")?;
     let started = Instant::now();
 
@@ -329,31 +432,97 @@ fn run_trial(
         let _ = launcher.kill();
         let _ = launcher.wait();
     }
+    // The stack is gone: so goes the load.
+    drop(load);
     let summary = read_json(&summary_path).unwrap_or(Value::Null);
+    let run_dir = summary["run_dir"]
+        .as_str()
+        .map(PathBuf::from)
+        .or(folder)
+        .or_else(|| run_folder(&out));
+    let arm = arm_report(run_dir.as_deref(), &summary);
     let left = crate::footprint::namespace_files(&ns);
     // Whatever a hung or failed trial left is removed, after it was counted.
     let _ = bus::topics::clean_namespace(&ns);
-    Ok(judge(
-        t, &summary, injected, finished, fault_ns, cont_ns, left,
-    ))
+    let mut r = judge(
+        t,
+        &summary,
+        &arm,
+        &Injection {
+            injected,
+            finished,
+            fault_ns,
+            cont_ns,
+            files_left: left,
+        },
+    );
+    r["load_pids"] = json!(load_pids);
+    Ok(r)
 }
 
-/// One trial's outcome against the targets.
-fn judge(
-    t: &Trial,
-    s: &Value,
+/// arm_sim's own report (`arm_sim.json` in the run folder), else what the
+/// summary copied of it; null when arm_sim left none (it was killed, or the
+/// run never got that far).
+fn arm_report(run_dir: Option<&Path>, s: &Value) -> Value {
+    if let Some(a) = run_dir
+        .and_then(|d| read_json(&d.join("arm_sim.json")))
+        .filter(Value::is_object)
+    {
+        return a;
+    }
+    if s["limit_violations"].is_object() {
+        return json!({
+            "limit_violations": s["limit_violations"],
+            "clearance_violations": s["clearance_violations"],
+            "min_clearance_m": s["min_clearance_m"],
+            "min_self_clearance_m": s["min_self_clearance_m"],
+        });
+    }
+    Value::Null
+}
+
+/// Limit violations of every row kind, by arm_sim's monitor (None: not in the report).
+fn limit_violations(arm: &Value) -> Option<u64> {
+    ["velocity", "acceleration", "position"]
+        .iter()
+        .map(|k| arm["limit_violations"][k]["count"].as_u64())
+        .sum()
+}
+
+/// Clearance violations, obstacles and self (None: not in the report).
+fn clearance_violations(arm: &Value) -> Option<u64> {
+    ["obstacles", "self_links"]
+        .iter()
+        .map(|k| arm["clearance_violations"][k]["count"].as_u64())
+        .sum()
+}
+
+/// What happened around one trial besides its summary.
+struct Injection {
     injected: bool,
     finished: bool,
     fault_ns: u64,
     cont_ns: u64,
     files_left: usize,
-) -> Value {
-    let violations: u64 = ["velocity", "acceleration", "position"]
-        .iter()
-        .map(|k| s["limit_violations"][k]["count"].as_u64().unwrap_or(0))
-        .sum();
+}
+
+/// One trial's outcome against the targets.
+fn judge(t: &Trial, s: &Value, arm: &Value, how: &Injection) -> Value {
+    let Injection {
+        injected,
+        finished,
+        fault_ns,
+        cont_ns,
+        files_left,
+    } = *how;
     let rate = s["rate_hz"].as_f64().unwrap_or(1000.0);
     let clock_killed = t.process == "arm_sim" && t.fault != Fault::Stall;
+    // Counts from arm_sim's report, None without one: a killed arm_sim writes
+    // none, and that is not "0 violations".
+    let arm_reported = arm.is_object();
+    let violations = limit_violations(arm);
+    let clearance = clearance_violations(arm);
+    let cv = &arm["clearance_violations"];
     // Every process but the one hit (and, respawned, that one too) must end well.
     let crashed: Vec<String> = s["exits"]
         .as_object()
@@ -383,19 +552,35 @@ fn judge(
         })
     });
     let bound = s["rest_bound_s"].as_f64().unwrap_or(0.0);
-    // After a stall: from SIGCONT to the first tick that applied a pipeline
-    // command again, if the arm braked during the stall; 0 if it never had to.
-    let recover_cycles = (t.fault == Fault::Stall).then(|| {
-        s["disturbance"]["episodes"]
-            .as_array()
-            .and_then(|eps| {
-                eps.iter().find_map(|e| {
-                    let (start, end) = (e["start_ns"].as_u64()?, e["end_ns"].as_u64()?);
-                    (start <= cont_ns && end >= cont_ns).then_some(end)
-                })
-            })
+    // After a stall, the braking episode open at SIGCONT: the one the stall
+    // caused (no stage behind a stopped one can answer before it runs again).
+    // Null when the report has no episodes, or kept only the first ones
+    // (`EPISODES_KEPT`) and not this one: unknown, not "never braked".
+    let stall_episode = (t.fault == Fault::Stall)
+        .then(|| {
+            let eps = s["disturbance"]["episodes"].as_array()?;
+            let found = eps.iter().find(|e| {
+                matches!(
+                    (e["start_ns"].as_u64(), e["end_ns"].as_u64()),
+                    (Some(start), Some(end)) if start <= cont_ns && end >= cont_ns
+                )
+            });
+            let truncated = s["disturbance"]["stalls"]
+                .as_u64()
+                .is_some_and(|n| n > eps.len() as u64);
+            (found.is_some() || !truncated).then_some(found)
+        })
+        .flatten();
+    // From SIGCONT to the first tick that applied a pipeline command again,
+    // in cycles; 0 if the arm never had to brake.
+    let recover_cycles = stall_episode.map(|e| {
+        e.and_then(|e| e["end_ns"].as_u64())
             .map_or(0.0, |end| (end - cont_ns) as f64 * 1e-9 * rate)
     });
+    // That episode's length in ticks (first braking tick to the first that
+    // applied a pipeline command again); 0 if the arm never braked across it.
+    let stall_gap_cycles =
+        stall_episode.map(|e| e.and_then(|e| e["gap_cycles"].as_u64()).unwrap_or(0));
     let expect_completion = !matches!(t.fault, Fault::Kill) && !clock_killed;
     let mut misses = Vec::new();
     if !injected {
@@ -410,8 +595,31 @@ fn judge(
             crate::summary::problems_text(s).unwrap_or_else(|| "no summary".into())
         ));
     }
-    if violations > 0 {
-        misses.push(format!("{violations} limit violations"));
+    if !arm_reported {
+        // Expected of a killed arm_sim (its counts stay unknown, not 0); of
+        // any other trial a finding.
+        if !clock_killed {
+            misses.push("no report from arm_sim: limit and clearance violations unknown".into());
+        }
+    } else {
+        match violations {
+            Some(0) => {}
+            Some(v) => misses.push(format!("{v} limit violations")),
+            None => misses.push("limit violations unknown: not in arm_sim's report".into()),
+        }
+        match clearance {
+            Some(0) => {}
+            Some(c) => misses.push(format!(
+                "{c} clearance violations (obstacles {} under {} m, worst {} m; self {} under {} m, worst {} m)",
+                cv["obstacles"]["count"],
+                cv["margin_m"],
+                cv["obstacles"]["worst_m"],
+                cv["self_links"]["count"],
+                cv["self_margin_m"],
+                cv["self_links"]["worst_m"]
+            )),
+            None => misses.push("clearance violations unknown: not in arm_sim's report".into()),
+        }
     }
     if !crashed.is_empty() {
         misses.push(format!("survivors crashed: {}", crashed.join(", ")));
@@ -432,11 +640,21 @@ fn judge(
         "fault": t.fault.name(),
         "stall_ms": (t.fault == Fault::Stall).then_some(t.stall_ms),
         "completed": completed,
+        "arm_reported": arm_reported,
         "violations": violations,
-        "worst_accel_ratio": s["limit_violations"]["acceleration"]["worst_ratio"],
+        "worst_accel_ratio": arm["limit_violations"]["acceleration"]["worst_ratio"],
+        "clearance_violations": clearance,
+        "min_clearance_m": arm["min_clearance_m"],
+        "min_self_clearance_m": arm["min_self_clearance_m"],
+        "margin_m": cv["margin_m"],
+        "self_margin_m": cv["self_margin_m"],
         "time_to_rest_s": rest_s,
         "rest_bound_s": bound,
+        "rate_hz": rate,
         "recover_cycles": recover_cycles,
+        "stall_gap_cycles": stall_gap_cycles,
+        "longest_gap_cycles": s["disturbance"]["longest_gap_cycles"],
+        "braking_cycles": s["disturbance"]["braking_cycles"],
         "survivors_crashed": crashed,
         "files_left": files_left,
         "lost_cycles": s["lost_cycles"],
@@ -470,6 +688,21 @@ fn aggregate(results: &[Value]) -> Value {
                 .filter_map(|r| r[key].as_f64())
                 .fold(None, |m: Option<f64>, x| Some(m.map_or(x, |m| m.max(x))))
         };
+        // Counts summed over the trials that know theirs (null if none
+        // does), and how many did not (arm_sim left no report).
+        let known_sum = |key: &str| {
+            let known: Vec<u64> = cell.iter().filter_map(|r| r[key].as_u64()).collect();
+            (
+                (!known.is_empty()).then(|| known.iter().sum::<u64>()),
+                cell.len() - known.len(),
+            )
+        };
+        let (violations, violations_unknown) = known_sum("violations");
+        let (clearance, clearance_unknown) = known_sum("clearance_violations");
+        let min_clearance = cell
+            .iter()
+            .filter_map(|r| r["min_clearance_m"].as_f64())
+            .fold(None, |m: Option<f64>, x| Some(m.map_or(x, |m| m.min(x))));
         let stall_range = {
             let ms: Vec<u64> = cell.iter().filter_map(|r| r["stall_ms"].as_u64()).collect();
             (!ms.is_empty()).then(|| json!([ms.iter().min(), ms.iter().max()]))
@@ -480,7 +713,11 @@ fn aggregate(results: &[Value]) -> Value {
             "trials": cell.len(),
             "stall_ms": stall_range,
             "completed": count(&|r| r["completed"] == true),
-            "violations": cell.iter().map(|r| r["violations"].as_u64().unwrap_or(0)).sum::<u64>(),
+            "violations": violations,
+            "violations_unknown": violations_unknown,
+            "clearance_violations": clearance,
+            "clearance_violations_unknown": clearance_unknown,
+            "min_clearance_m": min_clearance,
             "worst_time_to_rest_s": max("time_to_rest_s"),
             "rest_bound_s": max("rest_bound_s"),
             "max_recover_cycles": max("recover_cycles"),
@@ -496,14 +733,24 @@ fn aggregate(results: &[Value]) -> Value {
 
 fn markdown(report: &Value) -> String {
     let mut out = format!(
-        "chaos on `{}` ({} s per trial, seed {})\n\n",
+        "chaos on `{}` ({} s per trial, seed {}, load {}, lag {} s)\n\n",
         report["task"].as_str().unwrap_or("?"),
         report["duration_s"],
-        report["seed"]
+        report["seed"],
+        report["load"],
+        report["lag_s"]
     );
-    out += "| process | fault | trials | stall ms | completed | violations | worst time to rest (bound) | max cycles to recover | survivors crashed | files left | targets |\n";
-    out += "| --- | --- | ---: | --- | ---: | ---: | --- | ---: | ---: | ---: | --- |\n";
+    out += "| process | fault | trials | stall ms | completed | violations | clearance violations | min clearance m | worst time to rest (bound) | max cycles to recover | survivors crashed | files left | targets |\n";
+    out +=
+        "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: | --- |\n";
     let f3 = |v: &Value| v.as_f64().map_or("-".into(), |x| format!("{x:.3}"));
+    // A count some trials could not know: "unknown" if none did.
+    let counted = |sum: &Value, unknown: &Value| match (sum.as_u64(), unknown.as_u64().unwrap_or(0))
+    {
+        (Some(n), 0) => n.to_string(),
+        (Some(n), u) => format!("{n} (+{u} unknown)"),
+        (None, _) => "unknown".to_string(),
+    };
     for r in report["table"].as_array().into_iter().flatten() {
         let stall = r["stall_ms"]
             .as_array()
@@ -518,13 +765,23 @@ fn markdown(report: &Value) -> String {
             )
         };
         out += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r["process"].as_str().unwrap_or("?"),
             r["fault"].as_str().unwrap_or("?"),
             r["trials"],
             stall,
             r["completed"],
-            r["violations"],
+            counted(&r["violations"], &r["violations_unknown"]),
+            counted(
+                &r["clearance_violations"],
+                &r["clearance_violations_unknown"]
+            ),
+            // "—": no obstacles (the reports say null); "unknown": no report.
+            match r["min_clearance_m"].as_f64() {
+                Some(m) => format!("{m:.4}"),
+                None if r["clearance_violations"].is_null() => "unknown".into(),
+                None => "—".into(),
+            },
             rest,
             r["max_recover_cycles"]
                 .as_f64()

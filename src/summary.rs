@@ -68,7 +68,7 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
     }
     let respawned = info.faults.iter().any(|f| f["respawned"] == true);
     let violations = &a["limit_violations"];
-    let violation_count: u64 = ["velocity", "acceleration", "position"]
+    let violation_count: u64 = ["velocity", "acceleration", "position", "hold"]
         .iter()
         .map(|k| violations[k]["count"].as_u64().unwrap_or(0))
         .sum();
@@ -78,11 +78,26 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         problems.push("limit violations unknown: no report from arm_sim".into());
     } else if violation_count > 0 {
         problems.push(format!(
-            "{violation_count} limit violations (velocity {}, acceleration {}, position {})",
+            "{violation_count} limit violations (velocity {}, acceleration {}, position {}, hold past H {})",
             violations["velocity"]["count"],
             violations["acceleration"]["count"],
-            violations["position"]["count"]
+            violations["position"]["count"],
+            violations["hold"]["count"]
         ));
+    }
+    let clearance = &a["clearance_violations"];
+    if clock_here && !violations.is_null() {
+        let count = |k: &str| clearance[k]["count"].as_u64();
+        match (count("obstacles"), count("self_links")) {
+            (Some(0), Some(0)) => {}
+            (Some(o), Some(s)) => problems.push(format!(
+                "clearance violations: {o} ticks within d_safe = {} m of an obstacle (worst {:.4} m inside), {s} ticks of two links within {} m",
+                clearance["margin_m"],
+                clearance["obstacles"]["worst_m"].as_f64().unwrap_or(f64::NAN),
+                clearance["self_margin_m"]
+            )),
+            _ => problems.push("clearance violations unknown: arm_sim reported none".into()),
+        }
     }
     // While a respawned process was down nobody could answer: those cycles are
     // lost by definition, reported, and not a failure of the recovered run.
@@ -166,6 +181,12 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "box_active_set_cycles": num(s, "box_active_set_cycles"),
         "row_dual_cycles": num(s, "row_dual_cycles"),
         "fallback_cycles": num(s, "fallback_cycles"),
+        "refused_cycles": num(s, "refused_cycles"),
+        "refused_by": num(s, "refused_by"),
+        "certificate": num(s, "certificate"),
+        "clearance_violations": num(a, "clearance_violations"),
+        "held_ticks": num(a, "held_ticks"),
+        "unpublished_cycles": num(a, "unpublished_cycles"),
         "stale_stops": num(s, "stale_stops"),
         "command_timeouts": num(a, "command_timeouts"),
         "superseded_cycles": num(a, "superseded_cycles"),
@@ -441,11 +462,15 @@ fn finish_human(s: &Value, mut out: String) -> String {
         );
     }
     if let Some(c) = s["min_clearance_m"].as_f64() {
+        let cv = &s["clearance_violations"];
         out += &format!(
-            "  min clearance {c:.3} m from obstacles, {} m between links\n",
+            "  min clearance {c:.4} m from obstacles (d_safe {} m, {} ticks inside), {} m between links; {} commands refused by the certificate (braked)\n",
+            cv["margin_m"],
+            cv["obstacles"]["count"],
             s["min_self_clearance_m"]
                 .as_f64()
-                .map_or("-".into(), |v| format!("{v:.3}"))
+                .map_or("-".into(), |v| format!("{v:.3}")),
+            s["refused_cycles"]
         );
     }
     if let Some(points) = s["inspection"].as_array() {

@@ -56,6 +56,9 @@ pub struct CycleBook {
     /// command of the newer cycle answered for them.
     pub superseded: u64,
     pub lost: u64,
+    /// Cycles the clock ran while its process was stalled: no state went
+    /// out, so no command could answer them (the drive held, then braked).
+    pub unpublished: u64,
     answered: Vec<u64>,
     first_cycle: Option<u64>,
     /// Newest state cycle published.
@@ -74,6 +77,7 @@ impl Default for CycleBook {
             late: 0,
             superseded: 0,
             lost: 0,
+            unpublished: 0,
             answered: vec![u64::MAX; WINDOW as usize],
             first_cycle: None,
             newest_state: 0,
@@ -104,6 +108,15 @@ impl CycleBook {
                     self.lost += 1;
                 }
             }
+        }
+    }
+
+    /// The clock ran `cycle` without publishing its state (a stall of its
+    /// own): settled as unpublished, never lost.
+    pub fn unpublished_cycle(&mut self, cycle: u64) {
+        if self.first_cycle.is_some_and(|f| cycle >= f) {
+            self.answered[Self::slot(cycle)] = cycle;
+            self.unpublished += 1;
         }
     }
 
@@ -189,9 +202,9 @@ impl CycleBook {
         self.first_cycle = None;
     }
 
-    /// Cycles accounted (on time + late + superseded + lost).
+    /// Cycles accounted (on time + late + superseded + lost + unpublished).
     pub fn cycles(&self) -> u64 {
-        self.on_time + self.late + self.superseded + self.lost
+        self.on_time + self.late + self.superseded + self.lost + self.unpublished
     }
 }
 

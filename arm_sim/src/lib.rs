@@ -9,6 +9,7 @@
 //! never clamp or correct a command to hide a limit violation: [`monitor`]
 //! reports every one.
 
+pub mod clearance_monitor;
 pub mod clock;
 pub mod monitor;
 pub mod node;

@@ -37,11 +37,14 @@ pub struct LimitViolations {
     pub acceleration: RowViolations,
     /// |q_i + u_i·dt − centre_i| / half-range_i of [q_min, q_max], the hard bounds.
     pub position: RowViolations,
+    /// Ticks a command was applied past its own state's tick, over H: the
+    /// drive may hold a command at most H ticks (brakes are not held).
+    pub hold: RowViolations,
 }
 
 impl LimitViolations {
     pub fn total(&self) -> u64 {
-        self.velocity.count + self.acceleration.count + self.position.count
+        self.velocity.count + self.acceleration.count + self.position.count + self.hold.count
     }
 }
 
@@ -72,6 +75,14 @@ impl LimitMonitor {
             position_max: position_max.to_vec(),
             dt,
             seen: LimitViolations::default(),
+        }
+    }
+
+    /// Checks the age of the applied command: `age` ticks past the tick of
+    /// the state it was built for (None: the drive's brake), against `hold` (H).
+    pub fn check_hold(&mut self, age: Option<u64>, hold: u64) {
+        if let Some(age) = age {
+            self.seen.hold.book(age as f64 / hold.max(1) as f64);
         }
     }
 
@@ -136,6 +147,19 @@ mod tests {
         assert_eq!(m.seen.velocity.count, 0);
         m.check(&[0.0], &[3.0], &[2.95]); // braking, but not as hard as allowed
         assert_eq!(m.seen.velocity.count, 1);
+    }
+
+    #[test]
+    fn a_hold_past_h_is_a_violation() {
+        let mut m = monitor();
+        for age in 0..=3 {
+            m.check_hold(Some(age), 3);
+        }
+        m.check_hold(None, 3);
+        assert_eq!(m.seen.hold.count, 0);
+        m.check_hold(Some(4), 3);
+        assert_eq!(m.seen.hold.count, 1);
+        assert_eq!(m.seen.total(), 1);
     }
 
     #[test]

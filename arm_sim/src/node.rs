@@ -15,12 +15,13 @@ use bus::topics::{SliceInlet, SliceOutlet};
 use kinematics::Arm;
 use scene::{Scene, TaskSpec};
 
+use crate::clearance_monitor::ClearanceMonitor;
 use crate::clock::CycleBook;
 use crate::monitor::LimitMonitor;
 use crate::report::{Report, EPISODES_KEPT};
 use crate::sim::{ArmDriver, SimArm};
 use crate::tick::Clock;
-pub use crate::tick::{REST_SPEED, SELF_CHECK_MAX_LINKS};
+pub use crate::tick::REST_SPEED;
 
 /// `arm_sim [--task NAME|FILE]` + the common arguments.
 #[derive(Debug, clap::Parser)]
@@ -108,7 +109,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         newest_state_cycle: 0,
         newest_pipeline: false,
         newest_flags: 0,
-        velocity_changed_at: 0,
+        applied_for: None,
+        hold_age: 0,
         consecutive: 0,
         timed_out: false,
         braking: false,
@@ -126,7 +128,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         since_disturbance: u32::MAX,
         done_cycle: None,
         arm,
-        obstacles: scene.obstacles,
+        clearance: ClearanceMonitor::new(
+            &scene.obstacles,
+            config.safety.clearance_m,
+            config.safety.self_clearance_m,
+            n,
+        ),
         points: Vec::with_capacity(n + 1),
         accelerations: vec![0.0; n],
         applied: vec![0.0; n],
@@ -166,10 +173,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         mut report,
         done_cycle,
         monitor,
+        clearance,
         ..
     } = clock;
     report.runtime = runtime.report().clone();
     report.limit_violations = monitor.seen;
+    report.clearance_violations = clearance.report();
+    report.min_clearance_m = report.clearance_violations.obstacles.min_m;
+    report.min_self_clearance_m = report.clearance_violations.self_links.min_m;
     report.max_joint_accel_ratio = monitor.seen.acceleration.worst_ratio;
     if run_start.is_some() {
         let end_cycle = done_cycle.map_or(cycle, |c| c + 1);
@@ -209,8 +220,9 @@ impl Stage for ArmSimStage<'_> {
         let Wake::Tick(expired) = wake else {
             return Ok(Flow::Continue);
         };
-        // Periods that passed while this process was not running are not
-        // simulated: the simulated world stops with its clock. They are counted.
+        // The world runs on wall time: periods that passed while this process
+        // was not running are simulated as the drive runs them (the applied
+        // command held, then the brake), judged by the monitors, unpublished.
         let clock = &mut self.clock;
         clock.report.missed_ticks += expired - 1;
         if clock.cycle >= self.warmup_limit && clock.run_start.is_none() {
@@ -219,6 +231,15 @@ impl Stage for ArmSimStage<'_> {
                 self.startup_timeout_s,
                 self.namespace
             );
+        }
+        for _ in 1..expired {
+            if clock.done {
+                break;
+            }
+            let skipped = clock.cycle;
+            clock.tick(&mut self.sim);
+            clock.book.unpublished_cycle(skipped);
+            clock.pending_row = None;
         }
         clock.tick(&mut self.sim);
         let at_rest = clock.stop_requested_ns.is_some() && clock.at_rest(&self.sim);

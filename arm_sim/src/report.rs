@@ -25,6 +25,8 @@ pub(crate) struct Report {
     /// Cycles a stage dropped for a newer input of the same wake (after a stall).
     pub(crate) superseded_cycles: u64,
     pub(crate) lost_cycles: u64,
+    /// Cycles run while arm_sim was stalled, with no state published.
+    pub(crate) unpublished_cycles: u64,
     pub(crate) warmup_cycles: u64,
     pub(crate) achieved_rate_hz: f64,
     pub(crate) max_joint_speed_ratio: f64,
@@ -34,8 +36,10 @@ pub(crate) struct Report {
     pub(crate) limit_violations: LimitViolations,
     /// Commands dropped as malformed (wrong length, non-finite, from the future).
     pub(crate) bad_commands: u64,
-    /// Ticks that held the last command because the newest was built against a
-    /// state whose velocity the arm no longer had.
+    /// Ticks the drive held the applied command for want of one built for
+    /// its present state (at most H in a row; then it brakes), and of those,
+    /// the ticks on which a command had come but was built for another state.
+    pub(crate) held_ticks: u64,
     pub(crate) outdated_command_ticks: u64,
     /// Ticks that braked (task time held), and the disturbance episodes they form.
     pub(crate) braking_cycles: u64,
@@ -52,14 +56,20 @@ pub(crate) struct Report {
     pub(crate) runtime: bus::runtime::RuntimeReport,
     /// Times the arm stopped itself for lack of a fresh command.
     pub(crate) command_timeouts: u64,
-    /// Timer periods that passed while arm_sim itself was not scheduled (not simulated).
+    /// Timer periods that passed while arm_sim itself was not scheduled: the
+    /// simulated world ran them as the drive would (hold, then brake), judged
+    /// by the monitors, with no state published.
     pub(crate) missed_ticks: u64,
-    /// Smallest distance between a link and an obstacle over the run, m (null without obstacles).
+    /// Smallest distance between a link and an obstacle over the run, every
+    /// tick (simulated stalls too), m (null without obstacles).
     pub(crate) min_clearance_m: Option<f64>,
+    /// The clearance monitor's findings: every link against every obstacle
+    /// segment (≥ d_safe) and every two links that share no joint (≥ the self
+    /// margin), with its own geometry code. Any violation fails the run.
+    pub(crate) clearance_violations: crate::clearance_monitor::ClearanceReport,
     /// A link touched an obstacle (clearance ≤ 0): the run fails.
     pub(crate) contact: bool,
-    /// Smallest distance between two non-adjacent links, m (null above
-    /// `SELF_CHECK_MAX_LINKS` links, where it is not checked per cycle).
+    /// Smallest distance between two links that share no joint, m (null for n < 3).
     pub(crate) min_self_clearance_m: Option<f64>,
     /// Two non-adjacent links touched: the run fails.
     pub(crate) self_contact: bool,
@@ -112,6 +122,7 @@ impl Report {
         self.late_cycles = book.late;
         self.superseded_cycles = book.superseded;
         self.lost_cycles = book.lost;
+        self.unpublished_cycles = book.unpublished;
         self.achieved_rate_hz = if elapsed > 0.0 {
             self.cycles as f64 / elapsed
         } else {

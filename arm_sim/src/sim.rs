@@ -15,7 +15,9 @@ pub trait ArmDriver {
 }
 
 /// A kinematic arm with optional first-order actuator lag τ:
-/// `q̇ ← q̇ + (u − q̇)·(1 − e^(−dt/τ))`, then `q ← q + q̇·dt`. τ = 0 applies u exactly.
+/// `q̇ ← q̇ + (u − q̇)·(1 − e^(−dt/τ))`, then `q ← q + q̇·dt`. τ = 0 applies u
+/// exactly. Which command a tick applies (own, held, or the brake) is the
+/// clock's choice ([`crate::tick`]), by the same contract.
 ///
 /// It applies what it is commanded and never clamps: a command outside the
 /// limits shows in [`crate::monitor::LimitMonitor`], it is not hidden here.
@@ -49,19 +51,12 @@ impl ArmDriver for SimArm {
             *c = if v.is_finite() { *v } else { 0.0 };
         }
     }
+    /// The drive contract's step ([`kinematics::drive`]), the arithmetic the
+    /// safety filter certifies commands with.
     fn step(&mut self, dt: f64) {
-        let blend = if self.lag_s > 0.0 {
-            1.0 - (-dt / self.lag_s).exp()
-        } else {
-            1.0
-        };
+        let blend = kinematics::drive::lag_blend(dt, self.lag_s);
         for i in 0..self.joints.len() {
-            self.velocities[i] = if blend == 1.0 {
-                // Exactly u, so that holding a command leaves the velocity unchanged.
-                self.command[i]
-            } else {
-                self.velocities[i] + (self.command[i] - self.velocities[i]) * blend
-            };
+            self.velocities[i] = kinematics::drive::lagged(self.velocities[i], self.command[i], blend);
             self.joints[i] += self.velocities[i] * dt;
         }
     }

@@ -12,15 +12,13 @@ use bus::topics::{SliceInlet, SliceOutlet};
 use kinematics::Arm;
 
 use crate::clock::{CycleBook, Returned};
+use crate::clearance_monitor::ClearanceMonitor;
 use crate::monitor::LimitMonitor;
 use crate::report::{Episode, Report, EPISODES_KEPT};
 use crate::sim::{ArmDriver, SimArm};
 
 /// Consecutive on-time commands from the whole pipeline that close the loop.
 const WARMUP_CYCLES: u32 = 10;
-
-/// Largest arm whose self-collision arm_sim checks every cycle (the check is O(n²)).
-pub const SELF_CHECK_MAX_LINKS: usize = 64;
 
 /// At rest: every |q̇_i| at most this, rad/s. The controlled stop ends there,
 /// and `polyarm chaos` judges "at rest" by it.
@@ -61,9 +59,11 @@ pub(crate) struct Clock {
     /// The newest command came through the whole pipeline (not a stale brake).
     pub(crate) newest_pipeline: bool,
     pub(crate) newest_flags: u32,
-    /// First state cycle with the arm's present velocity: a command built
-    /// against an older state may ask for a step the arm can no longer take.
-    pub(crate) velocity_changed_at: u64,
+    /// The drive's mode: applying a command (and which state cycle it was
+    /// built for), or braking.
+    pub(crate) applied_for: Option<u64>,
+    /// Ticks the applied command has been held past its own tick.
+    pub(crate) hold_age: u64,
     pub(crate) consecutive: u32,
     pub(crate) timed_out: bool,
     /// This tick braked (own deadline, stale brake, controlled stop).
@@ -76,7 +76,6 @@ pub(crate) struct Clock {
     /// The cycle whose command carried `done`: the run ends there.
     pub(crate) done_cycle: Option<u64>,
     pub(crate) arm: Arm,
-    pub(crate) obstacles: Vec<Vec<nalgebra::Vector2<f64>>>,
     pub(crate) points: Vec<nalgebra::Vector2<f64>>,
     pub(crate) accelerations: Vec<f64>,
     /// The command this tick applied (pipeline command or brake).
@@ -92,6 +91,8 @@ pub(crate) struct Clock {
     /// Largest |q̇_i| / q̇_max,i of the last tick.
     pub(crate) speed_ratio: f64,
     pub(crate) monitor: LimitMonitor,
+    /// Every link against every obstacle segment and every other link, each tick.
+    pub(crate) clearance: ClearanceMonitor,
     /// The running disturbance episode: its first braking cycle and time.
     pub(crate) episode: Option<(u64, u64)>,
     /// A termination request came at this time: brake to rest, then exit.
@@ -185,17 +186,20 @@ impl Clock {
         sim.velocities().iter().all(|v| v.abs() <= REST_SPEED)
     }
 
-    /// One period: choose the command (pipeline, hold, or brake), check it,
-    /// integrate, advance the cycle.
+    /// One period as a drive runs it (see `kinematics::drive`): the command
+    /// built for this very state is applied, unless it is the brake; without
+    /// one, the applied command is held for at most H (`deadline_cycles`)
+    /// ticks, then the drive brakes until a command for its present state
+    /// comes. Each tick is checked, integrated and the cycle advanced.
     pub(crate) fn tick(&mut self, sim: &mut SimArm) {
         let n = self.n;
-        let fresh = self.newest_cycle.is_some()
-            && self.newest_state_cycle + self.deadline_cycles >= self.cycle;
+        let for_now = self.newest_cycle.is_some() && self.newest_state_cycle == self.cycle;
         // Disturbed: the command was not there on time, or a limit, a fallback or a
         // stale brake changed it. Only undisturbed cycles measure the method itself.
         let on_time = self.newest_pipeline && self.newest_cycle == Some(self.cycle);
-        let unfiltered =
-            self.newest_flags & (flags::QP_ACTIVE | flags::FALLBACK | flags::STALE) == 0;
+        let unfiltered = self.newest_flags
+            & (flags::QP_ACTIVE | flags::FALLBACK | flags::STALE | flags::BRAKE)
+            == 0;
         let on_time_unfiltered = on_time && unfiltered;
         self.since_disturbance = if on_time_unfiltered {
             self.since_disturbance.saturating_add(1)
@@ -212,56 +216,64 @@ impl Clock {
             return;
         };
         let stopping = self.stop_requested_ns.is_some();
-        let valid = fresh && self.newest_state_cycle >= self.velocity_changed_at;
-        if stopping || !fresh {
-            if !fresh && !self.timed_out {
+        let brake_sent = for_now && self.newest_flags & flags::BRAKE != 0;
+        let holding = !for_now
+            && self.applied_for.is_some()
+            && self.hold_age < self.deadline_cycles;
+        let fresh = for_now || holding;
+        if stopping || brake_sent || !fresh {
+            if !fresh && !stopping && !self.timed_out {
                 tracing::warn!(
                     cycle = self.cycle,
-                    "no fresh command: braking the arm to rest"
+                    "no command for the arm's state within the hold: braking to rest"
                 );
                 self.report.command_timeouts += 1;
                 self.timed_out = true;
             }
-            self.report.stale_command_cycles += u64::from(!fresh);
+            self.report.stale_command_cycles += u64::from(!fresh && !stopping);
             for i in 0..n {
                 self.applied[i] = kinematics::braked(sim.velocities()[i], self.amax_step[i]);
             }
+            self.applied_for = None;
+            self.hold_age = 0;
             self.braking = true;
-        } else if valid {
+        } else if for_now {
             self.applied.copy_from_slice(&self.newest_command);
+            self.applied_for = Some(self.cycle);
+            self.hold_age = 0;
             self.timed_out = false;
             self.braking = !self.newest_pipeline;
         } else {
-            // Built against a state whose velocity the arm no longer has: hold
-            // the last command, which asks for no new velocity step.
-            self.report.outdated_command_ticks += 1;
+            // No command for this state yet: hold the applied one, one tick older.
+            self.hold_age += 1;
+            self.report.held_ticks += 1;
+            if self.newest_cycle.is_some_and(|c| c + 1 >= self.cycle) && self.newest_state_cycle < self.cycle {
+                // One came, but built for another state than the arm's.
+                self.report.outdated_command_ticks += 1;
+            }
         }
+        self.monitor.check_hold(
+            if self.braking && self.applied_for.is_none() {
+                None
+            } else {
+                self.applied_for.map(|c| self.cycle - c)
+            },
+            self.deadline_cycles,
+        );
         self.book_episode();
         self.monitor
             .check(sim.joints(), sim.velocities(), &self.applied);
-        if self.applied != sim.velocities() {
-            self.velocity_changed_at = self.cycle + 1;
-        }
         sim.command(&self.applied);
         sim.step(self.dt);
         self.arm
             .joint_positions_into(sim.joints(), &mut self.points);
-        let mut clearance = f64::NAN;
-        if !self.obstacles.is_empty() {
-            let c = kinematics::collision::clearance(&self.points, &self.obstacles);
-            let r = &mut self.report;
-            r.min_clearance_m = Some(r.min_clearance_m.map_or(c, |m| m.min(c)));
-            r.contact |= c <= 0.0;
-            clearance = c;
-        }
-        let mut self_clearance = f64::NAN;
-        if (3..=SELF_CHECK_MAX_LINKS).contains(&n) {
-            let c = kinematics::collision::self_clearance(&self.points);
-            let r = &mut self.report;
-            r.min_self_clearance_m = Some(r.min_self_clearance_m.map_or(c, |m| m.min(c)));
-            r.self_contact |= c <= 0.0;
-            self_clearance = c;
-        }
+        self.clearance.check(&self.points);
+        let (c, own) = self.clearance.last();
+        let clearance = if c.is_finite() { c } else { f64::NAN };
+        let self_clearance = if own.is_finite() { own } else { f64::NAN };
+        let r = &mut self.report;
+        r.contact |= c <= 0.0;
+        r.self_contact |= own <= 0.0;
         if self.since_disturbance < SETTLE_CYCLES {
             self.report.disturbed_cycles += 1;
         }

@@ -134,14 +134,16 @@ pub struct SafetyConfig {
     pub singular_sigma: f64,
     /// Optional absolute cap on the tip speed per axis, m/s; unset: none.
     pub max_tip_speed: Option<f64>,
-    /// Obstacle (barrier) rows in the QP: the joint points nearest to an
-    /// obstacle get one each (0–64; typical 4–16).
+    /// Barrier rows in the QP: the nearest (link, obstacle segment) pairs and
+    /// pairs of links that share no joint get one each (0–64; typical 4–16).
     pub barrier_rows: usize,
     /// γ of the barrier `nᵀJ_j q̇ ≥ −γ(d − d_safe)`, 1/s (typical 5–50).
     pub barrier_rate: f64,
     /// d_safe, the clearance the barrier keeps, m (typical 0.02–0.1·l).
     pub clearance_m: f64,
-    /// Joint points farther than this from every obstacle get no row, m.
+    /// The distance every two links that share no joint keep, m.
+    pub self_clearance_m: f64,
+    /// Pairs farther apart than this get no row, m.
     pub activation_m: f64,
     /// Solve the QP exactly through its small dual (box rows, then binding
     /// tip and barrier rows) before trying Clarabel (false: Clarabel every time).
@@ -158,6 +160,7 @@ impl Default for SafetyConfig {
             barrier_rows: 8,
             barrier_rate: 20.0,
             clearance_m: 0.05,
+            self_clearance_m: 0.01,
             activation_m: 0.5,
             active_set: true,
         }
@@ -435,6 +438,7 @@ impl StackConfig {
             ),
             ("safety.barrier_rate", self.safety.barrier_rate),
             ("safety.clearance_m", self.safety.clearance_m),
+            ("safety.self_clearance_m", self.safety.self_clearance_m),
             ("safety.activation_m", self.safety.activation_m),
         ] {
             if !(v.is_finite() && v >= 0.0) {

@@ -52,6 +52,11 @@ pub mod flags {
     pub const FALLBACK: u32 = 8;
     /// The QP ran this cycle (the reference violated a limit).
     pub const QP_ACTIVE: u32 = 16;
+    /// The command is the drive's brake: the drive brakes from its own
+    /// velocity, and goes on braking until a command for its present state
+    /// comes (`safety` sends it when stale, after a QP failure, and when the
+    /// certificate refused the QP's answer).
+    pub const BRAKE: u32 = 32;
 }
 
 /// Bits of `StateHeader::flags`.

@@ -27,6 +27,7 @@ pub mod arm;
 pub mod brake;
 pub mod change;
 pub mod collision;
+pub mod drive;
 pub mod pinv;
 pub mod polygon;
 pub mod profile;
@@ -35,6 +36,7 @@ pub mod structure;
 
 pub use arm::{unwrap_angle, Arm, ArmError};
 pub use brake::braked;
+pub use drive::Drive;
 pub use change::{ChangeError, ChangeSample, StructureChange};
 pub use pinv::{Damping, PinvError, PositionSettings, PositionSolve, PseudoInverse};
 pub use profile::{shortest_duration, Profile};

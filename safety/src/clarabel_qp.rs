@@ -160,8 +160,13 @@ impl ClarabelQp {
         self.solver.solve();
         let status = self.solver.solution.status;
         let x = &self.solver.solution.x;
-        let usable = matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved)
-            && x[..n].iter().all(|v| v.is_finite());
+        // Any finite iterate is a candidate, whatever the status (an iteration
+        // cap often stops next to the optimum): the filter re-checks every row
+        // of it, and the certificate after that.
+        let usable = !matches!(
+            status,
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible
+        ) && x[..n].iter().all(|v| v.is_finite());
         if !usable {
             return Err(status);
         }

@@ -1,20 +1,24 @@
 //! One filter cycle apart from transport: the tracking law that turns a
-//! joint reference into the nominal velocity, and the filter with its
-//! barrier rows built from the stack's configuration. The `safety` process
-//! and `polyarm replay` run the same code.
+//! joint reference into the nominal velocity, the filter with its barrier
+//! rows built from the stack's configuration, and the certificate its answer
+//! must pass. The `safety` process and `polyarm replay` run the same code.
 
 use bus::StackConfig;
 use kinematics::Arm;
 use nalgebra::Vector2;
 
 use crate::barrier::Barriers;
+use crate::certify::{Breach, Certifier};
 use crate::filter::{FilterSettings, Outcome, SafetyFilter};
 
 /// The filter, its barrier rows and its work arrays.
 pub struct FilterCycle {
     pub filter: SafetyFilter,
     barriers: Barriers,
-    obstacles: Vec<Vec<Vector2<f64>>>,
+    /// Every command passes it, or the drive's brake goes out instead.
+    pub certifier: Certifier,
+    /// Why the last refused command was refused.
+    pub last_breach: Option<Breach>,
     arm: Arm,
     dt: f64,
     /// Feedback gain g of the tracking law.
@@ -45,11 +49,11 @@ impl FilterCycle {
             FilterSettings {
                 singular_sigma: config.safety.singular_sigma,
                 max_tip_speed: config.safety.max_tip_speed.unwrap_or(f64::INFINITY),
-                // Without obstacles the QP carries no barrier rows at all.
-                barrier_rows: if obstacles.is_empty() {
-                    0
-                } else {
+                // Without obstacles and too few links to fold: no rows at all.
+                barrier_rows: if Barriers::needs_rows(&arm, &obstacles) {
                     config.safety.barrier_rows
+                } else {
+                    0
                 },
                 active_set: config.safety.active_set,
                 hold_cycles: config.deadline_cycles,
@@ -57,10 +61,26 @@ impl FilterCycle {
             },
         )?
         .with_position_limits(&qmin, &qmax, config.limits.position_margin)?;
+        let drive = kinematics::Drive::new(
+            &config.acceleration_limits(),
+            dt,
+            config.arm.actuator_lag_s,
+            config.deadline_cycles,
+        );
+        let certifier = Certifier::new(
+            arm,
+            drive,
+            &obstacles,
+            config.safety.clearance_m,
+            config.safety.self_clearance_m,
+            &qmin,
+            &qmax,
+        );
         Ok(FilterCycle {
             filter,
-            barriers: Barriers::new(&arm, &config.safety),
-            obstacles,
+            barriers: Barriers::new(&arm, &config.safety, &obstacles),
+            certifier,
+            last_breach: None,
             arm,
             dt,
             gain: config.safety.feedback_gain,
@@ -93,13 +113,78 @@ impl FilterCycle {
             self.nominal[i] =
                 (1.0 - self.gain) * mean + self.gain * (q_ref[i] - q_own[i]) / self.dt;
         }
+        self.filter_own_nominal(q_arm, qd_arm, out)
+    }
+
+    /// Filters a given nominal velocity (no tracking law) and certifies it:
+    /// what [`Self::command`] does after the tracking law.
+    pub fn filter_nominal(
+        &mut self,
+        nominal: &[f64],
+        q_arm: &[f64],
+        qd_arm: &[f64],
+        out: &mut [f64],
+    ) -> Outcome {
+        let n = self.nominal.len();
+        if nominal.len() != n {
+            self.filter.brake_into(qd_arm, out);
+            return Outcome::BadInput;
+        }
+        self.nominal.copy_from_slice(nominal);
+        self.filter_own_nominal(q_arm, qd_arm, out)
+    }
+
+    fn filter_own_nominal(&mut self, q_arm: &[f64], qd_arm: &[f64], out: &mut [f64]) -> Outcome {
+        let outcome = self.uncertified(q_arm, qd_arm, out);
+        self.certified(outcome, q_arm, qd_arm, out)
+    }
+
+    /// The QP's answer to the held nominal *before* the certificate: never
+    /// for an arm. The certification harness removes the certificate with it,
+    /// to show that its checks then fail.
+    #[doc(hidden)]
+    pub fn uncertified_nominal(
+        &mut self,
+        nominal: &[f64],
+        q_arm: &[f64],
+        qd_arm: &[f64],
+        out: &mut [f64],
+    ) -> Outcome {
+        self.nominal.copy_from_slice(nominal);
+        self.uncertified(q_arm, qd_arm, out)
+    }
+
+    fn uncertified(&mut self, q_arm: &[f64], qd_arm: &[f64], out: &mut [f64]) -> Outcome {
         self.arm.jacobian_into(q_arm, &mut self.jx, &mut self.jy);
-        self.barriers.fill(q_arm, &self.obstacles, &mut self.filter);
+        self.barriers.fill(q_arm, &mut self.filter);
         self.filter
             .filter_into(&self.nominal, &self.jx, &self.jy, q_arm, qd_arm, out)
     }
 
-    pub fn has_obstacles(&self) -> bool {
-        !self.obstacles.is_empty()
+    /// `out` if the certificate passes it at (`q_arm`, `qd_arm`), else the
+    /// drive's brake, [`Outcome::Refused`]. A brake already is the brake.
+    pub fn certified(
+        &mut self,
+        outcome: Outcome,
+        q_arm: &[f64],
+        qd_arm: &[f64],
+        out: &mut [f64],
+    ) -> Outcome {
+        if outcome == Outcome::BadInput {
+            return outcome;
+        }
+        match self.certifier.certify(q_arm, qd_arm, out) {
+            Ok(()) => outcome,
+            Err(breach) => {
+                self.last_breach = Some(breach);
+                self.filter.brake_into(qd_arm, out);
+                Outcome::Refused
+            }
+        }
     }
+}
+
+/// Whether an outcome sent the drive's brake (the command carries `flags::BRAKE`).
+pub fn is_brake(outcome: Outcome) -> bool {
+    matches!(outcome, Outcome::BadInput | Outcome::Refused)
 }

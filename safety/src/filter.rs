@@ -165,7 +165,9 @@ impl SafetyFilter {
     /// a barrier row `coeffs` (c·q̇ is its separation speed) and still stop
     /// short of it: held for `hold_cycles` + 1 periods, then braked by half the
     /// deceleration the joint limits could give the row (Σ|c_j|·a_j; half,
-    /// because other rows and the tip term share the joints).
+    /// because other rows and the tip term share the joints). A steer, not a
+    /// guarantee: the drive brakes joint by joint, not along the row, and the
+    /// certificate ([`crate::certify`]) judges the command against that.
     pub fn approach_cap(&self, coeffs: &[f64], room: f64) -> f64 {
         let a_row: f64 = coeffs
             .iter()
@@ -179,13 +181,13 @@ impl SafetyFilter {
         self.settings.stopping_speed(room, a_row)
     }
 
-    /// Brake toward rest: the point nearest zero inside every box row
-    /// (velocity, acceleration, position) at `joints` and the measured
-    /// `arm_velocity`. With non-finite `joints`, inside the acceleration window
-    /// alone (a NaN velocity counts as 0).
-    pub fn brake_into(&mut self, joints: &[f64], arm_velocity: &[f64], out: &mut [f64]) {
+    /// The drive's brake ([`kinematics::drive`]): each joint toward rest by
+    /// a_i·dt from the measured `arm_velocity` (a NaN velocity counts as 0).
+    /// The stack has this one brake, and the certificate of every command
+    /// covers it.
+    pub fn brake_into(&self, arm_velocity: &[f64], out: &mut [f64]) {
         self.joint_box
-            .brake_into(&self.settings, joints, arm_velocity, out);
+            .brake_in_window(&self.settings, arm_velocity, out);
     }
 
     /// Filters `nominal` at Jacobian rows `jac_x`, `jac_y`, given the joint
@@ -235,10 +237,11 @@ impl SafetyFilter {
             && finite(arm_velocity)
             && barriers_ok)
         {
-            self.brake_into(joints, arm_velocity, out);
+            self.brake_into(arm_velocity, out);
             return Outcome::BadInput;
         }
         self.joint_box.update(&self.settings, arm_velocity, joints);
+        self.clip_barriers_to_box();
         let (lo, hi) = (&self.joint_box.lo, &self.joint_box.hi);
         let (mut tx, mut ty) = (0.0, 0.0);
         let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
@@ -310,10 +313,12 @@ impl SafetyFilter {
         }
         // A bound the box cannot reach keeps the rows slack without huge data.
         let clarabel_tip_bound = self.tip_bound.min(reachable + 1.0);
-        if let Err(status) = self.clarabel.solve(&qp, &barriers, clarabel_tip_bound, out) {
-            self.joint_box
-                .brake_into(&self.settings, joints, arm_velocity, out);
-            return Outcome::Fallback(status);
+        if self
+            .clarabel
+            .solve(&qp, &barriers, clarabel_tip_bound, out)
+            .is_err()
+        {
+            return relaxed_into(&mut self.box_active_set, &qp, self.tip_bound, out);
         }
         // An interior-point iterate stops short of a binding bound by μ/z,
         // which is large where the reference only just crosses it (small dual
@@ -324,7 +329,40 @@ impl SafetyFilter {
                 .box_active_set
                 .solve(&qp, &barriers, self.tip_bound, out);
         }
+        // Whatever Clarabel said, its answer must meet every row.
+        let tip = |jr: &[f64]| jr.iter().zip(out.iter()).map(|(j, u)| j * u).sum::<f64>();
+        let tip_slack = 1e-9 * (1.0 + self.tip_bound.min(reachable));
+        let rows_hold = (0..barriers.len()).all(|r| {
+            let row = barriers.row(r);
+            let lower = barriers.lower[r];
+            row.iter().zip(out.iter()).map(|(c, u)| c * u).sum::<f64>()
+                >= lower - 1e-9 * (1.0 + lower.abs())
+        }) && self.joint_box.contains(out)
+            && tip(jac_x).abs() <= self.tip_bound + tip_slack
+            && tip(jac_y).abs() <= self.tip_bound + tip_slack;
+        if !rows_hold {
+            self.misses.row_recheck += 1;
+            return relaxed_into(&mut self.box_active_set, &qp, self.tip_bound, out);
+        }
         Outcome::Qp
+    }
+
+    /// A row asking more than this cycle's box can give (a link inside its
+    /// margin asked out at once) is lowered to the most the box gives, so
+    /// that it alone never makes the QP infeasible.
+    fn clip_barriers_to_box(&mut self) {
+        let n = self.links;
+        let (lo, hi) = (&self.joint_box.lo, &self.joint_box.hi);
+        for r in 0..self.barrier_lower.len() {
+            if self.barrier_lower[r] == f64::NEG_INFINITY {
+                continue;
+            }
+            let row = &self.barrier_coeffs[r * n..(r + 1) * n];
+            let most: f64 = (0..n).map(|j| (row[j] * lo[j]).max(row[j] * hi[j])).sum();
+            if self.barrier_lower[r] > most {
+                self.barrier_lower[r] = most;
+            }
+        }
     }
 
     /// Whether the last QP solution was replaced by its exact active-set polish.
@@ -351,4 +389,27 @@ impl SafetyFilter {
     pub fn last_status(&self) -> (SolverStatus, u32) {
         self.clarabel.last_status()
     }
+}
+
+/// The QP without its barrier rows, when with them it has no answer
+/// (rows that ask more slowing than the acceleration window gives): the
+/// box-only optimum, or the nominal clamped into the box. The
+/// certificate judges it like any answer; the rows only steer.
+fn relaxed_into(
+active_set: &mut BoxActiveSet,
+qp: &BoxQp<'_>,
+tip_bound: f64,
+out: &mut [f64],
+) -> Outcome {
+    let none = BarrierRows {
+        coeffs: &[],
+        lower: &[],
+    };
+    active_set.start_from_lambda(qp, [0.0; 2]);
+    if !active_set.solve(qp, &none, tip_bound, out) {
+        for j in 0..out.len() {
+            out[j] = qp.u[j].clamp(qp.lo[j], qp.hi[j]);
+        }
+    }
+    Outcome::Relaxed
 }

@@ -19,6 +19,7 @@ use kinematics::polygon::max_extension_rate;
 use kinematics::Arm;
 use serde::Serialize;
 
+use crate::certify::Breach;
 use crate::cycle::FilterCycle;
 use crate::filter::Outcome;
 
@@ -31,9 +32,11 @@ use crate::filter::Outcome;
 pub struct Args {
     #[command(flatten)]
     pub common: CommonArgs,
-    /// Task whose obstacles get barrier rows (the one `arm_sim` runs; checked).
+    /// Task whose obstacles get barrier rows and certify every command: the
+    /// one `arm_sim` runs (its hash is checked on every state). Required: a
+    /// task without obstacles is a task too.
     #[arg(long)]
-    pub task: Option<String>,
+    pub task: String,
     /// The bench's copy-forward floor (set by `polyarm bench` alone): forwards
     /// q̇_ref unfiltered, and so refuses to run beside a non-floor arm_sim.
     #[arg(long, hide = true)]
@@ -49,6 +52,15 @@ struct LeadMargin {
     p1: u64,
     min: Option<i64>,
     count: u64,
+}
+
+/// What the certificate refused, by the first breach it found.
+#[derive(Debug, Default, Serialize, Clone, Copy)]
+struct RefusedBy {
+    obstacle: u64,
+    self_contact: u64,
+    position: u64,
+    unsettled: u64,
 }
 
 /// A state as safety keeps it, with when it came.
@@ -71,6 +83,12 @@ struct Report {
     row_dual_cycles: u64,
     fallback_cycles: u64,
     bad_input_cycles: u64,
+    /// Cycles whose QP answer the certificate refused: the drive's brake
+    /// went out instead (see `safety::certify`), the kind of the first breach
+    /// of each, and what the checks cost.
+    refused_cycles: u64,
+    refused_by: RefusedBy,
+    certificate: crate::certify::CertifyCounts,
     /// Cycles braked for lack of a fresh valid reference, and how many episodes.
     stale_cycles: u64,
     stale_stops: u64,
@@ -114,19 +132,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let config_hash = config.stack_hash();
     let ns = config.namespace.clone();
     let vmax = config.velocity_limits();
-    let (obstacles, task_hash) = match &args.task {
-        Some(t) => {
-            let task = scene::TaskSpec::load(t)?;
-            let scene = scene::Scene::new(&task, arm)?;
-            let hash = bus::config::fnv1a(task.canonical_toml().as_bytes());
-            (scene.obstacles, Some(hash))
-        }
-        None => (Vec::new(), None),
-    };
-    if task_hash.is_none() {
-        tracing::warn!("no --task given: no obstacle barrier rows (give the task arm_sim runs)");
-    }
-    let filter = FilterCycle::new(&config, arm, obstacles)?;
+    let task = scene::TaskSpec::load(&args.task)?;
+    let scene = scene::Scene::new(&task, arm)?;
+    let task_hash = bus::config::fnv1a(task.canonical_toml().as_bytes());
+    let filter = FilterCycle::new(&config, arm, scene.obstacles)?;
 
     let node = topics::create_node("safety", &ns)?;
     let references = topics::reference_inlet(&node, &ns)?;
@@ -190,6 +199,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         report.lead_margin_ns.count = m.len();
     }
     report.fast_path_misses = stage.filter.filter.fast_path_misses();
+    report.certificate = stage.filter.certifier.counts();
     report.runtime = runtime.report().clone();
     finish(args.common.report.as_deref(), &report, result.err())
 }
@@ -204,7 +214,7 @@ struct SafetyStage<'a> {
     /// The filter and the tracking law (shared with `polyarm replay`).
     filter: FilterCycle,
     config_hash: u64,
-    task_hash: Option<u64>,
+    task_hash: u64,
     deadline_cycles: u64,
     floor: bool,
     /// `lead_cycles`: 0 is lockstep.
@@ -314,7 +324,7 @@ impl SafetyStage<'_> {
                 ));
                 return;
             }
-            if self.task_hash.is_some_and(|t| t != h.task_hash) {
+            if self.task_hash != h.task_hash {
                 mismatch = Some(
                     "task mismatch: safety has the obstacles of another task than arm_sim's"
                         .to_string(),
@@ -423,13 +433,14 @@ impl SafetyStage<'_> {
         let mut loan = self.command.loan(n)?;
         self.filter
             .filter
-            .brake_into(&arm_now[..n], &arm_now[n..], loan.payload_mut());
+            .brake_into(&arm_now[n..], loan.payload_mut());
         let stamps = Stamps {
             state_ns: h.stamps.state_ns,
             safety_ns: now_ns(),
             ..Stamps::default()
         };
-        loan.send(self.command_header(h.cycle, h.cycle, h.run_cycle, stamps, flags::STALE, 0))?;
+        let brake = flags::STALE | flags::BRAKE;
+        loan.send(self.command_header(h.cycle, h.cycle, h.run_cycle, stamps, brake, 0))?;
         Ok(())
     }
 
@@ -495,17 +506,32 @@ impl SafetyStage<'_> {
                 cmd_flags |= flags::QP_ACTIVE;
                 self.fallback_episode = false;
             }
-            Outcome::Fallback(status) => {
+            Outcome::Refused => {
+                report.refused_cycles += 1;
+                cmd_flags |= flags::BRAKE;
+                let by = &mut report.refused_by;
+                match self.filter.last_breach {
+                    Some(Breach::Obstacle { .. }) => by.obstacle += 1,
+                    Some(Breach::SelfContact { .. }) => by.self_contact += 1,
+                    Some(Breach::Position { .. }) => by.position += 1,
+                    _ => by.unsettled += 1,
+                }
+                self.fallback_episode = false;
+            }
+            Outcome::Relaxed => {
+                // The QP had no answer with its barrier rows; its box-only
+                // optimum passed the certificate.
+                report.qp_active_cycles += 1;
                 report.fallback_cycles += 1;
-                cmd_flags |= flags::FALLBACK;
+                cmd_flags |= flags::QP_ACTIVE | flags::FALLBACK;
                 if !self.fallback_episode {
-                    tracing::warn!(cycle = s, ?status, "QP failed: braking inside the limits");
+                    tracing::warn!(cycle = s, "QP infeasible with its barrier rows: box-only optimum, certified");
                     self.fallback_episode = true;
                 }
             }
             Outcome::BadInput => {
                 report.bad_input_cycles += 1;
-                cmd_flags |= flags::FALLBACK;
+                cmd_flags |= flags::FALLBACK | flags::BRAKE;
             }
         }
         let compute_ns = now_ns().saturating_sub(started);

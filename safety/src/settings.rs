@@ -1,7 +1,6 @@
 //! What the filter is built with and what it reports: its settings, its
 //! build errors, the outcome of a cycle and why the fast path was refused.
 
-use clarabel::solver::SolverStatus;
 use thiserror::Error;
 
 /// Why a filter could not be built.
@@ -35,10 +34,15 @@ pub enum Outcome {
     /// A tip-speed or barrier row bound, and the dual with the binding rows
     /// ([`crate::dual`]) solved the QP exactly; its solution was sent.
     RowDual,
-    /// The QP failed with this status; a braking command inside the rows was sent.
-    Fallback(SolverStatus),
+    /// The QP had no answer with its barrier rows (infeasible, or Clarabel's
+    /// answer broke a row): its box-only optimum was sent, if the certificate
+    /// passed it.
+    Relaxed,
     /// The input was not finite or had the wrong size; braking was sent.
     BadInput,
+    /// The QP's answer failed the certificate ([`crate::certify`]): the
+    /// drive's brake was sent instead.
+    Refused,
 }
 
 /// Settings of the filter. Structural settings are fixed at `new`.
@@ -117,4 +121,6 @@ pub struct FastPathMisses {
     pub tip_speed: u64,
     /// Obstacle barrier rows.
     pub barrier: u64,
+    /// Clarabel answers that failed the re-check of every row (braked instead).
+    pub row_recheck: u64,
 }

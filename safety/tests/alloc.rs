@@ -41,11 +41,21 @@ fn a_safety_cycle_allocates_nothing() {
         .with_position_limits(&qmin, &qmax, config.limits.position_margin)
         .unwrap()
     });
-    let mut barriers = Barriers::new(&arm, &config.safety);
+    let wall = vec![vec![Vector2::new(-5.0, 2.2), Vector2::new(5.0, 2.2)]];
+    let mut barriers = Barriers::new(&arm, &config.safety, &wall);
+    let drive = kinematics::Drive::new(&amax, 0.001, 0.0, config.deadline_cycles);
+    let mut certifier = safety::certify::Certifier::new(
+        arm,
+        drive,
+        &wall,
+        config.safety.clearance_m,
+        config.safety.self_clearance_m,
+        &qmin,
+        &qmax,
+    );
     let mut history: KeyedRing<u64> = KeyedRing::new(2 * n, bus::topics::BUFFER);
     let mut row = vec![0.0; 2 * n];
     let mut hist = bus::stats::latency_histogram();
-    let wall = vec![vec![Vector2::new(-5.0, 2.2), Vector2::new(5.0, 2.2)]];
     let (mut jx, mut jy) = (vec![0.0; n], vec![0.0; n]);
     let (mut nominal, mut out) = (vec![0.0; n], vec![0.0; n]);
     let mut q = vec![0.3, -0.4, 0.5, -0.2, 0.6, -0.3];
@@ -70,8 +80,11 @@ fn a_safety_cycle_allocates_nothing() {
             nominal[i] = push * ((c as f64 * 0.01 + i as f64).sin());
         }
         arm.jacobian_into(qh, &mut jx, &mut jy);
-        barriers.fill(qh, &wall, filter);
+        barriers.fill(qh, filter);
         let outcome = filter.filter_into(&nominal, &jx, &jy, qh, qdh, &mut out);
+        if certifier.certify(qh, qdh, &out).is_err() {
+            filter.brake_into(qdh, &mut out);
+        }
         outcomes[match outcome {
             Outcome::FastPath => 0,
             Outcome::Qp => 1,

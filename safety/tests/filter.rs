@@ -433,7 +433,7 @@ proptest! {
                 // the KKT conditions below are checked.
                 let reference_ok = reference == Outcome::Qp;
                 prop_assert!(
-                    reference_ok || reference == Outcome::Fallback(clarabel::solver::SolverStatus::MaxIterations),
+                    reference_ok || reference == Outcome::Relaxed,
                     "reference {:?}", reference
                 );
                 let (lo, hi) = (fast.bounds_lo(), fast.bounds_hi());
@@ -604,11 +604,11 @@ fn bad_limits_are_refused() {
 
 #[test]
 fn brake_reaches_zero_within_the_acceleration_limit() {
-    let mut f = SafetyFilter::new(&[2.0; 3], &[10.0; 3], settings(1.0)).unwrap();
+    let f = SafetyFilter::new(&[2.0; 3], &[10.0; 3], settings(1.0)).unwrap();
     let mut v = vec![1.5, -0.004, f64::NAN];
     let mut out = vec![0.0; 3];
     for _ in 0..200 {
-        f.brake_into(&[f64::NAN; 3], &v, &mut out);
+        f.brake_into(&v, &mut out);
         for i in 0..3 {
             let prev = if v[i].is_finite() { v[i] } else { 0.0 };
             assert!((out[i] - prev).abs() <= 10.0 * DT + 1e-12);
@@ -658,38 +658,47 @@ fn updated_solver_matches_a_fresh_one() {
     }
 }
 
-/// An infeasible QP (a barrier no command in the box can meet) falls back to a
-/// brake inside the box rows, and says so.
+/// An infeasible QP (two rows no command in the box can meet together)
+/// answers with its box-only optimum, inside every box row, and says so; it
+/// never brakes blind to the rows: the certificate judges that answer next
+/// (see `tests/certification.rs`). A single row asking more than the box
+/// gives is lowered to what the box gives, so it alone stays feasible.
 #[test]
-fn infeasible_qp_falls_back_to_braking_inside_the_rows() {
+fn infeasible_rows_relax_to_the_box_optimum() {
     let n = 4;
     let v = vec![1.0; n];
     let a = vec![100.0; n];
     let settings = FilterSettings {
-        barrier_rows: 1,
+        barrier_rows: 2,
         ..settings(1.0)
     };
-    let mut f = SafetyFilter::new(&v, &a, settings).unwrap();
-    f.set_barrier(0, &[1.0; 4], 100.0); // needs Σq̇ ≥ 100 with |q̇_i| ≤ 1
     let prev = [0.5, -0.5, 0.05, 0.0];
+    let nominal = [2.0, 2.0, 2.0, 2.0];
     let mut out = vec![0.0; n];
-    let outcome = f.filter_into(
-        &[2.0, 2.0, 2.0, 2.0],
-        &[1.0; 4],
-        &[0.0; 4],
-        &[0.0; 4],
-        &prev,
-        &mut out,
-    );
-    assert!(matches!(outcome, Outcome::Fallback(_)), "{outcome:?}");
+    // One row asking Σq̇ ≥ 100 with |q̇_i| ≤ 1: lowered to the box's best.
+    let mut f = SafetyFilter::new(&v, &a, settings).unwrap();
+    f.set_barrier(0, &[1.0; 4], 100.0);
+    let outcome = f.filter_into(&nominal, &[1.0; 4], &[0.0; 4], &[0.0; 4], &prev, &mut out);
+    assert!(outcome != Outcome::Relaxed, "{outcome:?}");
+    let hi: Vec<f64> = prev.iter().map(|p| (p + a[0] * DT).min(1.0)).collect();
+    for i in 0..n {
+        assert!((out[i] - hi[i]).abs() < 1e-6, "joint {i}: {} vs the box's top {}", out[i], hi[i]);
+    }
+    // Two rows that contradict each other: relaxed.
+    f.set_barrier(1, &[-1.0; 4], 100.0);
+    let outcome = f.filter_into(&nominal, &[1.0; 4], &[0.0; 4], &[0.0; 4], &prev, &mut out);
+    assert_eq!(outcome, Outcome::Relaxed);
     for i in 0..n {
         assert!(
-            (out[i] - prev[i]).abs() <= a[i] * DT + 1e-12,
-            "within the acceleration row"
+            (out[i] - prev[i]).abs() <= a[i] * DT + 1e-12 && out[i].abs() <= v[i] + 1e-12,
+            "joint {i} inside its box: {}",
+            out[i]
         );
-        assert!(out[i].abs() <= prev[i].abs() + 1e-12, "braking toward zero");
     }
-    assert_eq!(out, vec![0.4, -0.4, 0.0, 0.0]);
+    // The box-only optimum: the nominal pushed to the top of each window.
+    for i in 0..n {
+        assert!((out[i] - hi[i]).abs() < 1e-6, "joint {i}: {} vs {}", out[i], hi[i]);
+    }
 }
 
 /// Barrier and tip-speed rows binding, 500 seeded cases at n = 6 to 100: the

@@ -1,0 +1,533 @@
+//! The certificate every command needs before it reaches the arm: a
+//! backup-set check against the drive the stack really has
+//! ([`kinematics::drive`]).
+//!
+//! A command u at state (q, q̇) is *certified* when, for every m in 1..=H+1,
+//! the plan "u applied for m ticks, then the drive's brake until rest" keeps
+//! every tick of it
+//! - every link at least d_safe from every obstacle segment,
+//! - every two links that share no joint at least the self margin apart,
+//! - every joint inside its hard position bounds.
+//!
+//! Those plans are exactly what the drive may do with u: apply it, hold it up
+//! to H more ticks while no new command comes, then brake; a brake flag sent
+//! at any tick starts the brake there. So once one command is certified, the
+//! brake from any state it leads to is safe too, and a cycle whose command
+//! fails the check sends the brake instead: safe by induction from a
+//! certified start (a start at rest outside every margin is one).
+//!
+//! The check is exact at the ticks, with the nonlinear kinematics and every
+//! segment, so it needs no linearisation, curvature term or nearest-feature
+//! rule. It is cheap by conservative advancement: a point of link j moves at
+//! most `l·Σ_{i≤j} (j − i + 1)·|Δθ_i|`, so a link whose clearance exceeds that
+//! bound for the joints' travel since its last exact check needs no new one.
+//! Far from every obstacle one bound over all plans settles the command.
+
+use kinematics::drive::Drive;
+use kinematics::Arm;
+use nalgebra::Vector2;
+
+/// Why a command was refused.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Breach {
+    /// Link `link` (0-based) would come within `clearance` m of an obstacle,
+    /// at tick `tick` of the plan that holds the command `hold` ticks.
+    Obstacle {
+        hold: u32,
+        tick: usize,
+        link: usize,
+        clearance: f64,
+    },
+    /// Two links that share no joint would come within `clearance` m.
+    SelfContact {
+        hold: u32,
+        tick: usize,
+        clearance: f64,
+    },
+    /// Joint `joint` would leave its hard bounds.
+    Position { hold: u32, tick: usize, joint: usize },
+    /// A plan did not settle within the tick budget, or the input was not finite.
+    Unsettled,
+}
+
+/// What the checks cost, counted since `new`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct CertifyCounts {
+    /// Commands checked, and how many one bound over all plans settled.
+    pub checked: u64,
+    pub settled_by_bound: u64,
+    /// Plan ticks simulated and exact clearance checks of one link.
+    pub plan_ticks: u64,
+    pub link_checks: u64,
+    pub refused: u64,
+}
+
+/// The certifier of one arm, its scene and its drive. Allocates in `new` only.
+pub struct Certifier {
+    arm: Arm,
+    drive: Drive,
+    margin: f64,
+    self_margin: f64,
+    segments: Vec<[Vector2<f64>; 2]>,
+    position_min: Vec<f64>,
+    position_max: Vec<f64>,
+    max_ticks: usize,
+    counts: CertifyCounts,
+    // Work arrays.
+    q: Vec<f64>,
+    v: Vec<f64>,
+    travel: Vec<f64>,
+    bound: Vec<f64>,
+    points: Vec<Vector2<f64>>,
+    /// Links the bound over all plans did not settle.
+    watched: Vec<usize>,
+    /// Per link: clearance at its last exact check, and the bound then.
+    link_clearance: Vec<f64>,
+    link_bound_then: Vec<f64>,
+    check_self: bool,
+    check_position: bool,
+}
+
+impl Certifier {
+    /// `obstacles` as polylines (a single point is a point obstacle);
+    /// `position_min`/`max` may hold ±∞.
+    pub fn new(
+        arm: Arm,
+        drive: Drive,
+        obstacles: &[Vec<Vector2<f64>>],
+        margin: f64,
+        self_margin: f64,
+        position_min: &[f64],
+        position_max: &[f64],
+    ) -> Self {
+        let n = arm.links();
+        let mut segments = Vec::new();
+        for poly in obstacles {
+            match poly.len() {
+                0 => {}
+                1 => segments.push([poly[0], poly[0]]),
+                _ => segments.extend(poly.windows(2).map(|w| [w[0], w[1]])),
+            }
+        }
+        // The slowest stop with lag, from the fastest a joint can be, and the hold.
+        let max_ticks = 200_000;
+        Self {
+            arm,
+            drive,
+            margin,
+            self_margin,
+            segments,
+            position_min: position_min.to_vec(),
+            position_max: position_max.to_vec(),
+            max_ticks,
+            counts: CertifyCounts::default(),
+            q: vec![0.0; n],
+            v: vec![0.0; n],
+            travel: vec![0.0; n],
+            bound: vec![0.0; n],
+            points: Vec::with_capacity(n + 1),
+            watched: Vec::with_capacity(n),
+            link_clearance: vec![0.0; n],
+            link_bound_then: vec![0.0; n],
+            check_self: false,
+            check_position: false,
+        }
+    }
+
+    pub fn counts(&self) -> CertifyCounts {
+        self.counts
+    }
+
+    pub fn drive(&self) -> &Drive {
+        &self.drive
+    }
+
+    /// d_safe, m.
+    pub fn margin(&self) -> f64 {
+        self.margin
+    }
+
+    /// Whether state (`joints`, `velocity`) is clear now: every link ≥ d_safe
+    /// from every obstacle, self margin kept, inside the bounds.
+    pub fn state_is_clear(&mut self, joints: &[f64]) -> bool {
+        self.arm.joint_positions_into(joints, &mut self.points);
+        let n = self.arm.links();
+        let links_clear = (0..n).all(|j| self.link_clearance_now(j) >= self.margin);
+        let inside = (0..n).all(|i| {
+            joints[i] >= self.position_min[i] && joints[i] <= self.position_max[i]
+        });
+        links_clear && inside && self_clearance(&self.points, f64::INFINITY) >= self.self_margin
+    }
+
+    /// Certifies command `command` at state (`joints`, `velocity`).
+    ///
+    /// # Errors
+    /// The first [`Breach`] found.
+    pub fn certify(
+        &mut self,
+        joints: &[f64],
+        velocity: &[f64],
+        command: &[f64],
+    ) -> Result<(), Breach> {
+        let n = self.arm.links();
+        self.counts.checked += 1;
+        let finite = |x: &[f64]| x.len() == n && x.iter().all(|v| v.is_finite());
+        if !(finite(joints) && finite(velocity) && finite(command)) {
+            self.counts.refused += 1;
+            return Err(Breach::Unsettled);
+        }
+        let result = self.check(joints, velocity, command);
+        self.counts.refused += u64::from(result.is_err());
+        result
+    }
+
+    fn check(&mut self, joints: &[f64], velocity: &[f64], command: &[f64]) -> Result<(), Breach> {
+        let n = self.arm.links();
+        let hold = self.drive.hold_ticks;
+        // One bound over every plan: joint i travels at most
+        // (H+1)·dt·w_i + brake(w_i), w_i = max(|q̇_i|, |u_i|).
+        for i in 0..n {
+            let w = velocity[i].abs().max(command[i].abs());
+            self.travel[i] =
+                f64::from(hold + 1) * self.drive.dt * w + self.drive.brake_travel_bound(i, w);
+        }
+        self.link_bounds();
+        self.arm.joint_positions_into(joints, &mut self.points);
+        self.watched.clear();
+        for j in 0..n {
+            let d = self.link_clearance_now(j);
+            if d < self.margin {
+                return Err(Breach::Obstacle {
+                    hold: 0,
+                    tick: 0,
+                    link: j,
+                    clearance: d,
+                });
+            }
+            if d - self.bound[j] < self.margin {
+                self.watched.push(j);
+            }
+        }
+        let widest = self.bound.iter().copied().fold(0.0, f64::max);
+        self.check_self = false;
+        if self.arm.links() >= 3 {
+            let s = self_clearance(&self.points, self.self_margin + 2.0 * widest);
+            if s < self.self_margin {
+                return Err(Breach::SelfContact {
+                    hold: 0,
+                    tick: 0,
+                    clearance: s,
+                });
+            }
+            self.check_self = s - 2.0 * widest < self.self_margin;
+        }
+        self.check_position = (0..n).any(|i| {
+            joints[i] - self.travel[i] < self.position_min[i]
+                || joints[i] + self.travel[i] > self.position_max[i]
+        });
+        if self.watched.is_empty() && !self.check_self && !self.check_position {
+            self.counts.settled_by_bound += 1;
+            return Ok(());
+        }
+        for m in 1..=hold + 1 {
+            self.plan(joints, velocity, command, m)?;
+        }
+        Ok(())
+    }
+
+    /// One plan: `command` for `m` ticks, then the brake until no watched
+    /// link, pair or joint can still breach.
+    fn plan(&mut self, joints: &[f64], velocity: &[f64], command: &[f64], m: u32) -> Result<(), Breach> {
+        let n = self.arm.links();
+        self.q.copy_from_slice(joints);
+        self.v.copy_from_slice(velocity);
+        self.travel.fill(0.0);
+        // Each watched link starts from its exact clearance at tick 0.
+        self.arm.joint_positions_into(joints, &mut self.points);
+        for k in 0..self.watched.len() {
+            let j = self.watched[k];
+            self.link_clearance[j] = self.link_clearance_now(j);
+            self.link_bound_then[j] = 0.0;
+        }
+        let mut self_then = (f64::INFINITY, 0.0);
+        if self.check_self {
+            self_then = (self_clearance(&self.points, f64::INFINITY), 0.0);
+        }
+        for tick in 1..=self.max_ticks {
+            let holding = tick as u32 <= m;
+            for i in 0..n {
+                let before = self.q[i];
+                if holding {
+                    self.v[i] = kinematics::drive::lagged(self.v[i], command[i], self.drive.blend);
+                } else {
+                    let u = kinematics::braked(self.v[i], self.drive.brake_step[i]);
+                    self.v[i] = kinematics::drive::lagged(self.v[i], u, self.drive.blend);
+                }
+                self.q[i] += self.v[i] * self.drive.dt;
+                self.travel[i] += (self.q[i] - before).abs();
+            }
+            self.counts.plan_ticks += 1;
+            self.link_bounds();
+            let mut have_points = false;
+            for k in 0..self.watched.len() {
+                let j = self.watched[k];
+                let moved = self.bound[j] - self.link_bound_then[j];
+                if self.link_clearance[j] - moved >= self.margin {
+                    continue;
+                }
+                if !have_points {
+                    self.arm.joint_positions_into(&self.q, &mut self.points);
+                    have_points = true;
+                }
+                let d = self.link_clearance_now(j);
+                if d < self.margin {
+                    return Err(Breach::Obstacle {
+                        hold: m - 1,
+                        tick,
+                        link: j,
+                        clearance: d,
+                    });
+                }
+                self.link_clearance[j] = d;
+                self.link_bound_then[j] = self.bound[j];
+            }
+            if self.check_self {
+                let widest = self.bound.iter().copied().fold(0.0, f64::max);
+                if self_then.0 - 2.0 * (widest - self_then.1) < self.self_margin {
+                    if !have_points {
+                        self.arm.joint_positions_into(&self.q, &mut self.points);
+                    }
+                    let s = self_clearance(&self.points, f64::INFINITY);
+                    if s < self.self_margin {
+                        return Err(Breach::SelfContact {
+                            hold: m - 1,
+                            tick,
+                            clearance: s,
+                        });
+                    }
+                    self_then = (s, widest);
+                }
+            }
+            if self.check_position {
+                if let Some(joint) = (0..n)
+                    .find(|&i| self.q[i] < self.position_min[i] || self.q[i] > self.position_max[i])
+                {
+                    return Err(Breach::Position {
+                        hold: m - 1,
+                        tick,
+                        joint,
+                    });
+                }
+            }
+            if !holding && self.settled(self_then) {
+                return Ok(());
+            }
+        }
+        Err(Breach::Unsettled)
+    }
+
+    /// Whether the rest of a braking plan can breach nothing: each joint's
+    /// remaining travel bounded by the brake from its present speed.
+    fn settled(&mut self, self_then: (f64, f64)) -> bool {
+        let n = self.arm.links();
+        // travel ← travel so far + what the brake may still add.
+        let mut position_ok = true;
+        for i in 0..n {
+            let rest = self.drive.brake_travel_bound(i, self.v[i].abs());
+            if self.check_position
+                && (self.q[i] - rest < self.position_min[i] || self.q[i] + rest > self.position_max[i])
+            {
+                position_ok = false;
+            }
+            self.travel[i] += rest;
+        }
+        self.link_bounds();
+        let links_ok = self.watched.iter().all(|&j| {
+            self.link_clearance[j] - (self.bound[j] - self.link_bound_then[j]) >= self.margin
+        });
+        let widest = self.bound.iter().copied().fold(0.0, f64::max);
+        let self_ok = !self.check_self || self_then.0 - 2.0 * (widest - self_then.1) >= self.self_margin;
+        // Undo the look-ahead: the plan goes on from the travel so far.
+        for i in 0..n {
+            let rest = self.drive.brake_travel_bound(i, self.v[i].abs());
+            self.travel[i] -= rest;
+        }
+        if links_ok && self_ok && position_ok {
+            return true;
+        }
+        self.link_bounds();
+        false
+    }
+
+    /// bound_j = l·Σ_{i≤j} (j − i + 1)·travel_i, for every link j (0-based:
+    /// link j spans joints 0..=j): how far any point of link j can have moved.
+    fn link_bounds(&mut self) {
+        let l = self.arm.link_length();
+        let (mut s1, mut s2) = (0.0, 0.0);
+        for j in 0..self.travel.len() {
+            // Σ (j − i + 1)·t_i = (j + 1)·Σ t_i − Σ i·t_i.
+            s1 += self.travel[j];
+            s2 += j as f64 * self.travel[j];
+            self.bound[j] = l * ((j as f64 + 1.0) * s1 - s2);
+        }
+    }
+
+    /// Clearance of link `j` at `self.points` against every segment.
+    fn link_clearance_now(&self, j: usize) -> f64 {
+        let (a, b) = (self.points[j], self.points[j + 1]);
+        self.segments
+            .iter()
+            .map(|s| kinematics::collision::segment_distance(a, b, s[0], s[1]))
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// Smallest distance between two links that share no joint, exact below
+/// `within` (pairs that provably stay farther are skipped); ∞ for n < 3.
+fn self_clearance(points: &[Vector2<f64>], within: f64) -> f64 {
+    let n = points.len().saturating_sub(1);
+    let mut best = f64::INFINITY;
+    for i in 0..n {
+        let (a0, a1) = (points[i], points[i + 1]);
+        let (mid_a, half_a) = ((a0 + a1) * 0.5, (a1 - a0).norm() * 0.5);
+        for j in i + 2..n {
+            let (b0, b1) = (points[j], points[j + 1]);
+            let lower = ((b0 + b1) * 0.5 - mid_a).norm() - half_a - (b1 - b0).norm() * 0.5;
+            if lower >= best.min(within) {
+                continue;
+            }
+            best = best.min(kinematics::collision::segment_distance(a0, a1, b0, b1));
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn wall_at(x: f64) -> Vec<Vec<Vector2<f64>>> {
+        vec![vec![Vector2::new(x, -10.0), Vector2::new(x, 10.0)]]
+    }
+
+    fn certifier(obstacles: &[Vec<Vector2<f64>>], hold: u32, lag: f64) -> Certifier {
+        let arm = Arm::new(2, 1.0).unwrap();
+        let drive = Drive::new(&[10.0, 10.0], 0.01, lag, hold);
+        let inf = [f64::INFINITY; 2];
+        Certifier::new(arm, drive, obstacles, 0.05, 0.01, &[-4.0; 2], &inf)
+    }
+
+    /// The arm along +y, its links 0.12 m from a wall at x = 0.12 (0.07 m
+    /// beyond d_safe), joint 0 swinging toward it at 1 rad/s: the brake
+    /// (0.1 rad/s a tick) turns it 0.055 rad more, the tip 0.11 m, so it is
+    /// refused; 0.6 m away, or swinging away, it passes.
+    #[test]
+    fn refuses_exactly_what_the_brake_cannot_stop_before() {
+        let q = [std::f64::consts::FRAC_PI_2, 0.0];
+        let toward = [-1.0, 0.0];
+        let mut far = certifier(&wall_at(0.6), 0, 0.0);
+        assert!(far.certify(&q, &toward, &toward).is_ok());
+        let mut near = certifier(&wall_at(0.12), 0, 0.0);
+        let err = near.certify(&q, &toward, &toward).unwrap_err();
+        assert!(matches!(err, Breach::Obstacle { link: 1, .. }), "{err:?}");
+        let away = [1.0, 0.0];
+        assert!(near.certify(&q, &away, &away).is_ok());
+    }
+
+    /// The hold: a command the brake alone could stop from is refused when
+    /// the drive may hold it H more ticks first.
+    #[test]
+    fn the_hold_counts() {
+        let q = [std::f64::consts::FRAC_PI_2, 0.0];
+        // Speed 0.1 rad/s for 1 tick (0.001 rad) + brake 0.1²/20 = 0.0005 rad,
+        // tip travel ≈ 2·0.0016 = 3 mm: with 4 mm of room, it passes without
+        // hold and fails with a 10-tick hold (2 mm more).
+        let room = 0.05 + 0.004;
+        let mut no_hold = certifier(&wall_at(room), 0, 0.0);
+        assert!(no_hold.certify(&q, &[0.0, 0.0], &[-0.1, 0.0]).is_ok());
+        let mut hold = certifier(&wall_at(room), 10, 0.0);
+        assert!(hold.certify(&q, &[0.0, 0.0], &[-0.1, 0.0]).is_err());
+    }
+
+    /// Lag makes the brake slower: what passes without it can fail with it.
+    #[test]
+    fn lag_counts() {
+        let q = [std::f64::consts::FRAC_PI_2, 0.0];
+        let v = [-1.0, 0.0];
+        let room = 0.05 + 0.15;
+        let mut quick = certifier(&wall_at(room), 0, 0.0);
+        assert!(quick.certify(&q, &v, &v).is_ok());
+        let mut slow = certifier(&wall_at(room), 0, 0.05);
+        assert!(slow.certify(&q, &v, &v).is_err());
+    }
+
+    /// The bound settles far commands without simulating a plan.
+    #[test]
+    fn far_from_everything_one_bound_settles_it() {
+        let mut c = certifier(&wall_at(50.0), 3, 0.0);
+        let q = [0.3, 0.2];
+        assert!(c.certify(&q, &[0.5, 0.5], &[0.5, 0.5]).is_ok());
+        assert_eq!(c.counts().settled_by_bound, 1);
+        assert_eq!(c.counts().plan_ticks, 0);
+    }
+
+    /// The verdict with the bounds equals the one of a plain tick-by-tick
+    /// simulation of every plan, on random states near a corner.
+    #[test]
+    fn agrees_with_brute_force_simulation() {
+        let corner = vec![vec![
+            Vector2::new(1.2, -3.0),
+            Vector2::new(1.2, 0.4),
+            Vector2::new(-3.0, 0.4),
+        ]];
+        let arm = Arm::new(3, 0.6).unwrap();
+        let drive = Drive::new(&[20.0; 3], 0.002, 0.004, 2);
+        let inf = [f64::INFINITY; 3];
+        let mut c = Certifier::new(arm, drive.clone(), &corner, 0.05, 0.02, &[-inf[0]; 3], &inf);
+        let mut seed = 7u64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let (mut agree, mut refused) = (0, 0);
+        for _ in 0..3000 {
+            let q = [rnd() * 1.5, rnd() * 1.5, rnd() * 1.5];
+            let v = [rnd() * 2.0, rnd() * 2.0, rnd() * 2.0];
+            let u: Vec<f64> = v.iter().map(|x| x + rnd() * 0.04).collect();
+            let mut points = Vec::new();
+            arm.joint_positions_into(&q, &mut points);
+            if kinematics::collision::clearance(&points, &corner) < 0.05 {
+                continue;
+            }
+            let brute = (1..=3).all(|m| {
+                let (mut qq, mut vv) = (q, v);
+                for tick in 0..20_000 {
+                    if tick < m {
+                        drive.step(&mut qq, &mut vv, &u);
+                    } else {
+                        drive.brake_step(&mut qq, &mut vv);
+                    }
+                    arm.joint_positions_into(&qq, &mut points);
+                    let (c, s) = (
+                        kinematics::collision::clearance(&points, &corner),
+                        kinematics::collision::self_clearance(&points),
+                    );
+                    if c < 0.05 || s < 0.02 {
+                        return false;
+                    }
+                    if tick >= m && vv.iter().all(|x| x.abs() < 1e-12) {
+                        break;
+                    }
+                }
+                true
+            });
+            let fast = c.certify(&q, &v, &u).is_ok();
+            assert_eq!(fast, brute, "q {q:?} v {v:?} u {u:?}");
+            agree += 1;
+            refused += usize::from(!fast);
+        }
+        assert!(agree > 800 && refused > 30 && refused < agree - 30, "{agree} {refused}");
+    }
+}
