@@ -80,13 +80,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let timer = PeriodicTimer::new(Duration::from_secs_f64(dt))?;
     tracing::info!(rate_hz = config.rate_hz, links = n, namespace = %ns, "arm_sim up");
 
-    // Braking from the fastest allowed speed at the weakest deceleration, plus the deadline.
-    let rest_bound_s = vmax
-        .iter()
-        .zip(&amax)
-        .map(|(v, a)| v / a)
+    // The drive's brake from the fastest allowed speed of the slowest joint
+    // (with lag, the velocity follows the brake late), plus the hold.
+    let drive = kinematics::Drive::new(&amax, dt, config.arm.actuator_lag_s, config.deadline_cycles);
+    let rest_bound_s = (0..n)
+        .map(|i| {
+            let (mut v, mut ticks) = (vmax[i], 0u64);
+            while v.abs() > REST_SPEED && ticks < 10_000_000 {
+                let u = kinematics::braked(v, drive.brake_step[i]);
+                v = kinematics::drive::lagged(v, u, drive.blend);
+                ticks += 1;
+            }
+            ticks as f64 * dt
+        })
         .fold(0.0, f64::max)
-        + deadline_cycles as f64 * dt;
+        + (deadline_cycles + 1) as f64 * dt;
     let mut clock = Clock {
         n,
         dt,
@@ -114,6 +122,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         consecutive: 0,
         timed_out: false,
         braking: false,
+        advanced: false,
         prev_velocity: vec![0.0; n],
         done: false,
         report: Report {

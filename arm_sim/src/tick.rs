@@ -68,6 +68,10 @@ pub(crate) struct Clock {
     pub(crate) timed_out: bool,
     /// This tick braked (own deadline, stale brake, controlled stop).
     pub(crate) braking: bool,
+    /// This tick applied a pipeline command built for its own state: task
+    /// time advanced (a hold or a brake keeps it still, so no task cycle is
+    /// skipped and the planner's references stay in step).
+    pub(crate) advanced: bool,
     pub(crate) prev_velocity: Vec<f64>,
     pub(crate) done: bool,
     pub(crate) report: Report,
@@ -244,6 +248,7 @@ impl Clock {
             self.timed_out = false;
             self.braking = !self.newest_pipeline;
         } else {
+            self.braking = false;
             // No command for this state yet: hold the applied one, one tick older.
             self.hold_age += 1;
             self.report.held_ticks += 1;
@@ -290,9 +295,11 @@ impl Clock {
         }
         let r = &mut self.report;
         r.max_joint_speed_ratio = r.max_joint_speed_ratio.max(self.speed_ratio);
-        if !self.braking {
+        self.advanced = for_now && !stopping && !brake_sent && self.newest_pipeline;
+        if self.advanced {
             self.task_cycle += 1;
-        } else {
+        }
+        if self.braking {
             self.report.braking_cycles += 1;
         }
         self.pending_row = Some(PendingRow {
@@ -401,7 +408,7 @@ impl Clock {
             Some(_) => (self.task_cycle, phase::RUNNING),
             None => (-1, phase::WARMUP),
         };
-        let state_flags = if self.braking {
+        let state_flags = if !self.advanced {
             state_flags::BRAKING
         } else {
             0

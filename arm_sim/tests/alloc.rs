@@ -7,7 +7,7 @@ use arm_sim::clock::{CycleBook, Returned};
 use arm_sim::monitor::LimitMonitor;
 use arm_sim::{ArmDriver, SimArm};
 use bus::alloc_count::{count, Counting};
-use kinematics::collision::{clearance, self_clearance};
+use arm_sim::clearance_monitor::ClearanceMonitor;
 use kinematics::Arm;
 use nalgebra::Vector2;
 
@@ -24,7 +24,7 @@ fn a_clock_cycle_allocates_nothing() {
     let obstacles = vec![vec![Vector2::new(3.0, -1.0), Vector2::new(3.0, 4.0)]];
     let mut points = Vec::with_capacity(n + 1);
     let mut command = vec![0.0; n];
-    let mut closest = f64::INFINITY;
+    let mut clearance = ClearanceMonitor::new(&obstacles, 0.05, 0.01, n);
     book.start_at(0);
     let mut cycle = |c: u64| {
         book.published(c);
@@ -50,9 +50,7 @@ fn a_clock_cycle_allocates_nothing() {
         sim.command(&command);
         sim.step(0.001);
         arm.joint_positions_into(sim.joints(), &mut points);
-        let c_obs = clearance(&points, &obstacles);
-        let c_self = self_clearance(&points);
-        closest = closest.min(c_obs).min(c_self);
+        clearance.check(&points);
     };
     for c in 0..20 {
         cycle(c);
@@ -62,8 +60,14 @@ fn a_clock_cycle_allocates_nothing() {
             cycle(c);
         }
     });
-    // Computed every cycle (the arm crosses the wall here: contact is 0).
-    assert!(closest.is_finite() && closest >= 0.0, "{closest}");
+    // Checked every cycle: the arm starts 0.97 m from the wall and sweeps
+    // through it, so the monitor saw it inside d_safe, down to contact, and
+    // never two of its links closer than the self margin.
+    let seen = clearance.report();
+    assert!(seen.obstacles.count > 0, "{seen:?}");
+    assert_eq!(seen.obstacles.min_m, Some(0.0), "{seen:?}");
+    assert!(seen.obstacles.worst_m >= 0.05 - 1e-9, "{seen:?}");
+    assert_eq!(seen.self_links.count, 0, "{seen:?}");
     assert_eq!(allocations, 0, "{allocations} allocations in 20 000 cycles");
     assert_eq!(monitor.seen.total(), 0, "{:?}", monitor.seen);
 }

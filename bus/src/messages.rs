@@ -61,9 +61,10 @@ pub mod flags {
 
 /// Bits of `StateHeader::flags`.
 pub mod state_flags {
-    /// The tick that produced this state applied a brake (arm_sim's own on its
-    /// deadline, a stale brake from `safety`, or a controlled stop): task time
-    /// did not advance, and the planner holds its setpoint still.
+    /// The tick that produced this state did not apply a pipeline command
+    /// built for its own state (it held the last one, or braked: arm_sim's
+    /// own after its hold, a brake from `safety`, or a controlled stop): task
+    /// time did not advance, and the planner holds its setpoint still.
     pub const BRAKING: u32 = 1;
     /// Published by the bench's copy-forward floor arm_sim. A floor stage refuses
     /// any state without it, so the unfiltered floor never drives a real arm.

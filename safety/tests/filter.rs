@@ -442,9 +442,12 @@ proptest! {
                 }
                 let mut binding = false;
                 for (c, slack) in &rows {
+                    // A row asking more than the box gives is lowered to the box's most.
+                    let most: f64 = (0..n).map(|j| (c[j] * lo[j]).max(c[j] * hi[j])).sum();
+                    let lower = (-slack).min(most);
                     let lhs: f64 = c[..n].iter().zip(&x).map(|(a, b)| a * b).sum();
-                    prop_assert!(lhs >= -slack - 1e-9, "barrier {} < {}", lhs, -slack);
-                    binding |= lhs <= -slack + 1e-9;
+                    prop_assert!(lhs >= lower - 1e-9, "barrier {} < {}", lhs, lower);
+                    binding |= lhs <= lower + 1e-9;
                 }
                 let (vx, vy) = tip(&x);
                 let bound = fast.tip_bound();
@@ -817,27 +820,37 @@ fn binding_rows_are_solved_without_clarabel() {
     );
 }
 
-/// The barrier's braking cap: a point approaching at it, held for
-/// `hold_cycles` + 1 periods and then braked at half the row's deceleration,
-/// stops exactly at d_safe; a row with no lever is not capped.
+/// The row's braking cap budgets a brake *along the row*; the drive brakes
+/// joint by joint, and the receding joint stops first. A two-link arm along
+/// +y, the tip approaching a wall at +x at 1.1 m/s (joint 1 at −1 rad/s with
+/// a = 10, joint 2 at +0.9 rad/s with a = 100): the cap allows that approach
+/// with 30 mm of room, but the joint-wise brake closes about 95 mm. The
+/// certificate refuses it there and passes it with 0.2 m of room.
 #[test]
-fn approach_cap_stops_in_the_room_left() {
-    let s = FilterSettings {
-        hold_cycles: 3,
-        ..settings(10.0)
+fn the_certificate_refuses_what_the_row_cap_lets_through() {
+    use kinematics::{Arm, Drive};
+    use nalgebra::Vector2;
+    use safety::certify::{Breach, Certifier};
+    let a = [10.0, 100.0];
+    let f = SafetyFilter::new(&[3.0; 2], &a, settings(10.0)).unwrap();
+    let arm = Arm::new(2, 1.0).unwrap();
+    let q = [std::f64::consts::FRAC_PI_2, 0.0];
+    let qd = [-1.0, 0.9];
+    // The tip's row with the normal from the wall (−x).
+    let mut row = [0.0; 2];
+    safety::barrier::link_point_row(&q, 1.0, 2, 1.0, Vector2::new(-1.0, 0.0), &mut row);
+    let approach = -(row[0] * qd[0] + row[1] * qd[1]);
+    assert!((approach - 1.1).abs() < 1e-9, "{approach}");
+    let d_safe = 0.05;
+    let certify = |room: f64| {
+        let x = d_safe + room;
+        let wall = vec![vec![Vector2::new(x, -5.0), Vector2::new(x, 5.0)]];
+        let drive = Drive::new(&a, DT, 0.0, 0);
+        let inf = [f64::INFINITY; 2];
+        Certifier::new(arm, drive, &wall, d_safe, 0.01, &[-inf[0]; 2], &inf).certify(&q, &qd, &qd)
     };
-    let a = [30.0, 20.0, 10.0];
-    let f = SafetyFilter::new(&[3.0; 3], &a, s).unwrap();
-    let row = [0.5, -1.5, 2.0];
-    let a_row = 0.5 * (0.5 * 30.0 + 1.5 * 20.0 + 2.0 * 10.0);
-    for room in [1e-4, 0.01, 0.05, 0.4] {
-        let u = f.approach_cap(&row, room);
-        let used = 4.0 * DT * u + u * u / (2.0 * a_row);
-        assert!(
-            (used - room).abs() <= 1e-12 * (1.0 + room),
-            "room {room}: {used}"
-        );
-    }
-    assert_eq!(f.approach_cap(&row, 0.0), 0.0);
-    assert_eq!(f.approach_cap(&[0.0; 3], 0.1), f64::INFINITY);
+    assert!(f.approach_cap(&row, 0.03) > approach, "the row alone lets it through");
+    let near = certify(0.03);
+    assert!(matches!(near, Err(Breach::Obstacle { link: 1, .. })), "{near:?}");
+    assert_eq!(certify(0.2), Ok(()));
 }
