@@ -182,6 +182,7 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "row_dual_cycles": num(s, "row_dual_cycles"),
         "fallback_cycles": num(s, "fallback_cycles"),
         "refused_cycles": num(s, "refused_cycles"),
+        "blended_cycles": num(s, "blended_cycles"),
         "refused_by": num(s, "refused_by"),
         "certificate": num(s, "certificate"),
         "clearance_violations": num(a, "clearance_violations"),

@@ -18,10 +18,7 @@ fn check_bottle(s: &Value) {
     assert_eq!(s["task"], "bottle");
     assert_eq!(s["ok"], true, "{:?}", s["problems"]);
     assert_eq!(s["lost_cycles"], 0);
-    let clearance = s["min_clearance_m"].as_f64().unwrap();
-    assert!(clearance > 0.0, "min clearance {clearance}");
-    let own = s["min_self_clearance_m"].as_f64().unwrap();
-    assert!(own > 0.0, "min self clearance {own}");
+    check_margins(s);
     let ratio = s["max_joint_speed_ratio"].as_f64().unwrap();
     assert!(ratio <= 1.0 + 1e-9, "max_joint_speed_ratio {ratio}");
     let inspection = s["inspection"].as_array().unwrap();
@@ -30,6 +27,99 @@ fn check_bottle(s: &Value) {
     assert!(nearest <= REACH_M, "tip stayed {nearest} m from the point");
     // 6 stages of 3 s: the whole plan ran.
     assert!(s["cycles"].as_u64().unwrap() >= 18_000, "{}", s["cycles"]);
+}
+
+/// Every tick kept d_safe from the glass (to 1 mm) and the self margin, by
+/// arm_sim's clearance monitor, and no limit of any kind was crossed.
+fn check_margins(s: &Value) {
+    let cv = &s["clearance_violations"];
+    let d_safe = cv["margin_m"].as_f64().unwrap();
+    let clearance = s["min_clearance_m"].as_f64().unwrap();
+    assert!(
+        clearance >= d_safe - 1e-3,
+        "min clearance {clearance} m, d_safe {d_safe} m: {cv}"
+    );
+    assert_eq!(cv["obstacles"]["count"], 0, "{cv}");
+    assert_eq!(cv["self_links"]["count"], 0, "{cv}");
+    let own = s["min_self_clearance_m"].as_f64().unwrap();
+    assert!(
+        own >= cv["self_margin_m"].as_f64().unwrap(),
+        "min self clearance {own}"
+    );
+    for kind in ["velocity", "acceleration", "position", "hold"] {
+        assert_eq!(
+            s["limit_violations"][kind]["count"], 0,
+            "{kind}: {}",
+            s["limit_violations"]
+        );
+    }
+}
+
+/// Two busy loops beside the stack, ended by PID when dropped.
+struct BusyLoops(Vec<std::process::Child>);
+
+impl BusyLoops {
+    fn start(n: usize) -> Self {
+        BusyLoops(
+            (0..n)
+                .map(|_| {
+                    std::process::Command::new("sh")
+                        .args(["-c", "while :; do :; done"])
+                        .spawn()
+                        .expect("start a busy loop")
+                })
+                .collect(),
+        )
+    }
+}
+
+impl Drop for BusyLoops {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// The bottle with each IK beside two busy loops (real-time scheduling, so
+/// that the run finishes; see the load issue): every tick keeps d_safe to
+/// 1 mm and every limit. The network may miss its inspection point; it must
+/// keep d_safe all the same. The pinv IK runs its reference through the neck
+/// and leans on the certificate most.
+#[test]
+fn the_bottle_beside_two_busy_loops_keeps_d_safe_with_every_ik() {
+    let _guard = serial();
+    for ik in ["polygon", "pinv", "nn"] {
+        let ns = namespace(&format!("botload{ik}"));
+        let load = BusyLoops::start(2);
+        let (_, s, _) = run_stack(
+            &ns,
+            &[
+                "--task",
+                "bottle",
+                "--ik",
+                ik,
+                "--no-record",
+                "--no-figures",
+                "--set",
+                "node.realtime=true",
+            ],
+        );
+        drop(load);
+        eprintln!(
+            "bottle with {ik} beside two busy loops: min clearance {} m, {} refused, {} relaxed, {} missed ticks, problems {}",
+            s["min_clearance_m"], s["refused_cycles"], s["fallback_cycles"], s["missed_ticks"], s["problems"]
+        );
+        assert_eq!(s["lost_cycles"], 0, "{ik}: {}", s["problems"]);
+        check_margins(&s);
+        // The run finished; the network's only allowed problem is its miss.
+        let problems = s["problems"].as_array().unwrap();
+        let allowed =
+            |p: &Value| ik == "nn" && p.as_str().unwrap().contains("from inspection point");
+        assert!(problems.iter().all(allowed), "{ik}: {problems:?}");
+        assert_no_leftovers(&ns);
+    }
 }
 
 /// A PNG: signature, an IHDR with a non-zero size, and the IEND chunk last.

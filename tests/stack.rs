@@ -95,10 +95,9 @@ fn circle_with_nn_ik_stays_within_limits() {
 /// lost, but the tip misses the inspection point by far more than 1 mm, so the
 /// run is not ok. The paper's "higher precision" does not hold here.
 ///
-/// Contact with the glass is reported, not asserted: the network's references
-/// run into the glass, the QP often has no solution there, and safety then
-/// brakes inside the joint rows only (README, "Not done yet"). One test run
-/// here (29 stalls) ended with a link on the glass.
+/// The network's references run into the glass; the certificate keeps every
+/// link d_safe from it all the same, which is asserted apart from the
+/// inspection miss that makes the run not ok.
 #[test]
 fn bottle_with_nn_ik_stays_within_limits_but_misses_the_point() {
     let _guard = serial();
@@ -109,9 +108,18 @@ fn bottle_with_nn_ik_stays_within_limits_but_misses_the_point() {
     let problems = s["problems"].to_string();
     assert!(problems.contains("from inspection point 1"), "{problems}");
     assert!(!problems.contains("limit violations"), "{problems}");
+    assert!(!problems.contains("clearance"), "{problems}");
+    let cv = &s["clearance_violations"];
+    let d_safe = cv["margin_m"].as_f64().unwrap();
+    let clearance = s["min_clearance_m"].as_f64().unwrap();
+    assert!(
+        clearance >= d_safe - 1e-3,
+        "min clearance {clearance} m: {cv}"
+    );
+    assert_eq!(cv["obstacles"]["count"], 0, "{cv}");
     eprintln!(
-        "bottle with nn: min clearance {} m, {} fallback cycles",
-        s["min_clearance_m"], s["fallback_cycles"]
+        "bottle with nn: min clearance {clearance} m, {} refused, {} relaxed cycles",
+        s["refused_cycles"], s["fallback_cycles"]
     );
     assert_eq!(s["lost_cycles"], 0);
     let nearest = s["inspection"][0]["nearest_m"].as_f64().unwrap();
@@ -338,9 +346,9 @@ fn second_safety_is_refused() {
     let _guard = serial();
     let ns = namespace("twosafety");
     let mut p = Procs::new(&ns);
-    p.start("safety1", "safety", &[]);
+    p.start("safety1", "safety", &["--task", "circle"]);
     std::thread::sleep(Duration::from_millis(500));
-    p.start("safety2", "safety", &[]);
+    p.start("safety2", "safety", &["--task", "circle"]);
     let second = p.wait("safety2", Duration::from_secs(10));
     assert_eq!(second.code(), Some(1));
     let log = p.log("safety2");
@@ -353,6 +361,22 @@ fn second_safety_is_refused() {
     assert!(p.wait("safety1", Duration::from_secs(5)).success());
     p.clean();
     assert_no_leftovers(&ns);
+}
+
+/// Safety never runs blind: without a task it refuses to start, in one line.
+#[test]
+fn safety_refuses_to_start_without_a_task() {
+    let ns = namespace("notask");
+    let out = std::process::Command::new(POLYARM)
+        .args(["node", "safety", "--set", &format!("namespace=\"{ns}\"")])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    let errors: Vec<&str> = err.lines().filter(|l| l.contains("error")).collect();
+    assert_eq!(errors.len(), 1, "{err}");
+    assert!(errors[0].contains("safety needs --task"), "{err}");
+    assert!(leftovers(&ns).is_empty());
 }
 
 /// Two stacks at once, each in its own namespace, both finish their task.

@@ -47,8 +47,7 @@ pub struct ClearanceViolations {
 impl ClearanceViolations {
     /// Books one tick's clearance `c` (NaN: unknown) against `margin`.
     fn book(&mut self, c: f64, margin: f64) {
-        // Written so that NaN is a violation.
-        if !(c >= margin - TOLERANCE_M) {
+        if c.is_nan() || c < margin - TOLERANCE_M {
             self.count += 1;
             let shortfall = if c.is_nan() {
                 f64::INFINITY

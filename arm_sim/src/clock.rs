@@ -115,6 +115,8 @@ impl CycleBook {
     /// own): settled as unpublished, never lost.
     pub fn unpublished_cycle(&mut self, cycle: u64) {
         if self.first_cycle.is_some_and(|f| cycle >= f) {
+            // Settle the cycle a window older, which shares the slot, first.
+            self.published(cycle);
             self.answered[Self::slot(cycle)] = cycle;
             self.unpublished += 1;
         }
@@ -270,6 +272,32 @@ mod tests {
         b.close(7);
         assert_eq!((b.on_time, b.late, b.superseded, b.lost), (2, 1, 4, 0));
         assert_eq!(b.cycles(), 7);
+    }
+
+    /// Cycles the clock ran unpublished are settled as such, never lost, and
+    /// the answered cycles a window older that share their slots stay answered.
+    #[test]
+    fn unpublished_cycles_are_never_lost() {
+        let mut b = CycleBook::default();
+        b.start_at(0);
+        for c in 0..WINDOW + 5 {
+            b.published(c);
+            b.returned(&r(c), c);
+        }
+        for c in WINDOW + 5..WINDOW + 105 {
+            b.unpublished_cycle(c);
+        }
+        b.published(WINDOW + 105);
+        b.returned(
+            &Returned {
+                since: WINDOW + 105,
+                ..r(WINDOW + 105)
+            },
+            WINDOW + 105,
+        );
+        b.close(WINDOW + 106);
+        assert_eq!((b.lost, b.unpublished), (0, 100));
+        assert_eq!(b.cycles(), WINDOW + 106);
     }
 
     #[test]

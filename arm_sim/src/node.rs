@@ -82,7 +82,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     // The drive's brake from the fastest allowed speed of the slowest joint
     // (with lag, the velocity follows the brake late), plus the hold.
-    let drive = kinematics::Drive::new(&amax, dt, config.arm.actuator_lag_s, config.deadline_cycles);
+    let drive =
+        kinematics::Drive::new(&amax, dt, config.arm.actuator_lag_s, config.deadline_cycles);
     let rest_bound_s = (0..n)
         .map(|i| {
             let (mut v, mut ticks) = (vmax[i], 0u64);
@@ -245,9 +246,9 @@ impl Stage for ArmSimStage<'_> {
             if clock.done {
                 break;
             }
-            let skipped = clock.cycle;
             clock.tick(&mut self.sim);
-            clock.book.unpublished_cycle(skipped);
+            // The state of the cycle this tick led to is never published.
+            clock.book.unpublished_cycle(clock.cycle);
             clock.pending_row = None;
         }
         clock.tick(&mut self.sim);

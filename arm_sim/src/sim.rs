@@ -56,7 +56,8 @@ impl ArmDriver for SimArm {
     fn step(&mut self, dt: f64) {
         let blend = kinematics::drive::lag_blend(dt, self.lag_s);
         for i in 0..self.joints.len() {
-            self.velocities[i] = kinematics::drive::lagged(self.velocities[i], self.command[i], blend);
+            self.velocities[i] =
+                kinematics::drive::lagged(self.velocities[i], self.command[i], blend);
             self.joints[i] += self.velocities[i] * dt;
         }
     }

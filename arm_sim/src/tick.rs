@@ -11,8 +11,8 @@ use bus::timer::PeriodicTimer;
 use bus::topics::{SliceInlet, SliceOutlet};
 use kinematics::Arm;
 
-use crate::clock::{CycleBook, Returned};
 use crate::clearance_monitor::ClearanceMonitor;
+use crate::clock::{CycleBook, Returned};
 use crate::monitor::LimitMonitor;
 use crate::report::{Episode, Report, EPISODES_KEPT};
 use crate::sim::{ArmDriver, SimArm};
@@ -221,9 +221,8 @@ impl Clock {
         };
         let stopping = self.stop_requested_ns.is_some();
         let brake_sent = for_now && self.newest_flags & flags::BRAKE != 0;
-        let holding = !for_now
-            && self.applied_for.is_some()
-            && self.hold_age < self.deadline_cycles;
+        let holding =
+            !for_now && self.applied_for.is_some() && self.hold_age < self.deadline_cycles;
         let fresh = for_now || holding;
         if stopping || brake_sent || !fresh {
             if !fresh && !stopping && !self.timed_out {
@@ -252,7 +251,9 @@ impl Clock {
             // No command for this state yet: hold the applied one, one tick older.
             self.hold_age += 1;
             self.report.held_ticks += 1;
-            if self.newest_cycle.is_some_and(|c| c + 1 >= self.cycle) && self.newest_state_cycle < self.cycle {
+            if self.newest_cycle.is_some_and(|c| c + 1 >= self.cycle)
+                && self.newest_state_cycle < self.cycle
+            {
                 // One came, but built for another state than the arm's.
                 self.report.outdated_command_ticks += 1;
             }

@@ -3,11 +3,11 @@
 //! state; the trace it then sends is covered by `bus/tests/alloc.rs`)
 //! makes no heap allocation after warm-up.
 
+use arm_sim::clearance_monitor::ClearanceMonitor;
 use arm_sim::clock::{CycleBook, Returned};
 use arm_sim::monitor::LimitMonitor;
 use arm_sim::{ArmDriver, SimArm};
 use bus::alloc_count::{count, Counting};
-use arm_sim::clearance_monitor::ClearanceMonitor;
 use kinematics::Arm;
 use nalgebra::Vector2;
 

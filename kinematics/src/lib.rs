@@ -36,8 +36,8 @@ pub mod structure;
 
 pub use arm::{unwrap_angle, Arm, ArmError};
 pub use brake::braked;
-pub use drive::Drive;
 pub use change::{ChangeError, ChangeSample, StructureChange};
+pub use drive::Drive;
 pub use pinv::{Damping, PinvError, PositionSettings, PositionSolve, PseudoInverse};
 pub use profile::{shortest_duration, Profile};
 pub use shape::{ShapeError, ShapeParams};

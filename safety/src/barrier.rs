@@ -19,6 +19,11 @@ use nalgebra::Vector2;
 
 use crate::filter::SafetyFilter;
 
+/// The rows aim this share beyond each margin: the certificate checks the
+/// margin itself, so an answer that meets the rows has room for the
+/// joint-wise brake's curve before the certificate would refuse it.
+pub const ROW_BUFFER: f64 = 0.25;
+
 /// The feature a row keeps a link from.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Feature {
@@ -70,8 +75,8 @@ impl Barriers {
         Self {
             arm: *arm,
             rate: config.barrier_rate,
-            clearance: config.clearance_m,
-            self_clearance: config.self_clearance_m,
+            clearance: config.clearance_m * (1.0 + ROW_BUFFER),
+            self_clearance: config.self_clearance_m * (1.0 + ROW_BUFFER),
             activation: config.activation_m,
             last_normal: vec![Vector2::zeros(); n * segments.len()],
             segments,

@@ -45,7 +45,11 @@ pub enum Breach {
         clearance: f64,
     },
     /// Joint `joint` would leave its hard bounds.
-    Position { hold: u32, tick: usize, joint: usize },
+    Position {
+        hold: u32,
+        tick: usize,
+        joint: usize,
+    },
     /// A plan did not settle within the tick budget, or the input was not finite.
     Unsettled,
 }
@@ -153,9 +157,8 @@ impl Certifier {
         self.arm.joint_positions_into(joints, &mut self.points);
         let n = self.arm.links();
         let links_clear = (0..n).all(|j| self.link_clearance_now(j) >= self.margin);
-        let inside = (0..n).all(|i| {
-            joints[i] >= self.position_min[i] && joints[i] <= self.position_max[i]
-        });
+        let inside =
+            (0..n).all(|i| joints[i] >= self.position_min[i] && joints[i] <= self.position_max[i]);
         links_clear && inside && self_clearance(&self.points, f64::INFINITY) >= self.self_margin
     }
 
@@ -237,7 +240,13 @@ impl Certifier {
 
     /// One plan: `command` for `m` ticks, then the brake until no watched
     /// link, pair or joint can still breach.
-    fn plan(&mut self, joints: &[f64], velocity: &[f64], command: &[f64], m: u32) -> Result<(), Breach> {
+    fn plan(
+        &mut self,
+        joints: &[f64],
+        velocity: &[f64],
+        command: &[f64],
+        m: u32,
+    ) -> Result<(), Breach> {
         let n = self.arm.links();
         self.q.copy_from_slice(joints);
         self.v.copy_from_slice(velocity);
@@ -280,6 +289,7 @@ impl Certifier {
                     have_points = true;
                 }
                 let d = self.link_clearance_now(j);
+                self.counts.link_checks += 1;
                 if d < self.margin {
                     return Err(Breach::Obstacle {
                         hold: m - 1,
@@ -335,7 +345,8 @@ impl Certifier {
         for i in 0..n {
             let rest = self.drive.brake_travel_bound(i, self.v[i].abs());
             if self.check_position
-                && (self.q[i] - rest < self.position_min[i] || self.q[i] + rest > self.position_max[i])
+                && (self.q[i] - rest < self.position_min[i]
+                    || self.q[i] + rest > self.position_max[i])
             {
                 position_ok = false;
             }
@@ -346,7 +357,8 @@ impl Certifier {
             self.link_clearance[j] - (self.bound[j] - self.link_bound_then[j]) >= self.margin
         });
         let widest = self.bound.iter().copied().fold(0.0, f64::max);
-        let self_ok = !self.check_self || self_then.0 - 2.0 * (widest - self_then.1) >= self.self_margin;
+        let self_ok =
+            !self.check_self || self_then.0 - 2.0 * (widest - self_then.1) >= self.self_margin;
         // Undo the look-ahead: the plan goes on from the travel so far.
         for i in 0..n {
             let rest = self.drive.brake_travel_bound(i, self.v[i].abs());
@@ -528,6 +540,9 @@ mod tests {
             agree += 1;
             refused += usize::from(!fast);
         }
-        assert!(agree > 800 && refused > 30 && refused < agree - 30, "{agree} {refused}");
+        assert!(
+            agree > 800 && refused > 30 && refused < agree - 30,
+            "{agree} {refused}"
+        );
     }
 }

@@ -11,6 +11,10 @@ use crate::barrier::Barriers;
 use crate::certify::{Breach, Certifier};
 use crate::filter::{FilterSettings, Outcome, SafetyFilter};
 
+/// Shares of the QP's answer, beside the brake, tried when the answer itself
+/// is refused.
+const BLEND_SHARES: [f64; 3] = [0.5, 0.25, 0.125];
+
 /// The filter, its barrier rows and its work arrays.
 pub struct FilterCycle {
     pub filter: SafetyFilter,
@@ -27,6 +31,8 @@ pub struct FilterCycle {
     jy: Vec<f64>,
     /// u, the nominal joint velocity.
     nominal: Vec<f64>,
+    brake: Vec<f64>,
+    candidate: Vec<f64>,
 }
 
 impl FilterCycle {
@@ -87,6 +93,8 @@ impl FilterCycle {
             jx: vec![0.0; n],
             jy: vec![0.0; n],
             nominal: vec![0.0; n],
+            brake: vec![0.0; n],
+            candidate: vec![0.0; n],
         })
     }
 
@@ -173,14 +181,25 @@ impl FilterCycle {
         if outcome == Outcome::BadInput {
             return outcome;
         }
-        match self.certifier.certify(q_arm, qd_arm, out) {
-            Ok(()) => outcome,
-            Err(breach) => {
-                self.last_breach = Some(breach);
-                self.filter.brake_into(qd_arm, out);
-                Outcome::Refused
+        let Err(breach) = self.certifier.certify(q_arm, qd_arm, out) else {
+            return outcome;
+        };
+        self.last_breach = Some(breach);
+        // Between the answer and the brake (certified by induction): the
+        // largest of a few steps back toward the brake that passes. Each is
+        // inside the box, which is convex and holds both ends.
+        self.filter.brake_into(qd_arm, &mut self.brake);
+        self.candidate.copy_from_slice(out);
+        for share in BLEND_SHARES {
+            for i in 0..out.len() {
+                out[i] = self.brake[i] + share * (self.candidate[i] - self.brake[i]);
+            }
+            if self.certifier.certify(q_arm, qd_arm, out).is_ok() {
+                return Outcome::Blended;
             }
         }
+        out.copy_from_slice(&self.brake);
+        Outcome::Refused
     }
 }
 

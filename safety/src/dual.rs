@@ -19,7 +19,7 @@ pub use crate::rows::BoxQp;
 use crate::rows::{BarrierRows, TIP_ROWS};
 
 /// Rows the working set may hold (the Newton system is at most 2 + this).
-pub const MAX_ACTIVE_ROWS: usize = 6;
+pub const MAX_ACTIVE_ROWS: usize = 12;
 const DIM: usize = 2 + MAX_ACTIVE_ROWS;
 /// A row counts as met when short by at most this share of its terms' size.
 const ROW_TOL: f64 = 1e-11;

@@ -396,10 +396,10 @@ impl SafetyFilter {
 /// box-only optimum, or the nominal clamped into the box. The
 /// certificate judges it like any answer; the rows only steer.
 fn relaxed_into(
-active_set: &mut BoxActiveSet,
-qp: &BoxQp<'_>,
-tip_bound: f64,
-out: &mut [f64],
+    active_set: &mut BoxActiveSet,
+    qp: &BoxQp<'_>,
+    tip_bound: f64,
+    out: &mut [f64],
 ) -> Outcome {
     let none = BarrierRows {
         coeffs: &[],

@@ -36,7 +36,7 @@ pub struct Args {
     /// one `arm_sim` runs (its hash is checked on every state). Required: a
     /// task without obstacles is a task too.
     #[arg(long)]
-    pub task: String,
+    pub task: Option<String>,
     /// The bench's copy-forward floor (set by `polyarm bench` alone): forwards
     /// q̇_ref unfiltered, and so refuses to run beside a non-floor arm_sim.
     #[arg(long, hide = true)]
@@ -87,6 +87,9 @@ struct Report {
     /// went out instead (see `safety::certify`), the kind of the first breach
     /// of each, and what the checks cost.
     refused_cycles: u64,
+    /// Cycles whose QP answer was refused but a share of it beside the brake
+    /// passed the certificate and was sent.
+    blended_cycles: u64,
     refused_by: RefusedBy,
     certificate: crate::certify::CertifyCounts,
     /// Cycles braked for lack of a fresh valid reference, and how many episodes.
@@ -132,7 +135,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let config_hash = config.stack_hash();
     let ns = config.namespace.clone();
     let vmax = config.velocity_limits();
-    let task = scene::TaskSpec::load(&args.task)?;
+    let Some(task) = &args.task else {
+        anyhow::bail!(
+            "safety needs --task, the task arm_sim runs: its obstacles certify every command (a task without obstacles is a task too)"
+        );
+    };
+    let task = scene::TaskSpec::load(task)?;
     let scene = scene::Scene::new(&task, arm)?;
     let task_hash = bus::config::fnv1a(task.canonical_toml().as_bytes());
     let filter = FilterCycle::new(&config, arm, scene.obstacles)?;
@@ -506,6 +514,12 @@ impl SafetyStage<'_> {
                 cmd_flags |= flags::QP_ACTIVE;
                 self.fallback_episode = false;
             }
+            Outcome::Blended => {
+                report.qp_active_cycles += 1;
+                report.blended_cycles += 1;
+                cmd_flags |= flags::QP_ACTIVE;
+                self.fallback_episode = false;
+            }
             Outcome::Refused => {
                 report.refused_cycles += 1;
                 cmd_flags |= flags::BRAKE;
@@ -525,7 +539,10 @@ impl SafetyStage<'_> {
                 report.fallback_cycles += 1;
                 cmd_flags |= flags::QP_ACTIVE | flags::FALLBACK;
                 if !self.fallback_episode {
-                    tracing::warn!(cycle = s, "QP infeasible with its barrier rows: box-only optimum, certified");
+                    tracing::warn!(
+                        cycle = s,
+                        "QP infeasible with its barrier rows: box-only optimum, certified"
+                    );
                     self.fallback_episode = true;
                 }
             }

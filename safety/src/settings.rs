@@ -43,6 +43,9 @@ pub enum Outcome {
     /// The QP's answer failed the certificate ([`crate::certify`]): the
     /// drive's brake was sent instead.
     Refused,
+    /// The QP's answer failed the certificate, but a share of it beside the
+    /// brake passed, and was sent.
+    Blended,
 }
 
 /// Settings of the filter. Structural settings are fixed at `new`.

@@ -94,7 +94,12 @@ fn segments(a: Vector2<f64>, b: Vector2<f64>, c: Vector2<f64>, d: Vector2<f64>) 
     let orient = |p: Vector2<f64>, q: Vector2<f64>, r: Vector2<f64>| {
         (q.x - p.x) * (r.y - p.y) - (q.y - p.y) * (r.x - p.x)
     };
-    let (o1, o2, o3, o4) = (orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b));
+    let (o1, o2, o3, o4) = (
+        orient(a, b, c),
+        orient(a, b, d),
+        orient(c, d, a),
+        orient(c, d, b),
+    );
     if o1 * o2 < 0.0 && o3 * o4 < 0.0 {
         return 0.0;
     }
@@ -148,18 +153,30 @@ fn geometry(kind: Geometry, n: usize, l: f64, start: &[f64], rng: &mut Rng) -> W
             let (y0, x0) = (rng.range(-0.15, 0.15) * l, rng.range(0.35, 0.6) * reach);
             let (half, x1) = (0.3 * l, 1.3 * reach);
             vec![
-                vec![p(x0, y0 + half), p(x1, y0 + half), p(x1, y0 + half + 0.5 * l)],
-                vec![p(x0, y0 - half), p(x1, y0 - half), p(x1, y0 - half - 0.5 * l)],
+                vec![
+                    p(x0, y0 + half),
+                    p(x1, y0 + half),
+                    p(x1, y0 + half + 0.5 * l),
+                ],
+                vec![
+                    p(x0, y0 - half),
+                    p(x1, y0 - half),
+                    p(x1, y0 - half - 0.5 * l),
+                ],
             ]
         }
         Geometry::Corner => {
             // An inner corner just ahead of the arm's tip, its walls reaching
             // back along the arm on both sides.
             let mut points = Vec::new();
-            Arm::new(n, l).unwrap().joint_positions_into(start, &mut points);
+            Arm::new(n, l)
+                .unwrap()
+                .joint_positions_into(start, &mut points);
             let (tip, before) = (points[n], points[n - 1]);
             let ahead = (tip - before) / l;
-            let turn = |v: Vector2<f64>, a: f64| p(v.x * a.cos() - v.y * a.sin(), v.x * a.sin() + v.y * a.cos());
+            let turn = |v: Vector2<f64>, a: f64| {
+                p(v.x * a.cos() - v.y * a.sin(), v.x * a.sin() + v.y * a.cos())
+            };
             let vertex = tip + turn(ahead, rng.range(-0.6, 0.6)) * rng.range(0.15, 0.8) * l;
             let back = -ahead * reach;
             vec![vec![
@@ -172,7 +189,9 @@ fn geometry(kind: Geometry, n: usize, l: f64, start: &[f64], rng: &mut Rng) -> W
             .map(|_| {
                 // Beside a random point of the arm's start, on a random side.
                 let mut points = Vec::new();
-                Arm::new(n, l).unwrap().joint_positions_into(start, &mut points);
+                Arm::new(n, l)
+                    .unwrap()
+                    .joint_positions_into(start, &mut points);
                 let j = rng.below(n);
                 let along = points[j] + (points[j + 1] - points[j]) * rng.unit();
                 let t = (points[j + 1] - points[j]) / l;
@@ -240,6 +259,8 @@ struct Tally {
     /// QP answers with the barrier rows dropped (infeasible with them), which
     /// the certificate then judged like any other.
     relaxed: u64,
+    /// Refused answers of which a share beside the brake passed.
+    blended: u64,
     /// Smallest (clearance − d_safe) and (self clearance − self margin) seen, m.
     worst_obstacle_slack: f64,
     worst_self_slack: f64,
@@ -250,7 +271,6 @@ struct Tally {
 }
 
 /// One trial: returns false when it could not find a certified start.
-#[allow(clippy::too_many_arguments)]
 fn trial(
     setup: &Setup,
     kind: Geometry,
@@ -303,7 +323,10 @@ fn trial(
     let mut fallbacks = 0u64;
     let mut relaxed = 0u64;
     let barrier_misses_before = filter.filter.fast_path_misses().barrier;
-    let what = format!("{kind:?} {mode:?} n {n} H {} lag {} seed {seed}", setup.hold, setup.lag);
+    let what = format!(
+        "{kind:?} {mode:?} n {n} H {} lag {} seed {seed}",
+        setup.hold, setup.lag
+    );
     let mut redraw = 0usize;
     let mut tick = 0usize;
     loop {
@@ -400,6 +423,10 @@ fn trial(
                     relaxed += 1;
                     Some(Some(()))
                 }
+                Outcome::Blended => {
+                    tally.blended += 1;
+                    Some(Some(()))
+                }
                 Outcome::Refused => {
                     refused += 1;
                     Some(None)
@@ -442,7 +469,10 @@ fn trial(
         tick += 1;
         for i in 0..n {
             if q[i] < qmin[i] || q[i] > qmax[i] {
-                tally.failures.push(format!("{what}: tick {tick} joint {i} at {} rad, outside its bounds", q[i]));
+                tally.failures.push(format!(
+                    "{what}: tick {tick} joint {i} at {} rad, outside its bounds",
+                    q[i]
+                ));
                 tally.breaches += 1;
             }
         }
@@ -469,11 +499,16 @@ fn trial(
     tally.relaxed += relaxed;
     let binding = filter.filter.fast_path_misses().barrier > barrier_misses_before;
     tally.binding_trials += usize::from(binding);
-    let case = tally.by_case.entry(format!("{kind:?}/{mode:?}")).or_default();
+    let case = tally
+        .by_case
+        .entry(format!("{kind:?}/{mode:?}"))
+        .or_default();
     case.0 += 1;
     case.1 += usize::from(binding);
     if fallbacks > 0 && certified && tally.failures.len() < 20 {
-        tally.failures.push(format!("{what}: {fallbacks} QP fallbacks"));
+        tally
+            .failures
+            .push(format!("{what}: {fallbacks} QP fallbacks"));
     }
     true
 }
@@ -498,23 +533,31 @@ fn harness(ns: &[(usize, usize)], trials: usize, seed: u64, certified: bool) -> 
         let setup = Setup {
             n,
             hold: [1, 3, 5][(k as usize / 3) % 3],
-            lag: if k % 2 == 0 { 0.0 } else { 0.004 },
+            lag: if k.is_multiple_of(2) { 0.0 } else { 0.004 },
             rows,
         };
         let kind = geometries[(k as usize) % 3];
         let mode = modes[(k as usize / 2) % modes.len()];
-        trial(&setup, kind, mode, seed.wrapping_add(k), certified, &mut tally);
+        trial(
+            &setup,
+            kind,
+            mode,
+            seed.wrapping_add(k),
+            certified,
+            &mut tally,
+        );
     }
     tally
 }
 
 fn assert_certified(name: &str, tally: &Tally, trials: usize) {
     println!(
-        "{name}: {} trials, {} ticks, {} commands refused ({:.2} %), {} relaxed, {} fallbacks, barrier row binding in {} trials ({:.1} %), worst clearance − d_safe {:.6} m, worst self slack {:.6} m, {} breaches",
+        "{name}: {} trials, {} ticks, {} commands refused ({:.2} %), {} blended, {} relaxed, {} fallbacks, barrier row binding in {} trials ({:.1} %), worst clearance − d_safe {:.6} m, worst self slack {:.6} m, {} breaches",
         tally.trials,
         tally.ticks,
         tally.refused,
         100.0 * tally.refused as f64 / tally.ticks.max(1) as f64,
+        tally.blended,
         tally.relaxed,
         tally.fallbacks,
         tally.binding_trials,
@@ -525,7 +568,11 @@ fn assert_certified(name: &str, tally: &Tally, trials: usize) {
     );
     println!("{name}: binding by case {:?}", tally.by_case);
     assert_eq!(tally.trials, trials, "{name}: certified starts not found");
-    assert!(tally.failures.is_empty(), "{name}:\n{}", tally.failures.join("\n"));
+    assert!(
+        tally.failures.is_empty(),
+        "{name}:\n{}",
+        tally.failures.join("\n")
+    );
     assert_eq!(tally.breaches, 0);
     assert_eq!(tally.fallbacks, 0);
     assert!(

@@ -685,7 +685,12 @@ fn infeasible_rows_relax_to_the_box_optimum() {
     assert!(outcome != Outcome::Relaxed, "{outcome:?}");
     let hi: Vec<f64> = prev.iter().map(|p| (p + a[0] * DT).min(1.0)).collect();
     for i in 0..n {
-        assert!((out[i] - hi[i]).abs() < 1e-6, "joint {i}: {} vs the box's top {}", out[i], hi[i]);
+        assert!(
+            (out[i] - hi[i]).abs() < 1e-6,
+            "joint {i}: {} vs the box's top {}",
+            out[i],
+            hi[i]
+        );
     }
     // Two rows that contradict each other: relaxed.
     f.set_barrier(1, &[-1.0; 4], 100.0);
@@ -700,7 +705,12 @@ fn infeasible_rows_relax_to_the_box_optimum() {
     }
     // The box-only optimum: the nominal pushed to the top of each window.
     for i in 0..n {
-        assert!((out[i] - hi[i]).abs() < 1e-6, "joint {i}: {} vs {}", out[i], hi[i]);
+        assert!(
+            (out[i] - hi[i]).abs() < 1e-6,
+            "joint {i}: {} vs {}",
+            out[i],
+            hi[i]
+        );
     }
 }
 
@@ -849,8 +859,14 @@ fn the_certificate_refuses_what_the_row_cap_lets_through() {
         let inf = [f64::INFINITY; 2];
         Certifier::new(arm, drive, &wall, d_safe, 0.01, &[-inf[0]; 2], &inf).certify(&q, &qd, &qd)
     };
-    assert!(f.approach_cap(&row, 0.03) > approach, "the row alone lets it through");
+    assert!(
+        f.approach_cap(&row, 0.03) > approach,
+        "the row alone lets it through"
+    );
     let near = certify(0.03);
-    assert!(matches!(near, Err(Breach::Obstacle { link: 1, .. })), "{near:?}");
+    assert!(
+        matches!(near, Err(Breach::Obstacle { link: 1, .. })),
+        "{near:?}"
+    );
     assert_eq!(certify(0.2), Ok(()));
 }

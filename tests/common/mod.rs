@@ -320,7 +320,7 @@ impl Drop for Procs {
 pub fn start_circle(p: &mut Procs, common: &[&str], ik_name: &str, ik_args: &[&str]) {
     let on_circle = [common, &["--task", "circle"]].concat();
     p.start("arm_sim", "arm_sim", &on_circle);
-    p.start("safety", "safety", common);
+    p.start("safety", "safety", &on_circle);
     p.start(ik_name, "ik", &[common, ik_args].concat());
     p.start("planner", "planner", &on_circle);
 }
