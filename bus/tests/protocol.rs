@@ -247,6 +247,7 @@ fn every_flag_bit_is_documented() {
         ("flags::STALE", flags::STALE),
         ("flags::FALLBACK", flags::FALLBACK),
         ("flags::QP_ACTIVE", flags::QP_ACTIVE),
+        ("flags::BRAKE", flags::BRAKE),
         ("state_flags::BRAKING", state_flags::BRAKING),
         ("state_flags::FLOOR", state_flags::FLOOR),
         ("phase::WARMUP", phase::WARMUP),
