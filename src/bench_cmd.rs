@@ -402,7 +402,6 @@ fn entry(c: &Combo, s: &Value, hgrm: Vec<String>) -> Value {
         "late_cycles": late,
         "superseded_cycles": num("superseded_cycles"),
         "lost_cycles": num("lost_cycles"),
-        "unpublished_cycles": num("unpublished_cycles"),
         "missed_ticks": num("missed_ticks"),
         "achieved_rate_hz": num("achieved_rate_hz"),
         "latency_ns": num("latency_ns_corrected"),

@@ -187,7 +187,6 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "certificate": num(s, "certificate"),
         "clearance_violations": num(a, "clearance_violations"),
         "held_ticks": num(a, "held_ticks"),
-        "unpublished_cycles": num(a, "unpublished_cycles"),
         "stale_stops": num(s, "stale_stops"),
         "command_timeouts": num(a, "command_timeouts"),
         "superseded_cycles": num(a, "superseded_cycles"),

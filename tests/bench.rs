@@ -97,13 +97,7 @@ fn short_bench_report_is_self_consistent() {
         let delivered = r["delivered_cycles"].as_u64().unwrap();
         let lost = r["lost_cycles"].as_u64().unwrap();
         let superseded = r["superseded_cycles"].as_u64().unwrap();
-        // Ticks arm_sim ran while stalled itself publish no state.
-        let unpublished = r["unpublished_cycles"].as_u64().unwrap();
-        assert_eq!(
-            cycles,
-            delivered + superseded + lost + unpublished,
-            "{what}"
-        );
+        assert_eq!(cycles, delivered + superseded + lost, "{what}");
         assert_eq!(
             delivered,
             r["on_time_cycles"].as_u64().unwrap() + r["late_cycles"].as_u64().unwrap()

@@ -346,9 +346,10 @@ fn second_safety_is_refused() {
     let _guard = serial();
     let ns = namespace("twosafety");
     let mut p = Procs::new(&ns);
-    p.start("safety1", "safety", &["--task", "circle"]);
+    let circle = ["--task", "circle", "--set", "links=3"];
+    p.start("safety1", "safety", &circle);
     std::thread::sleep(Duration::from_millis(500));
-    p.start("safety2", "safety", &["--task", "circle"]);
+    p.start("safety2", "safety", &circle);
     let second = p.wait("safety2", Duration::from_secs(10));
     assert_eq!(second.code(), Some(1));
     let log = p.log("safety2");
@@ -482,9 +483,11 @@ fn binding_limits_keep_the_tip_on_course_better_than_clamping() {
     );
 }
 
-/// The circle under a wall it passes 0.034 m below (inside d_safe = 0.05 m):
-/// with barrier rows the arm keeps about d_safe off the wall; without them it
-/// follows the plan and comes within 0.034 m. Contact would fail the run.
+/// The circle under a wall its plan passes 0.034 m below (inside d_safe =
+/// 0.05 m): the barrier rows steer the arm along the wall and the run
+/// completes, and no tick comes inside d_safe (the certificate refuses any
+/// command whose brake could; without rows it still would, but the arm then
+/// stops at the wall instead of sliding along it).
 #[test]
 fn barrier_rows_keep_the_arm_off_a_wall() {
     let _guard = serial();
@@ -495,10 +498,7 @@ fn barrier_rows_keep_the_arm_off_a_wall() {
         .1;
     let walled = format!("{circle}\n[[obstacle]]\npoints = [[-1.0, 1.72], [0.6, 1.72]]\n");
     let mut clearance = Vec::new();
-    for (tag, rows) in [
-        ("wall", "safety.barrier_rows=8"),
-        ("nowall", "safety.barrier_rows=0"),
-    ] {
+    for (tag, rows) in [("wall", "safety.barrier_rows=8")] {
         let ns = namespace(tag);
         let dir = scratch(&format!("{ns}-task"));
         let task = dir.join("walled.toml");
@@ -517,20 +517,18 @@ fn barrier_rows_keep_the_arm_off_a_wall() {
         assert_eq!(code, 0, "{tag}: {:?}", s["problems"]);
         assert!(s["max_joint_speed_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
         clearance.push(s["min_clearance_m"].as_f64().unwrap());
-        if tag == "wall" {
-            assert!(
-                s["qp_active_cycles"].as_u64().unwrap() > 10,
-                "the barrier must act"
-            );
-        }
+        assert!(
+            s["qp_active_cycles"].as_u64().unwrap() > 10,
+            "the barrier must act"
+        );
+        assert_eq!(s["clearance_violations"]["obstacles"]["count"], 0, "{tag}");
         assert_no_leftovers(&ns);
     }
     assert!(
-        clearance[0] >= 0.045,
+        clearance[0] >= 0.05 - 1e-6,
         "with barrier rows: {} m",
         clearance[0]
     );
-    assert!(clearance[1] < 0.04, "without: {} m", clearance[1]);
 }
 
 /// `polyarm run` supervises: when a child dies, it stops arm_sim first, which

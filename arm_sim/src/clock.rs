@@ -56,9 +56,6 @@ pub struct CycleBook {
     /// command of the newer cycle answered for them.
     pub superseded: u64,
     pub lost: u64,
-    /// Cycles the clock ran while its process was stalled: no state went
-    /// out, so no command could answer them (the drive held, then braked).
-    pub unpublished: u64,
     answered: Vec<u64>,
     first_cycle: Option<u64>,
     /// Newest state cycle published.
@@ -77,7 +74,6 @@ impl Default for CycleBook {
             late: 0,
             superseded: 0,
             lost: 0,
-            unpublished: 0,
             answered: vec![u64::MAX; WINDOW as usize],
             first_cycle: None,
             newest_state: 0,
@@ -108,17 +104,6 @@ impl CycleBook {
                     self.lost += 1;
                 }
             }
-        }
-    }
-
-    /// The clock ran `cycle` without publishing its state (a stall of its
-    /// own): settled as unpublished, never lost.
-    pub fn unpublished_cycle(&mut self, cycle: u64) {
-        if self.first_cycle.is_some_and(|f| cycle >= f) {
-            // Settle the cycle a window older, which shares the slot, first.
-            self.published(cycle);
-            self.answered[Self::slot(cycle)] = cycle;
-            self.unpublished += 1;
         }
     }
 
@@ -204,9 +189,9 @@ impl CycleBook {
         self.first_cycle = None;
     }
 
-    /// Cycles accounted (on time + late + superseded + lost + unpublished).
+    /// Cycles accounted (on time + late + superseded + lost).
     pub fn cycles(&self) -> u64 {
-        self.on_time + self.late + self.superseded + self.lost + self.unpublished
+        self.on_time + self.late + self.superseded + self.lost
     }
 }
 
@@ -272,32 +257,6 @@ mod tests {
         b.close(7);
         assert_eq!((b.on_time, b.late, b.superseded, b.lost), (2, 1, 4, 0));
         assert_eq!(b.cycles(), 7);
-    }
-
-    /// Cycles the clock ran unpublished are settled as such, never lost, and
-    /// the answered cycles a window older that share their slots stay answered.
-    #[test]
-    fn unpublished_cycles_are_never_lost() {
-        let mut b = CycleBook::default();
-        b.start_at(0);
-        for c in 0..WINDOW + 5 {
-            b.published(c);
-            b.returned(&r(c), c);
-        }
-        for c in WINDOW + 5..WINDOW + 105 {
-            b.unpublished_cycle(c);
-        }
-        b.published(WINDOW + 105);
-        b.returned(
-            &Returned {
-                since: WINDOW + 105,
-                ..r(WINDOW + 105)
-            },
-            WINDOW + 105,
-        );
-        b.close(WINDOW + 106);
-        assert_eq!((b.lost, b.unpublished), (0, 100));
-        assert_eq!(b.cycles(), WINDOW + 106);
     }
 
     #[test]

@@ -232,7 +232,7 @@ impl Stage for ArmSimStage<'_> {
         };
         // The world runs on wall time: periods that passed while this process
         // was not running are simulated as the drive runs them (the applied
-        // command held, then the brake), judged by the monitors, unpublished.
+        // command held, then the brake) and judged by the monitors.
         let clock = &mut self.clock;
         clock.report.missed_ticks += expired - 1;
         if clock.cycle >= self.warmup_limit && clock.run_start.is_none() {
@@ -246,10 +246,11 @@ impl Stage for ArmSimStage<'_> {
             if clock.done {
                 break;
             }
+            // Each missed period happened: its state and trace go out too,
+            // late, so that observers miss none and safety answers the newest.
             clock.tick(&mut self.sim);
-            // The state of the cycle this tick led to is never published.
-            clock.book.unpublished_cycle(clock.cycle);
-            clock.pending_row = None;
+            clock.publish(self.state, &self.sim, self.timer)?;
+            clock.trace(self.trace, &self.sim);
         }
         clock.tick(&mut self.sim);
         let at_rest = clock.stop_requested_ns.is_some() && clock.at_rest(&self.sim);

@@ -25,8 +25,6 @@ pub(crate) struct Report {
     /// Cycles a stage dropped for a newer input of the same wake (after a stall).
     pub(crate) superseded_cycles: u64,
     pub(crate) lost_cycles: u64,
-    /// Cycles run while arm_sim was stalled, with no state published.
-    pub(crate) unpublished_cycles: u64,
     pub(crate) warmup_cycles: u64,
     pub(crate) achieved_rate_hz: f64,
     pub(crate) max_joint_speed_ratio: f64,
@@ -58,7 +56,7 @@ pub(crate) struct Report {
     pub(crate) command_timeouts: u64,
     /// Timer periods that passed while arm_sim itself was not scheduled: the
     /// simulated world ran them as the drive would (hold, then brake), judged
-    /// by the monitors, with no state published.
+    /// by the monitors, and published their states late.
     pub(crate) missed_ticks: u64,
     /// Smallest distance between a link and an obstacle over the run, every
     /// tick (simulated stalls too), m (null without obstacles).
@@ -122,7 +120,6 @@ impl Report {
         self.late_cycles = book.late;
         self.superseded_cycles = book.superseded;
         self.lost_cycles = book.lost;
-        self.unpublished_cycles = book.unpublished;
         self.achieved_rate_hz = if elapsed > 0.0 {
             self.cycles as f64 / elapsed
         } else {

@@ -3,6 +3,20 @@
 
 use nalgebra::Vector2;
 
+/// The segments of polylines `obstacles`, in order; a polyline of one
+/// point is a point obstacle (a segment of zero length).
+pub fn segments_of(obstacles: &[Vec<Vector2<f64>>]) -> Vec<[Vector2<f64>; 2]> {
+    let mut segments = Vec::new();
+    for poly in obstacles {
+        match poly.len() {
+            0 => {}
+            1 => segments.push([poly[0], poly[0]]),
+            _ => segments.extend(poly.windows(2).map(|w| [w[0], w[1]])),
+        }
+    }
+    segments
+}
+
 /// Nearest point to `p` on segment a–b.
 pub fn closest_on_segment(p: Vector2<f64>, a: Vector2<f64>, b: Vector2<f64>) -> Vector2<f64> {
     let ab = b - a;

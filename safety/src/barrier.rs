@@ -63,14 +63,7 @@ pub struct Barriers {
 
 impl Barriers {
     pub fn new(arm: &Arm, config: &SafetyConfig, obstacles: &[Vec<Vector2<f64>>]) -> Self {
-        let mut segments = Vec::new();
-        for poly in obstacles {
-            match poly.len() {
-                0 => {}
-                1 => segments.push([poly[0], poly[0]]),
-                _ => segments.extend(poly.windows(2).map(|w| [w[0], w[1]])),
-            }
-        }
+        let segments = kinematics::collision::segments_of(obstacles);
         let n = arm.links();
         Self {
             arm: *arm,

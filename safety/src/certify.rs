@@ -105,15 +105,7 @@ impl Certifier {
         position_max: &[f64],
     ) -> Self {
         let n = arm.links();
-        let mut segments = Vec::new();
-        for poly in obstacles {
-            match poly.len() {
-                0 => {}
-                1 => segments.push([poly[0], poly[0]]),
-                _ => segments.extend(poly.windows(2).map(|w| [w[0], w[1]])),
-            }
-        }
-        // The slowest stop with lag, from the fastest a joint can be, and the hold.
+        let segments = kinematics::collision::segments_of(obstacles);
         let max_ticks = 200_000;
         Self {
             arm,
