@@ -187,8 +187,6 @@ fn bottle_under_load_keeps_its_margin() {
             "2",
             "--seed",
             "5",
-            "--duration",
-            "4",
             "--set",
             "node.realtime=true",
         ],

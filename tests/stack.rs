@@ -497,38 +497,31 @@ fn barrier_rows_keep_the_arm_off_a_wall() {
         .unwrap()
         .1;
     let walled = format!("{circle}\n[[obstacle]]\npoints = [[-1.0, 1.72], [0.6, 1.72]]\n");
-    let mut clearance = Vec::new();
-    for (tag, rows) in [("wall", "safety.barrier_rows=8")] {
-        let ns = namespace(tag);
-        let dir = scratch(&format!("{ns}-task"));
-        let task = dir.join("walled.toml");
-        std::fs::write(&task, &walled).unwrap();
-        let (code, s, _) = run_stack(
-            &ns,
-            &[
-                "--task",
-                task.to_str().unwrap(),
-                "--set",
-                TEST_DEADLINE,
-                "--set",
-                rows,
-            ],
-        );
-        assert_eq!(code, 0, "{tag}: {:?}", s["problems"]);
-        assert!(s["max_joint_speed_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
-        clearance.push(s["min_clearance_m"].as_f64().unwrap());
-        assert!(
-            s["qp_active_cycles"].as_u64().unwrap() > 10,
-            "the barrier must act"
-        );
-        assert_eq!(s["clearance_violations"]["obstacles"]["count"], 0, "{tag}");
-        assert_no_leftovers(&ns);
-    }
-    assert!(
-        clearance[0] >= 0.05 - 1e-6,
-        "with barrier rows: {} m",
-        clearance[0]
+    let ns = namespace("wall");
+    let dir = scratch(&format!("{ns}-task"));
+    let task = dir.join("walled.toml");
+    std::fs::write(&task, &walled).unwrap();
+    let (code, s, _) = run_stack(
+        &ns,
+        &[
+            "--task",
+            task.to_str().unwrap(),
+            "--set",
+            TEST_DEADLINE,
+            "--set",
+            "safety.barrier_rows=8",
+        ],
     );
+    assert_eq!(code, 0, "{:?}", s["problems"]);
+    assert!(s["max_joint_speed_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
+    assert!(
+        s["qp_active_cycles"].as_u64().unwrap() > 10,
+        "the barrier must act"
+    );
+    assert_eq!(s["clearance_violations"]["obstacles"]["count"], 0);
+    let clearance = s["min_clearance_m"].as_f64().unwrap();
+    assert!(clearance >= 0.05 - 1e-6, "with barrier rows: {clearance} m");
+    assert_no_leftovers(&ns);
 }
 
 /// `polyarm run` supervises: when a child dies, it stops arm_sim first, which
