@@ -169,6 +169,7 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "max_tip_error_undisturbed_m": num(p, "max_tip_error_undisturbed_m"),
         "undisturbed_cycles": num(p, "undisturbed_cycles"),
         "tracked_cycles": num(p, "tracked_cycles"),
+        "tracked_task_cycles": num(p, "tracked_task_cycles"),
         "planner_superseded_states": num(p, "superseded_states"),
         "final_tip_error_m": num(p, "final_tip_error_m"),
         "max_joint_speed_ratio": num(a, "max_joint_speed_ratio"),

@@ -68,8 +68,10 @@ fn the_circle_recorded_read_back_and_replayed() {
     let same = replay(&file, "polygon", &[]);
     assert_eq!(same["recorded_ik"], "polygon");
     let cycles = same["cycles"].as_u64().unwrap();
+    // One replayed row per task cycle the planner tracked (a hold or a
+    // brake repeats a task cycle: the planner tracks that state too).
     assert!(
-        cycles + 5 >= s["tracked_cycles"].as_u64().unwrap(),
+        cycles + 5 >= s["tracked_task_cycles"].as_u64().unwrap(),
         "{same:#}"
     );
     assert_eq!(same["unanswered_cycles"], 0);

@@ -47,7 +47,12 @@ struct Report {
     stages: Vec<StageReport>,
     /// Largest planned |q̇_i| / limit, from sampling the plan.
     planned_max_joint_speed_ratio: f64,
+    /// States tracked, and of those the ones of a new task cycle (a hold or a
+    /// brake repeats the task cycle of the state before it).
     tracked_cycles: u64,
+    tracked_task_cycles: u64,
+    #[serde(skip)]
+    last_tracked_run_cycle: Option<i64>,
     /// `planner/tracking` messages that could not be sent.
     tracking_send_errors: u64,
     max_tip_error_m: f64,
@@ -301,6 +306,13 @@ impl PlannerStage<'_> {
             if let Ok(planned) = self.plan.sample(now_s) {
                 let err = (tip - planned.position).norm();
                 report.tracked_cycles += 1;
+                if report
+                    .last_tracked_run_cycle
+                    .is_none_or(|l| h.run_cycle > l)
+                {
+                    report.tracked_task_cycles += 1;
+                    report.last_tracked_run_cycle = Some(h.run_cycle);
+                }
                 report.max_tip_error_m = report.max_tip_error_m.max(err);
                 report.final_tip_error_m = err;
                 self.sum_sq += err * err;
