@@ -220,7 +220,10 @@ impl Clock {
             return;
         };
         let stopping = self.stop_requested_ns.is_some();
-        let brake_sent = for_now && self.newest_flags & flags::BRAKE != 0;
+        // A brake from safety, or any command not from the pipeline: the
+        // drive brakes itself (it never applies a payload it was not sent to).
+        let brake_sent = for_now
+            && (self.newest_flags & (flags::BRAKE | flags::STALE) != 0 || !self.newest_pipeline);
         let holding =
             !for_now && self.applied_for.is_some() && self.hold_age < self.deadline_cycles;
         let fresh = for_now || holding;

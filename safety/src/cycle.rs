@@ -158,6 +158,10 @@ impl FilterCycle {
         qd_arm: &[f64],
         out: &mut [f64],
     ) -> Outcome {
+        if nominal.len() != self.nominal.len() {
+            self.filter.brake_into(qd_arm, out);
+            return Outcome::BadInput;
+        }
         self.nominal.copy_from_slice(nominal);
         self.uncertified(q_arm, qd_arm, out)
     }
