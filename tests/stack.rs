@@ -169,7 +169,16 @@ fn live_ik_swap_resumes_within_limits() {
         start_circle(&mut p, &common, "ik_polygon", &["--solver", "polygon"]);
         // Swap early in the circle, while the sinusoid profile is still slow: the
         // hold then leaves the arm a short way behind, and the rest of the task is
-        // long enough to catch up within the limits.
+        // long enough to catch up within the limits. The 400 ms count from
+        // the loop closing, not from the start (start-up time varies here).
+        let started = std::time::Instant::now();
+        while !p.log("arm_sim").contains("loop closed") {
+            assert!(
+                started.elapsed() < Duration::from_secs(30),
+                "{lead}: no loop"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
         std::thread::sleep(Duration::from_millis(400));
         p.signal("ik_polygon", libc::SIGTERM);
         assert!(
