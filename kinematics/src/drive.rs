@@ -25,17 +25,28 @@ pub struct Drive {
     pub blend: f64,
     /// H: ticks the drive holds the last applied command after its own.
     pub hold_ticks: u32,
+    /// Per joint, the constants of [`Drive::brake_travel_bound`]:
+    /// dt/(2βs), dt·(1 − β)/β and the bound at speed s.
+    travel_terms: Vec<[f64; 3]>,
 }
 
 impl Drive {
     /// A drive with acceleration limits `acceleration` (rad/s²), period `dt`,
     /// actuator lag `lag_s` (0: none) and hold `hold_ticks`.
     pub fn new(acceleration: &[f64], dt: f64, lag_s: f64, hold_ticks: u32) -> Self {
+        let blend = lag_blend(dt, lag_s);
+        let brake_step: Vec<f64> = acceleration.iter().map(|a| a * dt).collect();
+        let tail = dt * (1.0 - blend) / blend;
+        let travel_terms = brake_step
+            .iter()
+            .map(|&s| [dt / (2.0 * blend * s), tail, tail * s])
+            .collect();
         Self {
             dt,
-            brake_step: acceleration.iter().map(|a| a * dt).collect(),
-            blend: lag_blend(dt, lag_s),
+            brake_step,
+            blend,
             hold_ticks,
+            travel_terms,
         }
     }
 
@@ -77,12 +88,11 @@ impl Drive {
     /// braking plan can be settled.
     pub fn brake_travel_bound(&self, joint: usize, speed: f64) -> f64 {
         let s = self.brake_step[joint];
-        let b = self.blend;
-        let tail = |w: f64| self.dt * w * (1.0 - b) / b;
+        let [ramp, tail, tail_at_step] = self.travel_terms[joint];
         let bound = if speed <= s {
-            tail(speed)
+            tail * speed
         } else {
-            self.dt * (speed * speed / (2.0 * b * s) + speed) + tail(s)
+            speed * speed * ramp + self.dt * speed + tail_at_step
         };
         // The tail's sum is exact: a few ulps more for its rounding.
         bound * (1.0 + 1e-12)

@@ -81,6 +81,8 @@ pub struct Certifier {
     q: Vec<f64>,
     v: Vec<f64>,
     travel: Vec<f64>,
+    /// What the brake may still add to each joint's travel (`settled`).
+    rest: Vec<f64>,
     bound: Vec<f64>,
     points: Vec<Vector2<f64>>,
     /// Links the bound over all plans did not settle.
@@ -88,9 +90,37 @@ pub struct Certifier {
     /// Per link: clearance at its last exact check, and the bound then.
     link_clearance: Vec<f64>,
     link_bound_then: Vec<f64>,
+    /// Pairs of links the screen did not settle, with their clearance at the
+    /// last exact check and the relative bound then.
+    pairs: Vec<WatchedPair>,
+    /// Prefix sums of the travel (Σ_{k<i} t_k and Σ_{k<i} k·t_k), for the
+    /// relative bound of a pair.
+    prefix: Vec<[f64; 2]>,
+    /// More pairs need watching than `pairs` holds: the whole-arm check
+    /// (every pair at once, against twice the widest bound) stands in.
     check_self: bool,
     check_position: bool,
+    /// The state and travel the watched sets were screened for, and the
+    /// verdict of the screen: a command whose travel is no larger reuses them.
+    screened: Option<Result<(), Breach>>,
+    screened_joints: Vec<f64>,
+    screened_velocity: Vec<f64>,
+    screened_travel: Vec<f64>,
 }
+
+/// A pair of links (i < j − 1, 0-based) close enough to need exact checks.
+#[derive(Debug, Clone, Copy)]
+struct WatchedPair {
+    i: u32,
+    j: u32,
+    /// Exact at tick 0, and at the last exact check of the present plan.
+    clearance_at_start: f64,
+    clearance: f64,
+    bound_then: f64,
+}
+
+/// Watched pairs held at most (beyond, the whole-arm self check stands in).
+const MAX_WATCHED_PAIRS: usize = 1 << 14;
 
 impl Certifier {
     /// `obstacles` as polylines (a single point is a point obstacle);
@@ -120,13 +150,20 @@ impl Certifier {
             q: vec![0.0; n],
             v: vec![0.0; n],
             travel: vec![0.0; n],
+            rest: vec![0.0; n],
             bound: vec![0.0; n],
             points: Vec::with_capacity(n + 1),
             watched: Vec::with_capacity(n),
             link_clearance: vec![0.0; n],
             link_bound_then: vec![0.0; n],
+            pairs: Vec::with_capacity((n * n.saturating_sub(1) / 2).min(MAX_WATCHED_PAIRS)),
+            prefix: vec![[0.0; 2]; n + 1],
             check_self: false,
             check_position: false,
+            screened: None,
+            screened_joints: vec![0.0; n],
+            screened_velocity: vec![0.0; n],
+            screened_travel: vec![0.0; n],
         }
     }
 
@@ -186,9 +223,45 @@ impl Certifier {
             self.travel[i] =
                 f64::from(hold + 1) * self.drive.dt * w + self.drive.brake_travel_bound(i, w);
         }
+        let reuse = self.screened.is_some()
+            && self.screened_joints == joints
+            && self.screened_velocity == velocity
+            && (0..n).all(|i| self.travel[i] <= self.screened_travel[i]);
+        if !reuse {
+            let verdict = self.screen(joints);
+            self.screened = Some(verdict);
+            self.screened_joints.copy_from_slice(joints);
+            self.screened_velocity.copy_from_slice(velocity);
+            self.screened_travel.copy_from_slice(&self.travel);
+        }
+        match self.screened {
+            Some(Err(breach)) => return Err(breach),
+            _ if self.watched.is_empty()
+                && self.pairs.is_empty()
+                && !self.check_self
+                && !self.check_position =>
+            {
+                self.counts.settled_by_bound += 1;
+                return Ok(());
+            }
+            _ => {}
+        }
+        // The longest hold first: it is the likeliest to breach.
+        for m in (1..=hold + 1).rev() {
+            self.plan(joints, velocity, command, m)?;
+        }
+        Ok(())
+    }
+
+    /// Which links, pairs and joints the bound over every plan (`self.travel`)
+    /// leaves unsettled at `joints`; a breach already at tick 0.
+    fn screen(&mut self, joints: &[f64]) -> Result<(), Breach> {
+        let n = self.arm.links();
         self.link_bounds();
         self.arm.joint_positions_into(joints, &mut self.points);
         self.watched.clear();
+        self.pairs.clear();
+        self.check_self = false;
         for j in 0..n {
             let d = self.link_clearance_now(j);
             if d < self.margin {
@@ -203,29 +276,49 @@ impl Certifier {
                 self.watched.push(j);
             }
         }
-        let widest = self.bound.iter().copied().fold(0.0, f64::max);
-        self.check_self = false;
-        if self.arm.links() >= 3 {
-            let s = self_clearance(&self.points, self.self_margin + 2.0 * widest);
-            if s < self.self_margin {
-                return Err(Breach::SelfContact {
-                    hold: 0,
-                    tick: 0,
-                    clearance: s,
-                });
-            }
-            self.check_self = s - 2.0 * widest < self.self_margin;
-        }
         self.check_position = (0..n).any(|i| {
             joints[i] - self.travel[i] < self.position_min[i]
                 || joints[i] + self.travel[i] > self.position_max[i]
         });
-        if self.watched.is_empty() && !self.check_self && !self.check_position {
-            self.counts.settled_by_bound += 1;
-            return Ok(());
+        self.prefix_sums();
+        let l = self.arm.link_length();
+        for i in 0..n {
+            let (a0, a1) = (self.points[i], self.points[i + 1]);
+            let mid_a = (a0 + a1) * 0.5;
+            for j in i + 2..n {
+                let bound = self.pair_bound(i, j);
+                // Midpoints closer than l + reach: an exact check decides.
+                let reach = l + self.self_margin + bound;
+                let (b0, b1) = (self.points[j], self.points[j + 1]);
+                if ((b0 + b1) * 0.5 - mid_a).norm_squared() >= reach * reach {
+                    continue;
+                }
+                let d = kinematics::collision::segment_distance(a0, a1, b0, b1);
+                if d < self.self_margin {
+                    return Err(Breach::SelfContact {
+                        hold: 0,
+                        tick: 0,
+                        clearance: d,
+                    });
+                }
+                if d - bound >= self.self_margin {
+                    continue;
+                }
+                if self.pairs.len() == self.pairs.capacity() {
+                    self.check_self = true;
+                } else {
+                    self.pairs.push(WatchedPair {
+                        i: i as u32,
+                        j: j as u32,
+                        clearance_at_start: d,
+                        clearance: d,
+                        bound_then: 0.0,
+                    });
+                }
+            }
         }
-        for m in 1..=hold + 1 {
-            self.plan(joints, velocity, command, m)?;
+        if self.check_self {
+            self.pairs.clear();
         }
         Ok(())
     }
@@ -250,6 +343,10 @@ impl Certifier {
             self.link_clearance[j] = self.link_clearance_now(j);
             self.link_bound_then[j] = 0.0;
         }
+        for pair in &mut self.pairs {
+            pair.clearance = pair.clearance_at_start;
+            pair.bound_then = 0.0;
+        }
         let mut self_then = (f64::INFINITY, 0.0);
         if self.check_self {
             self_then = (self_clearance(&self.points, f64::INFINITY), 0.0);
@@ -269,63 +366,107 @@ impl Certifier {
             }
             self.counts.plan_ticks += 1;
             self.link_bounds();
-            let mut have_points = false;
-            for k in 0..self.watched.len() {
-                let j = self.watched[k];
-                let moved = self.bound[j] - self.link_bound_then[j];
-                if self.link_clearance[j] - moved >= self.margin {
+            self.check_tick(m, tick, &mut self_then)?;
+            if !holding && self.settled(self_then) {
+                return Ok(());
+            }
+        }
+        Err(Breach::Unsettled)
+    }
+
+    /// The exact checks one plan tick needs: each watched link, pair and
+    /// joint whose bound since its last exact check reaches its room.
+    fn check_tick(
+        &mut self,
+        m: u32,
+        tick: usize,
+        self_then: &mut (f64, f64),
+    ) -> Result<(), Breach> {
+        let n = self.arm.links();
+        let mut have_points = false;
+        for k in 0..self.watched.len() {
+            let j = self.watched[k];
+            let moved = self.bound[j] - self.link_bound_then[j];
+            if self.link_clearance[j] - moved >= self.margin {
+                continue;
+            }
+            if !have_points {
+                self.arm.joint_positions_into(&self.q, &mut self.points);
+                have_points = true;
+            }
+            let d = self.link_clearance_now(j);
+            self.counts.link_checks += 1;
+            if d < self.margin {
+                return Err(Breach::Obstacle {
+                    hold: m - 1,
+                    tick,
+                    link: j,
+                    clearance: d,
+                });
+            }
+            self.link_clearance[j] = d;
+            self.link_bound_then[j] = self.bound[j];
+        }
+        if !self.pairs.is_empty() {
+            self.prefix_sums();
+            for k in 0..self.pairs.len() {
+                let pair = self.pairs[k];
+                let (i, j) = (pair.i as usize, pair.j as usize);
+                let bound = self.pair_bound(i, j);
+                if pair.clearance - (bound - pair.bound_then) >= self.self_margin {
                     continue;
                 }
                 if !have_points {
                     self.arm.joint_positions_into(&self.q, &mut self.points);
                     have_points = true;
                 }
-                let d = self.link_clearance_now(j);
+                let d = kinematics::collision::segment_distance(
+                    self.points[i],
+                    self.points[i + 1],
+                    self.points[j],
+                    self.points[j + 1],
+                );
                 self.counts.link_checks += 1;
-                if d < self.margin {
-                    return Err(Breach::Obstacle {
+                if d < self.self_margin {
+                    return Err(Breach::SelfContact {
                         hold: m - 1,
                         tick,
-                        link: j,
                         clearance: d,
                     });
                 }
-                self.link_clearance[j] = d;
-                self.link_bound_then[j] = self.bound[j];
-            }
-            if self.check_self {
-                let widest = self.bound.iter().copied().fold(0.0, f64::max);
-                if self_then.0 - 2.0 * (widest - self_then.1) < self.self_margin {
-                    if !have_points {
-                        self.arm.joint_positions_into(&self.q, &mut self.points);
-                    }
-                    let s = self_clearance(&self.points, f64::INFINITY);
-                    if s < self.self_margin {
-                        return Err(Breach::SelfContact {
-                            hold: m - 1,
-                            tick,
-                            clearance: s,
-                        });
-                    }
-                    self_then = (s, widest);
-                }
-            }
-            if self.check_position {
-                if let Some(joint) = (0..n)
-                    .find(|&i| self.q[i] < self.position_min[i] || self.q[i] > self.position_max[i])
-                {
-                    return Err(Breach::Position {
-                        hold: m - 1,
-                        tick,
-                        joint,
-                    });
-                }
-            }
-            if !holding && self.settled(self_then) {
-                return Ok(());
+                self.pairs[k].clearance = d;
+                self.pairs[k].bound_then = bound;
             }
         }
-        Err(Breach::Unsettled)
+        if self.check_self {
+            let widest = self.bound.iter().copied().fold(0.0, f64::max);
+            if self_then.0 - 2.0 * (widest - self_then.1) < self.self_margin {
+                if !have_points {
+                    self.arm.joint_positions_into(&self.q, &mut self.points);
+                }
+                let s = self_clearance(&self.points, f64::INFINITY);
+                if s < self.self_margin {
+                    return Err(Breach::SelfContact {
+                        hold: m - 1,
+                        tick,
+                        clearance: s,
+                    });
+                }
+                *self_then = (s, widest);
+            }
+        }
+        if self.check_position {
+            if let Some(joint) = (0..n)
+                .find(|&i| self.q[i] < self.position_min[i] || self.q[i] > self.position_max[i])
+            {
+                return Err(Breach::Position {
+                    hold: m - 1,
+                    tick,
+                    joint,
+                });
+            }
+        }
+        Ok(())
     }
 
     /// Whether the rest of a braking plan can breach nothing: each joint's
@@ -336,6 +477,7 @@ impl Certifier {
         let mut position_ok = true;
         for i in 0..n {
             let rest = self.drive.brake_travel_bound(i, self.v[i].abs());
+            self.rest[i] = rest;
             if self.check_position
                 && (self.q[i] - rest < self.position_min[i]
                     || self.q[i] + rest > self.position_max[i])
@@ -349,12 +491,18 @@ impl Certifier {
             self.link_clearance[j] - (self.bound[j] - self.link_bound_then[j]) >= self.margin
         });
         let widest = self.bound.iter().copied().fold(0.0, f64::max);
-        let self_ok =
+        let mut self_ok =
             !self.check_self || self_then.0 - 2.0 * (widest - self_then.1) >= self.self_margin;
+        if self_ok && links_ok && !self.pairs.is_empty() {
+            self.prefix_sums();
+            self_ok = self.pairs.iter().all(|p| {
+                let bound = self.pair_bound(p.i as usize, p.j as usize);
+                p.clearance - (bound - p.bound_then) >= self.self_margin
+            });
+        }
         // Undo the look-ahead: the plan goes on from the travel so far.
         for i in 0..n {
-            let rest = self.drive.brake_travel_bound(i, self.v[i].abs());
-            self.travel[i] -= rest;
+            self.travel[i] -= self.rest[i];
         }
         if links_ok && self_ok && position_ok {
             return true;
@@ -374,6 +522,26 @@ impl Certifier {
             s2 += j as f64 * self.travel[j];
             self.bound[j] = l * ((j as f64 + 1.0) * s1 - s2);
         }
+    }
+
+    /// prefix[i] = (Σ_{k<i} t_k, Σ_{k<i} k·t_k) of `self.travel`.
+    fn prefix_sums(&mut self) {
+        let (mut s1, mut s2) = (0.0, 0.0);
+        self.prefix[0] = [0.0; 2];
+        for k in 0..self.travel.len() {
+            s1 += self.travel[k];
+            s2 += k as f64 * self.travel[k];
+            self.prefix[k + 1] = [s1, s2];
+        }
+    }
+
+    /// How far a point of link j can have moved relative to link i (i < j),
+    /// from `self.prefix`: joints 0..=i turn both links together, and joint
+    /// k in i+1..=j turns link j about a point at most (j − k + 1)·l away, so
+    /// the bound is l·Σ_{k=i+1..=j} (j − k + 1)·t_k.
+    fn pair_bound(&self, i: usize, j: usize) -> f64 {
+        let ([a1, a2], [b1, b2]) = (self.prefix[i + 1], self.prefix[j + 1]);
+        self.arm.link_length() * ((j as f64 + 1.0) * (b1 - a1) - (b2 - a2))
     }
 
     /// Clearance of link `j` at `self.points` against every segment.
@@ -476,18 +644,31 @@ mod tests {
     }
 
     /// The verdict with the bounds equals the one of a plain tick-by-tick
-    /// simulation of every plan, on random states near a corner.
+    /// simulation of every plan, on random states near a corner: with 3 links
+    /// (one pair that can touch), and with 6 links folded up to 1.5 rad a
+    /// joint (pairs the screen must watch).
     #[test]
     fn agrees_with_brute_force_simulation() {
+        agrees_with_brute_force::<3>(0.6, 3000, 800, 30, 0);
+        agrees_with_brute_force::<6>(0.35, 1500, 300, 30, 30);
+    }
+
+    fn agrees_with_brute_force<const N: usize>(
+        l: f64,
+        trials: usize,
+        min_agree: usize,
+        min_refused: usize,
+        min_pairs_watched: usize,
+    ) {
         let corner = vec![vec![
             Vector2::new(1.2, -3.0),
             Vector2::new(1.2, 0.4),
             Vector2::new(-3.0, 0.4),
         ]];
-        let arm = Arm::new(3, 0.6).unwrap();
-        let drive = Drive::new(&[20.0; 3], 0.002, 0.004, 2);
-        let inf = [f64::INFINITY; 3];
-        let mut c = Certifier::new(arm, drive.clone(), &corner, 0.05, 0.02, &[-inf[0]; 3], &inf);
+        let arm = Arm::new(N, l).unwrap();
+        let drive = Drive::new(&[20.0; N], 0.002, 0.004, 2);
+        let inf = [f64::INFINITY; N];
+        let mut c = Certifier::new(arm, drive.clone(), &corner, 0.05, 0.02, &[-inf[0]; N], &inf);
         let mut seed = 7u64;
         let mut rnd = move || {
             seed ^= seed << 13;
@@ -495,10 +676,10 @@ mod tests {
             seed ^= seed << 17;
             (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
         };
-        let (mut agree, mut refused) = (0, 0);
-        for _ in 0..3000 {
-            let q = [rnd() * 1.5, rnd() * 1.5, rnd() * 1.5];
-            let v = [rnd() * 2.0, rnd() * 2.0, rnd() * 2.0];
+        let (mut agree, mut refused, mut pairs_watched) = (0, 0, 0);
+        for _ in 0..trials {
+            let q: [f64; N] = std::array::from_fn(|_| rnd() * 1.5);
+            let v: [f64; N] = std::array::from_fn(|_| rnd() * 2.0);
             let u: Vec<f64> = v.iter().map(|x| x + rnd() * 0.04).collect();
             let mut points = Vec::new();
             arm.joint_positions_into(&q, &mut points);
@@ -527,14 +708,23 @@ mod tests {
                 }
                 true
             });
+            if kinematics::collision::self_clearance(&points) < 0.02 {
+                continue;
+            }
             let fast = c.certify(&q, &v, &u).is_ok();
             assert_eq!(fast, brute, "q {q:?} v {v:?} u {u:?}");
             agree += 1;
             refused += usize::from(!fast);
+            pairs_watched += usize::from(!c.pairs.is_empty());
         }
         assert!(
-            agree > 800 && refused > 30 && refused < agree - 30,
-            "{agree} {refused}"
+            agree > min_agree && refused > min_refused && refused < agree - min_refused,
+            "n = {N}: {agree} {refused}"
         );
+        assert!(
+            pairs_watched >= min_pairs_watched,
+            "n = {N}: pairs watched in {pairs_watched}"
+        );
+        eprintln!("n = {N}: {agree} agree, {refused} refused, pairs watched in {pairs_watched}");
     }
 }

@@ -26,6 +26,11 @@ const ROW_TOL: f64 = 1e-11;
 /// Stationarity accepted when Newton stalls or runs out of steps: what
 /// rounding in sums of n terms explains, and no more than ROW_TOL.
 const LOOSE_TOL: f64 = 1e-11;
+/// What rounding adds to a gradient part on top of the tolerances: z = u − Bᵀy
+/// holds sums of up to DIM products, so each free joint's term is off by up to
+/// about DIM·ε of its size (`RowDual::rounding`); with large multipliers
+/// (nearly parallel rows) that exceeds any fixed share of the row's scale.
+const ROUNDING: f64 = 4.0 * DIM as f64 * f64::EPSILON;
 
 /// Workspace for one arm: `rows` general rows of `links` joints.
 pub struct RowDual {
@@ -39,6 +44,12 @@ pub struct RowDual {
     /// z = u − Bᵀy, per joint, and e = Bᵀ·dir along a Newton direction.
     z: Vec<f64>,
     e: Vec<f64>,
+    /// Per component of y: Σ_j |B_ij|·(|u_j| + Σ_i |B_ij·y_i|) over the free
+    /// joints, the size of the terms its gradient sums (its rounding scale).
+    rounding: [f64; DIM],
+    /// The last `solve` refused because its rows cannot all hold in the box
+    /// (a Farkas certificate was found), not for want of convergence.
+    infeasible: bool,
 }
 
 impl RowDual {
@@ -51,6 +62,8 @@ impl RowDual {
             active: [0; MAX_ACTIVE_ROWS],
             z: vec![0.0; links],
             e: vec![0.0; links],
+            rounding: [0.0; DIM],
+            infeasible: false,
         }
     }
 
@@ -121,11 +134,15 @@ impl RowDual {
                 + (0..n)
                     .map(|j| (qp.jx[j].abs() + qp.jy[j].abs()) * qp.lo[j].abs().max(qp.hi[j].abs()))
                     .sum::<f64>();
-            if grad[0].abs() + grad[1].abs() > tol * tip {
+            let floor = ROUNDING * (self.rounding[0] + self.rounding[1]);
+            if grad[0].abs() + grad[1].abs() > tol * tip + floor {
                 return false;
             }
         }
-        (0..size).all(|i| grad[dl + i].abs() <= tol * self.row_scale(self.active[i], qp))
+        (0..size).all(|i| {
+            grad[dl + i].abs()
+                <= tol * self.row_scale(self.active[i], qp) + ROUNDING * self.rounding[dl + i]
+        })
     }
 
     /// The QP with the used barrier rows and, when the tip speed is bounded,
@@ -172,8 +189,12 @@ impl RowDual {
             y[..2].copy_from_slice(lambda);
         }
         let mut size = 0usize;
+        self.infeasible = false;
         for _ in 0..(4 * MAX_ACTIVE_ROWS) {
             if !self.newton(qp, dl, size, &mut y) {
+                // Multipliers that run away while no joint is free are
+                // often a proof that the rows cannot hold together.
+                self.infeasible = self.rows_cannot_hold(qp, dl, size, &y);
                 return false;
             }
             // A row held with a negative multiplier pulls: let it go.
@@ -201,8 +222,9 @@ impl RowDual {
                     .enumerate()
                     .fold(0.0, |s, (j, (c, z))| s + c * z.clamp(qp.lo[j], qp.hi[j]));
                 let violation = (self.h[r] - lhs) / self.row_scale(r, qp);
-                if self.active[..size].contains(&r) {
-                    if violation.abs() > ROW_TOL || violation.is_nan() {
+                if let Some(slot) = self.active[..size].iter().position(|&a| a == r) {
+                    let floor = ROUNDING * self.rounding[dl + slot] / self.row_scale(r, qp);
+                    if violation.abs() > ROW_TOL + floor || violation.is_nan() {
                         return false;
                     }
                 } else if violation > ROW_TOL && violation > worst {
@@ -232,6 +254,39 @@ impl RowDual {
         false
     }
 
+    /// Whether the last [`RowDual::solve`] proved its rows infeasible inside
+    /// the box: no command meets them all, so no solver could either.
+    pub fn proved_infeasible(&self) -> bool {
+        self.infeasible
+    }
+
+    /// Farkas: μ ≥ 0 (the working set's multipliers) with
+    /// max over the box of μᵀG·q̇ < μᵀh proves that no q̇ in the box meets
+    /// every row of the working set. Exact up to a rounding margin.
+    fn rows_cannot_hold(&self, qp: &BoxQp<'_>, dl: usize, size: usize, y: &[f64; DIM]) -> bool {
+        let n = self.links;
+        let mu = &y[dl..dl + size];
+        if size == 0 || mu.iter().any(|m| !(m.is_finite() && *m >= 0.0)) {
+            return false;
+        }
+        let (mut most, mut scale) = (0.0, 0.0);
+        for j in 0..n {
+            let c: f64 = (0..size)
+                .map(|i| mu[i] * self.g[self.active[i] * n + j])
+                .sum();
+            most += (c * qp.lo[j]).max(c * qp.hi[j]);
+            scale += (0..size)
+                .map(|i| (mu[i] * self.g[self.active[i] * n + j]).abs())
+                .sum::<f64>()
+                * qp.lo[j].abs().max(qp.hi[j].abs());
+        }
+        let need: f64 = (0..size).map(|i| mu[i] * self.h[self.active[i]]).sum();
+        let need_scale: f64 = (0..size)
+            .map(|i| (mu[i] * self.h[self.active[i]]).abs())
+            .sum();
+        most < need - 1e-9 * (scale + need_scale)
+    }
+
     /// z = u − Bᵀy, then ∇g and the Hessian's free-joint part B_F·B_Fᵀ (g itself
     /// is never needed: the line search works on its slope).
     fn eval(
@@ -247,6 +302,7 @@ impl RowDual {
         let d = dl + size;
         grad[..d].fill(0.0);
         hess[..DIM * DIM].fill(0.0);
+        self.rounding = [0.0; DIM];
         let mut b = [0.0; DIM];
         for j in 0..n {
             if dl == 2 {
@@ -256,7 +312,9 @@ impl RowDual {
             for i in 0..size {
                 b[dl + i] = -self.g[self.active[i] * n + j];
             }
-            let bty: f64 = (0..d).map(|i| b[i] * y[i]).sum();
+            let (bty, bty_size) = (0..d).fold((0.0, 0.0), |(v, a), i| {
+                (v + b[i] * y[i], a + (b[i] * y[i]).abs())
+            });
             let z = qp.u[j] - bty;
             self.z[j] = z;
             let v = z.clamp(qp.lo[j], qp.hi[j]);
@@ -264,6 +322,10 @@ impl RowDual {
                 grad[i] += b[i] * v;
             }
             if z > qp.lo[j] && z < qp.hi[j] {
+                let size_z = qp.u[j].abs() + bty_size;
+                for i in 0..d {
+                    self.rounding[i] += b[i].abs() * size_z;
+                }
                 for r in 0..d {
                     for c in 0..d {
                         hess[r * DIM + c] += b[r] * b[c];
@@ -454,4 +516,44 @@ fn cholesky_solve(h: &mut [f64; DIM * DIM], d: usize, b: &[f64; DIM], x: &mut [f
         x[r] = v / h[r * DIM + r];
     }
     x.iter().all(|v| v.is_finite())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn solve(rows: &[([f64; 2], f64)]) -> (bool, bool, [f64; 2]) {
+        let (lo, hi) = ([-1.0; 2], [1.0; 2]);
+        let qp = BoxQp {
+            u: &[0.2, -0.1],
+            jx: &[1.0, 1.0],
+            jy: &[0.0, 1.0],
+            target: (0.1, -0.1),
+            lo: &lo,
+            hi: &hi,
+            weight: 0.5,
+        };
+        let mut dual = RowDual::new(2, rows.len());
+        for (c, h) in rows {
+            assert!(dual.push(c.iter().copied(), *h));
+        }
+        let mut out = [0.0; 2];
+        let solved = dual.solve(&qp, &mut [0.0; 2], &mut out);
+        (solved, dual.proved_infeasible(), out)
+    }
+
+    /// q̇₁ ≥ 0.8 and q̇₁ + q̇₂ ≤ −1.5 each hold somewhere in the box [−1, 1]²,
+    /// but not together: the dual says so, with a proof, so no Clarabel runs.
+    /// Feasible rows are solved and never called infeasible.
+    #[test]
+    fn rows_that_cannot_hold_together_are_proved_so() {
+        let (solved, infeasible, _) = solve(&[([1.0, 0.0], 0.8), ([-1.0, -1.0], 1.5)]);
+        assert!(!solved && infeasible);
+        let (solved, infeasible, out) = solve(&[([1.0, 0.0], 0.8), ([-1.0, -1.0], 0.1)]);
+        assert!(solved && !infeasible, "{out:?}");
+        assert!(
+            out[0] >= 0.8 - 1e-12 && -out[0] - out[1] >= 0.1 - 1e-12,
+            "{out:?}"
+        );
+    }
 }

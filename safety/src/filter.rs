@@ -310,6 +310,10 @@ impl SafetyFilter {
             {
                 return Outcome::RowDual;
             }
+            if self.row_dual.proved_infeasible() {
+                // No command meets the rows: Clarabel would only say so, slowly.
+                return relaxed_into(&mut self.box_active_set, &qp, self.tip_bound, out);
+            }
         }
         // A bound the box cannot reach keeps the rows slack without huge data.
         let clarabel_tip_bound = self.tip_bound.min(reachable + 1.0);
