@@ -45,7 +45,9 @@ pub struct BenchArgs {
     /// The floor of each runs with the same lead.
     #[arg(long, value_delimiter = ',', default_value = "0,1")]
     pub lead: Vec<u32>,
-    /// Best effort: pin each process to a CPU and ask for SCHED_FIFO (reported).
+    /// Ask for SCHED_FIFO and a CPU per process whatever `auto` would
+    /// choose (node.realtime = true; reported); without it, the config's
+    /// node.realtime (default auto: where the machine permits it).
     #[arg(long)]
     pub pin: bool,
     /// Also write the JSON report here.
@@ -241,7 +243,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         }
         set.push(format!("node.wait=\"{}\"", c.wait.name()));
         set.push(format!("lead_cycles={}", c.lead));
-        set.push(format!("node.realtime={}", args.pin));
+        if args.pin {
+            set.push("node.realtime=true".into());
+        }
         let run_args = RunArgs {
             config: None,
             task: "point".into(),

@@ -408,6 +408,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         if let Some(domain) = &config.link.domain {
             eprintln!("polyarm: iceoryx2 domain '{domain}' (files iox2_{domain}_…)");
         }
+        eprintln!(
+            "polyarm: scheduling: {}",
+            bus::sched::realtime_choice(&config).line
+        );
     }
 
     // Supervise. A dying planner, IK or safety is respawned (--respawn) or the

@@ -434,7 +434,35 @@ fn joined(list: &Value) -> String {
 }
 
 /// The lines every half has: memory, geometry, recording, link, run folder.
+/// `  scheduling: arm_sim SCHED_FIFO 90 on CPU 0, …`: what each process got.
+fn scheduling_line(s: &Value) -> Option<String> {
+    let roles = s["realtime"].as_object()?;
+    let parts: Vec<String> = roles
+        .iter()
+        .filter(|(_, r)| r.is_object())
+        .map(|(role, r)| {
+            let policy = r["fifo_priority"]
+                .as_i64()
+                .map_or("normal".to_string(), |p| format!("SCHED_FIFO {p}"));
+            let cpu = r["cpu"]
+                .as_u64()
+                .map_or(String::new(), |c| format!(" on CPU {c}"));
+            let refused =
+                r["refused"]
+                    .as_array()
+                    .filter(|x| !x.is_empty())
+                    .map_or(String::new(), |x| {
+                        let why: Vec<&str> = x.iter().filter_map(Value::as_str).collect();
+                        format!(" (refused: {})", why.join("; "))
+                    });
+            format!("{role} {policy}{cpu}{refused}")
+        })
+        .collect();
+    (!parts.is_empty()).then(|| format!("  scheduling: {}\n", parts.join(", ")))
+}
+
 fn finish_human(s: &Value, mut out: String) -> String {
+    out += &scheduling_line(s).unwrap_or_default();
     let mem = &s["memory"];
     if let Some(rss) = mem["peak_rss_kib"].as_object() {
         let parts: Vec<String> = rss

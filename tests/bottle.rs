@@ -82,13 +82,15 @@ impl Drop for BusyLoops {
     }
 }
 
-/// The bottle with each IK beside two busy loops (real-time scheduling, so
-/// that the run finishes; see the load issue): every tick keeps d_safe to
-/// 1 mm and every limit. The network may miss its inspection point; it must
-/// keep d_safe all the same. The pinv IK runs its reference through the neck
-/// and leans on the certificate most.
+/// The bottle with each IK beside two busy loops, with the default
+/// configuration: the run finishes, and every tick keeps d_safe to 1 mm and
+/// every limit. The network may miss its inspection point; it must keep
+/// d_safe all the same. The pinv IK runs its reference through the neck and
+/// leans on the certificate most. Where this user may use SCHED_FIFO (CI runs
+/// as root), the default (`node.realtime = auto`) must have given it to every
+/// stage.
 #[test]
-fn the_bottle_beside_two_busy_loops_keeps_d_safe_with_every_ik() {
+fn the_default_bottle_beside_two_busy_loops_finishes_and_keeps_d_safe_with_every_ik() {
     let _guard = serial();
     for ik in ["polygon", "pinv", "nn"] {
         let ns = namespace(&format!("botload{ik}"));
@@ -102,11 +104,18 @@ fn the_bottle_beside_two_busy_loops_keeps_d_safe_with_every_ik() {
                 ik,
                 "--no-record",
                 "--no-figures",
-                "--set",
-                "node.realtime=true",
             ],
         );
         drop(load);
+        if bus::sched::fifo_permitted(bus::sched::TOP_PRIORITY).is_ok() {
+            for role in ["arm_sim", "safety", "planner", "ik"] {
+                assert!(
+                    s["realtime"][role]["fifo_priority"].as_i64().is_some(),
+                    "{ik}: {role} got no SCHED_FIFO by default: {}",
+                    s["realtime"][role]
+                );
+            }
+        }
         eprintln!(
             "bottle with {ik} beside two busy loops: min clearance {} m, {} refused, {} relaxed, {} missed ticks, problems {}",
             s["min_clearance_m"], s["refused_cycles"], s["fallback_cycles"], s["missed_ticks"], s["problems"]

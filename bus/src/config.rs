@@ -190,9 +190,55 @@ pub struct NodeConfig {
     /// answer in flight, after polling began), then block, µs (typical
     /// 50–500; at most 40 % of the period is used).
     pub spin_budget_us: u64,
-    /// Best effort: pin each process to a CPU and ask for SCHED_FIFO; a refusal
-    /// is logged and reported, and the process carries on.
-    pub realtime: bool,
+    /// Whether each process is pinned to a CPU and runs SCHED_FIFO: `auto`
+    /// (where the machine permits it), `true` (ask, and report a refusal)
+    /// or `false`; see `bus::node::realtime_choice`.
+    pub realtime: RealtimeMode,
+}
+
+/// `node.realtime`. In TOML `"auto"`, `true` or `false`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RealtimeMode {
+    /// SCHED_FIFO and a CPU per process where this user may have them (root,
+    /// CAP_SYS_NICE or an rtprio limit) and every spin is bounded; else the
+    /// normal scheduler, said in one line at start.
+    #[default]
+    Auto,
+    /// Ask for them; a refusal is logged and reported, and the process carries on.
+    On,
+    /// The normal scheduler.
+    Off,
+}
+
+impl Serialize for RealtimeMode {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        match self {
+            RealtimeMode::Auto => serializer.serialize_str("auto"),
+            RealtimeMode::On => serializer.serialize_bool(true),
+            RealtimeMode::Off => serializer.serialize_bool(false),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for RealtimeMode {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            Flag(bool),
+            Word(String),
+        }
+        match Raw::deserialize(deserializer)? {
+            Raw::Flag(true) => Ok(RealtimeMode::On),
+            Raw::Flag(false) => Ok(RealtimeMode::Off),
+            Raw::Word(w) if w == "auto" => Ok(RealtimeMode::Auto),
+            Raw::Word(w) if w == "true" => Ok(RealtimeMode::On),
+            Raw::Word(w) if w == "false" => Ok(RealtimeMode::Off),
+            Raw::Word(w) => Err(serde::de::Error::custom(format!(
+                "node.realtime = {w:?}: expected \"auto\", true or false"
+            ))),
+        }
+    }
 }
 
 impl Default for NodeConfig {
@@ -201,7 +247,7 @@ impl Default for NodeConfig {
             wait: crate::wait::WaitStrategy::Hybrid,
             wake_early_us: 100,
             spin_budget_us: 100,
-            realtime: false,
+            realtime: RealtimeMode::Auto,
         }
     }
 }

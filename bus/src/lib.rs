@@ -17,6 +17,7 @@ pub mod node;
 pub mod ports;
 pub mod ring;
 pub mod runtime;
+pub mod sched;
 pub mod stats;
 pub mod time;
 pub mod timer;

@@ -108,3 +108,29 @@ fn shm_bound_is_linear_in_links_and_fits_64_mib_at_1024() {
     );
     assert!(b(1024) < 64 << 20, "{}", b(1024));
 }
+
+/// `node.realtime` is `auto` by default, takes `"auto"`, `true` and `false`
+/// (from a file or `--set`), round-trips, and refuses anything else in one
+/// line that names the key.
+#[test]
+fn realtime_is_auto_by_default_and_takes_true_false_or_auto() {
+    use bus::config::RealtimeMode;
+    assert_eq!(StackConfig::default().node.realtime, RealtimeMode::Auto);
+    for (text, want) in [
+        ("auto", RealtimeMode::Auto),
+        ("\"auto\"", RealtimeMode::Auto),
+        ("true", RealtimeMode::On),
+        ("false", RealtimeMode::Off),
+    ] {
+        let c = StackConfig::load(None, &[format!("node.realtime={text}")]).unwrap();
+        assert_eq!(c.node.realtime, want, "{text}");
+        assert_eq!(StackConfig::from_toml(&c.to_toml()).unwrap(), c);
+    }
+    let err = StackConfig::load(None, &["node.realtime=sometimes".into()])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("node.realtime") && err.contains("auto") && !err.contains('\n'),
+        "{err}"
+    );
+}

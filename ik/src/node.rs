@@ -129,11 +129,7 @@ pub fn run_plugin<P: IkPlugin>(
         hist: bus::stats::latency_histogram(),
         report: Report {
             solver: P::NAME,
-            realtime: {
-                let mut r = bus::node::apply_realtime(&config, 0, 80);
-                bus::node::apply_background(&config, &mut r);
-                r
-            },
+            realtime: bus::node::apply_realtime(&config, 0, 80),
             ..Default::default()
         },
     };

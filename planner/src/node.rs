@@ -158,11 +158,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 end_structure: s.end_structure.to_string(),
             })
             .collect(),
-        realtime: {
-            let mut r = bus::node::apply_realtime(&config, 1, 80);
-            bus::node::apply_background(&config, &mut r);
-            r
-        },
+        realtime: bus::node::apply_realtime(&config, 1, 80),
         lead_cycles: config.lead_cycles,
         ..Default::default()
     };

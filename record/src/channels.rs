@@ -58,10 +58,6 @@ impl Channel {
         }
     }
 
-    pub fn from_topic(topic: &str) -> Option<Channel> {
-        Channel::ALL.into_iter().find(|c| c.topic() == topic)
-    }
-
     /// Schema name (`polyarm.v1.State`, …).
     pub fn schema_name(self) -> String {
         let name = match self {
