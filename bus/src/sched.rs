@@ -1,6 +1,8 @@
 //! How the processes are scheduled: SCHED_FIFO and a CPU each where the
 //! machine permits it (`node.realtime`, `auto` by default), else the normal
-//! scheduler for every stage. No stage ever runs as SCHED_IDLE: the arm waits
+//! scheduler for every stage. The priorities follow the sense→act path:
+//! arm_sim 90, safety 85 (it shares its CPU with the planner, and FIFO never
+//! preempts an equal priority), planner and IK 80. No stage ever runs as SCHED_IDLE: the arm waits
 //! on all four, the planner and the IK through the lead.
 //!
 //! The guard against a runaway real-time spinner is both: every spin of the
@@ -43,19 +45,22 @@ pub struct RealtimeChoice {
 /// # Errors
 /// The OS's refusal, as text.
 pub fn fifo_permitted(priority: i32) -> Result<(), String> {
-    std::thread::spawn(move || {
-        let param = libc::sched_param {
-            sched_priority: priority,
-        };
-        // SAFETY: a plain syscall on the calling thread with a valid param.
-        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
-            Ok(())
-        } else {
-            Err(std::io::Error::last_os_error().to_string())
-        }
-    })
-    .join()
-    .unwrap_or_else(|_| Err("the probe thread failed".into()))
+    std::thread::Builder::new()
+        .name("fifo-probe".into())
+        .spawn(move || {
+            let param = libc::sched_param {
+                sched_priority: priority,
+            };
+            // SAFETY: a plain syscall on the calling thread with a valid param.
+            if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
+                Ok(())
+            } else {
+                Err(std::io::Error::last_os_error().to_string())
+            }
+        })
+        .map_err(|e| format!("no probe thread: {e}"))?
+        .join()
+        .unwrap_or_else(|_| Err("the probe thread failed".into()))
 }
 
 /// The kernel's RT throttling: (runtime, period) in µs; runtime −1: off.

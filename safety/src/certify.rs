@@ -520,7 +520,8 @@ impl Certifier {
             // Σ (j − i + 1)·t_i = (j + 1)·Σ t_i − Σ i·t_i.
             s1 += self.travel[j];
             s2 += j as f64 * self.travel[j];
-            self.bound[j] = l * ((j as f64 + 1.0) * s1 - s2);
+            // A few ulps more: the difference of sums rounds.
+            self.bound[j] = l * ((j as f64 + 1.0) * s1 - s2) * (1.0 + 1e-12);
         }
     }
 
@@ -541,7 +542,7 @@ impl Certifier {
     /// the bound is l·Σ_{k=i+1..=j} (j − k + 1)·t_k.
     fn pair_bound(&self, i: usize, j: usize) -> f64 {
         let ([a1, a2], [b1, b2]) = (self.prefix[i + 1], self.prefix[j + 1]);
-        self.arm.link_length() * ((j as f64 + 1.0) * (b1 - a1) - (b2 - a2))
+        self.arm.link_length() * ((j as f64 + 1.0) * (b1 - a1) - (b2 - a2)) * (1.0 + 1e-12)
     }
 
     /// Clearance of link `j` at `self.points` against every segment.

@@ -31,6 +31,9 @@ const LOOSE_TOL: f64 = 1e-11;
 /// about DIM·ε of its size (`RowDual::rounding`); with large multipliers
 /// (nearly parallel rows) that exceeds any fixed share of the row's scale.
 const ROUNDING: f64 = 4.0 * DIM as f64 * f64::EPSILON;
+/// The most that rounding allowance may add, as a share of the part's scale:
+/// a row held in the working set is never met less closely than this.
+const ROUNDING_CAP: f64 = 1e-9;
 
 /// Workspace for one arm: `rows` general rows of `links` joints.
 pub struct RowDual {
@@ -134,14 +137,15 @@ impl RowDual {
                 + (0..n)
                     .map(|j| (qp.jx[j].abs() + qp.jy[j].abs()) * qp.lo[j].abs().max(qp.hi[j].abs()))
                     .sum::<f64>();
-            let floor = ROUNDING * (self.rounding[0] + self.rounding[1]);
+            let floor = (ROUNDING * (self.rounding[0] + self.rounding[1])).min(ROUNDING_CAP * tip);
             if grad[0].abs() + grad[1].abs() > tol * tip + floor {
                 return false;
             }
         }
         (0..size).all(|i| {
-            grad[dl + i].abs()
-                <= tol * self.row_scale(self.active[i], qp) + ROUNDING * self.rounding[dl + i]
+            let scale = self.row_scale(self.active[i], qp);
+            let floor = (ROUNDING * self.rounding[dl + i]).min(ROUNDING_CAP * scale);
+            grad[dl + i].abs() <= tol * scale + floor
         })
     }
 
@@ -223,7 +227,8 @@ impl RowDual {
                     .fold(0.0, |s, (j, (c, z))| s + c * z.clamp(qp.lo[j], qp.hi[j]));
                 let violation = (self.h[r] - lhs) / self.row_scale(r, qp);
                 if let Some(slot) = self.active[..size].iter().position(|&a| a == r) {
-                    let floor = ROUNDING * self.rounding[dl + slot] / self.row_scale(r, qp);
+                    let floor = (ROUNDING * self.rounding[dl + slot] / self.row_scale(r, qp))
+                        .min(ROUNDING_CAP);
                     if violation.abs() > ROW_TOL + floor || violation.is_nan() {
                         return false;
                     }

@@ -191,7 +191,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         report: Report {
             alpha_rate_max_per_s: alpha_bound.0,
             alpha_rate_bound_by: alpha_bound.1,
-            realtime: bus::node::apply_realtime(&config, 1, 80),
+            realtime: bus::node::apply_realtime(&config, 1, 85),
             lead_cycles: config.lead_cycles,
             ..Default::default()
         },
