@@ -102,6 +102,15 @@ pub fn realtime_choice(config: &StackConfig) -> RealtimeChoice {
             realtime: false,
             line: "the normal scheduler (node.realtime = false)".into(),
         },
+        RealtimeMode::On if config.node.wait == WaitStrategy::Spin => RealtimeChoice {
+            realtime: true,
+            line: format!(
+                "SCHED_FIFO, each process pinned to a CPU (node.realtime = true) with node.wait = \
+                 spin, which polls without bound: only the kernel's RT throttling keeps other \
+                 work alive ({})",
+                throttling_text()
+            ),
+        },
         RealtimeMode::On => RealtimeChoice {
             realtime: true,
             line: realtime_line("node.realtime = true"),

@@ -133,13 +133,20 @@ impl FilterCycle {
         qd_arm: &[f64],
         out: &mut [f64],
     ) -> Outcome {
-        let n = self.nominal.len();
-        if nominal.len() != n {
-            self.filter.brake_into(qd_arm, out);
+        if !self.hold_nominal(nominal, qd_arm, out) {
             return Outcome::BadInput;
         }
-        self.nominal.copy_from_slice(nominal);
         self.filter_own_nominal(q_arm, qd_arm, out)
+    }
+
+    /// Copies `nominal` in; of the wrong length, the brake goes to `out` instead.
+    fn hold_nominal(&mut self, nominal: &[f64], qd_arm: &[f64], out: &mut [f64]) -> bool {
+        if nominal.len() != self.nominal.len() {
+            self.filter.brake_into(qd_arm, out);
+            return false;
+        }
+        self.nominal.copy_from_slice(nominal);
+        true
     }
 
     fn filter_own_nominal(&mut self, q_arm: &[f64], qd_arm: &[f64], out: &mut [f64]) -> Outcome {
@@ -158,11 +165,9 @@ impl FilterCycle {
         qd_arm: &[f64],
         out: &mut [f64],
     ) -> Outcome {
-        if nominal.len() != self.nominal.len() {
-            self.filter.brake_into(qd_arm, out);
+        if !self.hold_nominal(nominal, qd_arm, out) {
             return Outcome::BadInput;
         }
-        self.nominal.copy_from_slice(nominal);
         self.uncertified(q_arm, qd_arm, out)
     }
 
