@@ -192,7 +192,7 @@ pub struct NodeConfig {
     pub spin_budget_us: u64,
     /// Whether each process is pinned to a CPU and runs SCHED_FIFO: `auto`
     /// (where the machine permits it), `true` (ask, and report a refusal)
-    /// or `false`; see `bus::node::realtime_choice`.
+    /// or `false`; see `bus::sched::realtime_choice`.
     pub realtime: RealtimeMode,
 }
 

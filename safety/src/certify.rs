@@ -93,8 +93,8 @@ pub struct Certifier {
     /// Pairs of links the screen did not settle, with their clearance at the
     /// last exact check and the relative bound then.
     pairs: Vec<WatchedPair>,
-    /// Prefix sums of the travel (Σ_{k<i} t_k and Σ_{k<i} k·t_k), for the
-    /// relative bound of a pair.
+    /// Prefix sums of the travel (Σ_{k<i} t_k and Σ_{k<i} k·t_k), written by
+    /// `link_bounds`, for the relative bound of a pair.
     prefix: Vec<[f64; 2]>,
     /// More pairs need watching than `pairs` holds: the whole-arm check
     /// (every pair at once, against twice the widest bound) stands in.
@@ -280,7 +280,6 @@ impl Certifier {
             joints[i] - self.travel[i] < self.position_min[i]
                 || joints[i] + self.travel[i] > self.position_max[i]
         });
-        self.prefix_sums();
         let l = self.arm.link_length();
         for i in 0..n {
             let (a0, a1) = (self.points[i], self.points[i + 1]);
@@ -408,7 +407,6 @@ impl Certifier {
             self.link_bound_then[j] = self.bound[j];
         }
         if !self.pairs.is_empty() {
-            self.prefix_sums();
             for k in 0..self.pairs.len() {
                 let pair = self.pairs[k];
                 let (i, j) = (pair.i as usize, pair.j as usize);
@@ -494,7 +492,6 @@ impl Certifier {
         let mut self_ok =
             !self.check_self || self_then.0 - 2.0 * (widest - self_then.1) >= self.self_margin;
         if self_ok && links_ok && !self.pairs.is_empty() {
-            self.prefix_sums();
             self_ok = self.pairs.iter().all(|p| {
                 let bound = self.pair_bound(p.i as usize, p.j as usize);
                 p.clearance - (bound - p.bound_then) >= self.self_margin
@@ -512,32 +509,25 @@ impl Certifier {
     }
 
     /// bound_j = l·Σ_{i≤j} (j − i + 1)·travel_i, for every link j (0-based:
-    /// link j spans joints 0..=j): how far any point of link j can have moved.
+    /// link j spans joints 0..=j): how far any point of link j can have
+    /// moved. In the same pass, `prefix[i]` = (Σ_{k<i} t_k, Σ_{k<i} k·t_k),
+    /// from which [`Self::pair_bound`] reads the relative bound of a pair.
     fn link_bounds(&mut self) {
         let l = self.arm.link_length();
         let (mut s1, mut s2) = (0.0, 0.0);
+        self.prefix[0] = [0.0; 2];
         for j in 0..self.travel.len() {
             // Σ (j − i + 1)·t_i = (j + 1)·Σ t_i − Σ i·t_i.
             s1 += self.travel[j];
             s2 += j as f64 * self.travel[j];
+            self.prefix[j + 1] = [s1, s2];
             // A few ulps more: the difference of sums rounds.
             self.bound[j] = l * ((j as f64 + 1.0) * s1 - s2) * (1.0 + 1e-12);
         }
     }
 
-    /// prefix[i] = (Σ_{k<i} t_k, Σ_{k<i} k·t_k) of `self.travel`.
-    fn prefix_sums(&mut self) {
-        let (mut s1, mut s2) = (0.0, 0.0);
-        self.prefix[0] = [0.0; 2];
-        for k in 0..self.travel.len() {
-            s1 += self.travel[k];
-            s2 += k as f64 * self.travel[k];
-            self.prefix[k + 1] = [s1, s2];
-        }
-    }
-
     /// How far a point of link j can have moved relative to link i (i < j),
-    /// from `self.prefix`: joints 0..=i turn both links together, and joint
+    /// from `self.prefix` (as of the last `link_bounds`): joints 0..=i turn both links together, and joint
     /// k in i+1..=j turns link j about a point at most (j − k + 1)·l away, so
     /// the bound is l·Σ_{k=i+1..=j} (j − k + 1)·t_k.
     fn pair_bound(&self, i: usize, j: usize) -> f64 {
