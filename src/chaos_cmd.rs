@@ -407,8 +407,11 @@ fn run_trial(
                 Fault::Stall => {
                     signal(pid, libc::SIGSTOP);
                     std::thread::sleep(Duration::from_millis(t.stall_ms));
-                    signal(pid, libc::SIGCONT);
+                    // The time before the signal: a SCHED_FIFO stage woken by
+                    // it preempts this process at once, and the arm may apply
+                    // its next command before a clock read after the signal.
                     cont_ns = bus::time::now_ns();
+                    signal(pid, libc::SIGCONT);
                 }
                 Fault::Kill | Fault::KillRespawn => signal(pid, libc::SIGKILL),
             }

@@ -493,13 +493,17 @@ fn finish_human(s: &Value, mut out: String) -> String {
     if let Some(c) = s["min_clearance_m"].as_f64() {
         let cv = &s["clearance_violations"];
         out += &format!(
-            "  min clearance {c:.4} m from obstacles (d_safe {} m, {} ticks inside), {} m between links; {} commands refused by the certificate (braked)\n",
+            "  min clearance {c:.4} m from obstacles (d_safe {} m, {} ticks inside), {} m between links; {} commands refused by the certificate (braked){}\n",
             cv["margin_m"],
             cv["obstacles"]["count"],
             s["min_self_clearance_m"]
                 .as_f64()
                 .map_or("-".into(), |v| format!("{v:.3}")),
-            s["refused_cycles"]
+            s["refused_cycles"],
+            match s["refused_by"]["over_budget"].as_u64() {
+                Some(b) if b > 0 => format!(", {b} of them over its work budget"),
+                _ => String::new(),
+            }
         );
     }
     if let Some(points) = s["inspection"].as_array() {

@@ -148,6 +148,10 @@ pub struct SafetyConfig {
     /// Solve the QP exactly through its small dual (box rows, then binding
     /// tip and barrier rows) before trying Clarabel (false: Clarabel every time).
     pub active_set: bool,
+    /// The certificate's work a cycle, in link-ticks (simulated plan ticks ×
+    /// links): a command not shown safe within it is refused and the brake
+    /// goes out, so a cycle's cost is bounded (≥ 1; see `safety::certify`).
+    pub certificate_budget: u64,
 }
 
 impl Default for SafetyConfig {
@@ -163,6 +167,7 @@ impl Default for SafetyConfig {
             self_clearance_m: 0.01,
             activation_m: 0.5,
             active_set: true,
+            certificate_budget: 10_000,
         }
     }
 }
@@ -460,6 +465,12 @@ impl StackConfig {
             return bad(
                 "safety.barrier_rows",
                 format!("= {} is outside 0..=64", self.safety.barrier_rows),
+            );
+        }
+        if self.safety.certificate_budget == 0 {
+            return bad(
+                "safety.certificate_budget",
+                "= 0 would refuse every command that needs a plan; give at least 1".to_string(),
             );
         }
         let (lo, hi) = self.position_limits()?;

@@ -47,11 +47,13 @@ impl Arm {
     }
 
     /// Number of links, n.
+    #[inline]
     pub fn links(&self) -> usize {
         self.links
     }
 
     /// Link length l, in metres.
+    #[inline]
     pub fn link_length(&self) -> f64 {
         self.link_length
     }

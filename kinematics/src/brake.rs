@@ -5,6 +5,7 @@
 /// The velocity after one brake step from `velocity` by at most `max_step`
 /// (a·dt); it reaches exactly 0 and never overshoots. A non-finite velocity
 /// counts as 0.
+#[inline]
 pub fn braked(velocity: f64, max_step: f64) -> f64 {
     let v = if velocity.is_finite() { velocity } else { 0.0 };
     v - v.clamp(-max_step, max_step)

@@ -18,6 +18,7 @@ pub fn segments_of(obstacles: &[Vec<Vector2<f64>>]) -> Vec<[Vector2<f64>; 2]> {
 }
 
 /// Nearest point to `p` on segment a–b.
+#[inline]
 pub fn closest_on_segment(p: Vector2<f64>, a: Vector2<f64>, b: Vector2<f64>) -> Vector2<f64> {
     let ab = b - a;
     let len2 = ab.norm_squared();
@@ -28,11 +29,13 @@ pub fn closest_on_segment(p: Vector2<f64>, a: Vector2<f64>, b: Vector2<f64>) -> 
     a + ab * t
 }
 
+#[inline]
 fn cross(a: Vector2<f64>, b: Vector2<f64>) -> f64 {
     a.x * b.y - a.y * b.x
 }
 
 /// Distance between segments p1–p2 and q1–q2 (0 when they cross).
+#[inline]
 pub fn segment_distance(
     p1: Vector2<f64>,
     p2: Vector2<f64>,
@@ -48,18 +51,18 @@ pub fn segment_distance(
             return 0.0;
         }
     }
-    [
-        (p1 - closest_on_segment(p1, q1, q2)).norm(),
-        (p2 - closest_on_segment(p2, q1, q2)).norm(),
-        (q1 - closest_on_segment(q1, p1, p2)).norm(),
-        (q2 - closest_on_segment(q2, p1, p2)).norm(),
-    ]
-    .into_iter()
-    .fold(f64::INFINITY, f64::min)
+    // The nearest pair has an end of one segment in it: one root, at the end.
+    (p1 - closest_on_segment(p1, q1, q2))
+        .norm_squared()
+        .min((p2 - closest_on_segment(p2, q1, q2)).norm_squared())
+        .min((q1 - closest_on_segment(q1, p1, p2)).norm_squared())
+        .min((q2 - closest_on_segment(q2, p1, p2)).norm_squared())
+        .sqrt()
 }
 
 /// Nearest points of segments a0–a1 and b0–b1: (distance, fraction s along a,
 /// point on b). Crossing segments give distance 0 at the crossing.
+#[inline]
 pub fn closest_points(
     a0: Vector2<f64>,
     a1: Vector2<f64>,

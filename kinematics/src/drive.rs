@@ -86,6 +86,7 @@ impl Drive {
     /// the speed falls by βs a tick, `dt·(w²/(2βs) + w)`, and from s or less it
     /// decays as (1 − β)^k, `dt·w·(1 − β)/β`. It goes to 0 with w, so a
     /// braking plan can be settled.
+    #[inline]
     pub fn brake_travel_bound(&self, joint: usize, speed: f64) -> f64 {
         let s = self.brake_step[joint];
         let [ramp, tail, tail_at_step] = self.travel_terms[joint];
@@ -110,6 +111,7 @@ pub fn lag_blend(dt: f64, lag_s: f64) -> f64 {
 
 /// The velocity after one tick from `velocity` under command `command`.
 /// With β = 1 exactly `command`, so that holding a command holds the velocity.
+#[inline]
 pub fn lagged(velocity: f64, command: f64, blend: f64) -> f64 {
     if blend == 1.0 {
         command

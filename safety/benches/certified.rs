@@ -4,7 +4,9 @@
 //! n = 6, 24 and 100, on states of a closed loop that drives the arm into a
 //! neck 0.6·l wide (so barrier rows are active and the certificate has to
 //! simulate its plans). Criterion gives the medians; the percentiles over
-//! the loop's states (p50, p99, max) are printed after it.
+//! the loop's states (p50, p99, max) of each state's median over 5 passes
+//! are printed after it (a stall of the machine hits one pass of a state, not
+//! its median).
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -103,25 +105,35 @@ fn bench(c: &mut Criterion) {
                     })
                 })
             });
-            let mut times = Vec::with_capacity(case.states.len() * 5);
-            for _ in 0..5 {
-                for (q, qd, u) in &case.states {
+            let mut times = vec![[0.0; 5]; case.states.len()];
+            for pass in 0..5 {
+                for (k, (q, qd, u)) in case.states.iter().enumerate() {
                     let t = Instant::now();
                     black_box(if certified {
                         filter.filter_nominal(u, q, qd, &mut out)
                     } else {
                         filter.uncertified_nominal(u, q, qd, &mut out)
                     });
-                    times.push(t.elapsed().as_secs_f64() * 1e6);
+                    times[k][pass] = t.elapsed().as_secs_f64() * 1e6;
                 }
             }
-            let (p50, p99, max) = percentiles(times);
+            let medians = times
+                .iter_mut()
+                .map(|t| {
+                    t.sort_by(f64::total_cmp);
+                    t[2]
+                })
+                .collect();
+            let (p50, p99, max) = percentiles(medians);
             let counts = filter.certifier.counts();
             lines.push(format!(
-                "n = {n:3} {name:12}: p50 {p50:7.2} µs  p99 {p99:7.2} µs  max {max:8.2} µs  (barrier misses {}, refused {} of {})",
+                "n = {n:3} {name:12}: p50 {p50:7.2} µs  p99 {p99:7.2} µs  max {max:8.2} µs  (barrier misses {}, elastic {}, refused {} of {}: {} over budget, {} where the last was)",
                 filter.filter.fast_path_misses().barrier,
+                filter.filter.fast_path_misses().elastic,
                 counts.refused,
-                counts.checked
+                counts.checked,
+                counts.over_budget,
+                counts.refused_where_last
             ));
         }
     }

@@ -146,12 +146,17 @@ impl Barriers {
             }
         }
         self.offer_link_pairs(k);
-        let l = self.arm.link_length();
         for row in 0..self.nearest.len() {
             let c = self.nearest[row];
-            link_point_row(q, l, c.link + 1, c.fraction, c.normal, &mut self.coeffs);
+            row_from_points(
+                &self.points,
+                c.link + 1,
+                c.fraction,
+                c.normal,
+                &mut self.coeffs,
+            );
             if let Feature::Link { other, fraction } = c.feature {
-                link_point_row(q, l, other + 1, fraction, c.normal, &mut self.other);
+                row_from_points(&self.points, other + 1, fraction, c.normal, &mut self.other);
                 for (a, b) in self.coeffs.iter_mut().zip(&self.other) {
                     *a -= b;
                 }
@@ -270,9 +275,56 @@ pub fn link_point_row(
     }
 }
 
+/// [`link_point_row`] from the joint positions p_0..p_n of the same joints:
+/// link m's vector p_{m+1} − p_m is l·(cos ψ_m, sin ψ_m), so the row needs
+/// no trigonometry (the fill already has the positions).
+fn row_from_points(
+    points: &[Vector2<f64>],
+    j: usize,
+    fraction: f64,
+    normal: Vector2<f64>,
+    out: &mut [f64],
+) {
+    out.fill(0.0);
+    let j = j.min(points.len().saturating_sub(1)).min(out.len());
+    let mut acc = Vector2::zeros();
+    for m in (0..j).rev() {
+        let link = points[m + 1] - points[m];
+        let weight = if m + 1 == j { fraction } else { 1.0 };
+        acc += weight * Vector2::new(-link.y, link.x);
+        out[m] = normal.dot(&acc);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The fill's rows, from the joint positions, equal the rows from the
+    /// joints to rounding.
+    #[test]
+    fn rows_from_points_equal_rows_from_joints() {
+        let arm = Arm::new(7, 0.4).unwrap();
+        let q = [0.3, -0.5, 0.8, 0.2, -1.1, 2.0, -0.7];
+        let mut points = Vec::new();
+        arm.joint_positions_into(&q, &mut points);
+        let normal = Vector2::new(-0.28, 0.96);
+        for j in 1..=7 {
+            for s in [0.0, 0.6, 1.0] {
+                let (mut a, mut b) = ([0.0; 7], [0.0; 7]);
+                link_point_row(&q, 0.4, j, s, normal, &mut a);
+                row_from_points(&points, j, s, normal, &mut b);
+                for i in 0..7 {
+                    assert!(
+                        (a[i] - b[i]).abs() < 1e-14,
+                        "link {j} at {s}, joint {i}: {} vs {}",
+                        a[i],
+                        b[i]
+                    );
+                }
+            }
+        }
+    }
 
     /// The row equals the finite-difference derivative of n·c(θ).
     #[test]

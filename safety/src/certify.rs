@@ -52,6 +52,9 @@ pub enum Breach {
     },
     /// A plan did not settle within the tick budget, or the input was not finite.
     Unsettled,
+    /// The cycle's work budget ([`Certifier::with_budget`]) ran out before
+    /// the command was shown safe.
+    OverBudget,
 }
 
 /// What the checks cost, counted since `new`.
@@ -64,6 +67,10 @@ pub struct CertifyCounts {
     pub plan_ticks: u64,
     pub link_checks: u64,
     pub refused: u64,
+    /// Refusals found where the last one breached, before any plan ran.
+    pub refused_where_last: u64,
+    /// Refusals because the cycle's work budget ran out.
+    pub over_budget: u64,
 }
 
 /// The certifier of one arm, its scene and its drive. Allocates in `new` only.
@@ -76,6 +83,9 @@ pub struct Certifier {
     position_min: Vec<f64>,
     position_max: Vec<f64>,
     max_ticks: usize,
+    /// Link-ticks (plan ticks × links) one cycle may spend, and spent so far.
+    budget: u64,
+    spent: u64,
     counts: CertifyCounts,
     // Work arrays.
     q: Vec<f64>,
@@ -106,6 +116,19 @@ pub struct Certifier {
     screened_joints: Vec<f64>,
     screened_velocity: Vec<f64>,
     screened_travel: Vec<f64>,
+    /// The state every plan starts from: its joints and, per link, the
+    /// cosine and sine of its absolute angle ψ_j (for [`Self::points_at_q`]).
+    start_joints: Vec<f64>,
+    start_psi: Vec<f64>,
+    start_angle: Vec<[f64; 2]>,
+    /// Work arrays of `points_at_q`: Δψ_j, then each link's direction.
+    turned: Vec<f64>,
+    direction: Vec<[f64; 2]>,
+    /// Where the last refused command breached (plan m, tick, link): the
+    /// next check looks there first ([`Self::breaches_where_last_did`]).
+    last_breach_at: Option<(u32, usize, usize)>,
+    /// The watched link that kept the last `settled` test from passing.
+    unsettled_link: Option<usize>,
 }
 
 /// A pair of links (i < j − 1, 0-based) close enough to need exact checks.
@@ -146,6 +169,8 @@ impl Certifier {
             position_min: position_min.to_vec(),
             position_max: position_max.to_vec(),
             max_ticks,
+            budget: u64::MAX,
+            spent: 0,
             counts: CertifyCounts::default(),
             q: vec![0.0; n],
             v: vec![0.0; n],
@@ -164,7 +189,35 @@ impl Certifier {
             screened_joints: vec![0.0; n],
             screened_velocity: vec![0.0; n],
             screened_travel: vec![0.0; n],
+            start_joints: vec![0.0; n],
+            start_psi: vec![0.0; n],
+            start_angle: vec![[1.0, 0.0]; n],
+            turned: vec![0.0; n],
+            direction: vec![[1.0, 0.0]; n],
+            last_breach_at: None,
+            unsettled_link: None,
         }
+    }
+
+    /// Bounds the work of one cycle (from [`Certifier::begin_cycle`] to the
+    /// next) to `link_ticks` plan ticks × links: a command not shown safe
+    /// within it is refused ([`Breach::OverBudget`]), so the drive's brake,
+    /// certified by induction, goes out. Safety never depends on the budget;
+    /// the cost of a cycle does.
+    pub fn with_budget(mut self, link_ticks: u64) -> Self {
+        self.budget = link_ticks;
+        self
+    }
+
+    /// Starts a cycle's budget.
+    pub fn begin_cycle(&mut self) {
+        self.spent = 0;
+    }
+
+    /// Whether one more plan tick fits in the cycle's budget (and counts it).
+    fn spend_tick(&mut self) -> bool {
+        self.spent = self.spent.saturating_add(self.q.len() as u64);
+        self.spent <= self.budget
     }
 
     pub fn counts(&self) -> CertifyCounts {
@@ -210,6 +263,13 @@ impl Certifier {
         }
         let result = self.check(joints, velocity, command);
         self.counts.refused += u64::from(result.is_err());
+        self.counts.over_budget += u64::from(result == Err(Breach::OverBudget));
+        if let Err(Breach::Obstacle {
+            hold, tick, link, ..
+        }) = result
+        {
+            self.last_breach_at = Some((hold + 1, tick, link));
+        }
         result
     }
 
@@ -245,6 +305,11 @@ impl Certifier {
                 return Ok(());
             }
             _ => {}
+        }
+        self.set_start(joints);
+        if let Some(breach) = self.breaches_where_last_did(velocity, command) {
+            self.counts.refused_where_last += 1;
+            return Err(breach);
         }
         // The longest hold first: it is the likeliest to breach.
         for m in (1..=hold + 1).rev() {
@@ -284,12 +349,21 @@ impl Certifier {
         for i in 0..n {
             let (a0, a1) = (self.points[i], self.points[i + 1]);
             let mid_a = (a0 + a1) * 0.5;
-            for j in i + 2..n {
+            // Σ_{k>i} t_k: from link j to link j + s the pair bound grows by at
+            // most s·l·that, and the midpoints' distance shrinks by at most s·l.
+            let beyond = self.prefix[n][0] - self.prefix[i + 1][0];
+            let mut j = i + 2;
+            while j < n {
                 let bound = self.pair_bound(i, j);
                 // Midpoints closer than l + reach: an exact check decides.
                 let reach = l + self.self_margin + bound;
                 let (b0, b1) = (self.points[j], self.points[j + 1]);
-                if ((b0 + b1) * 0.5 - mid_a).norm_squared() >= reach * reach {
+                let apart = ((b0 + b1) * 0.5 - mid_a).norm();
+                if apart >= reach {
+                    // The next links with s·l·(1 + beyond) ≤ apart − reach
+                    // cannot be nearer than their own reach either.
+                    let skip = (apart - reach) / (l * (1.0 + beyond) * (1.0 + 1e-12));
+                    j += 1 + (skip.min(n as f64) as usize);
                     continue;
                 }
                 let d = kinematics::collision::segment_distance(a0, a1, b0, b1);
@@ -301,6 +375,7 @@ impl Certifier {
                     });
                 }
                 if d - bound >= self.self_margin {
+                    j += 1;
                     continue;
                 }
                 if self.pairs.len() == self.pairs.capacity() {
@@ -314,6 +389,7 @@ impl Certifier {
                         bound_then: 0.0,
                     });
                 }
+                j += 1;
             }
         }
         if self.check_self {
@@ -331,10 +407,10 @@ impl Certifier {
         command: &[f64],
         m: u32,
     ) -> Result<(), Breach> {
-        let n = self.arm.links();
         self.q.copy_from_slice(joints);
         self.v.copy_from_slice(velocity);
         self.travel.fill(0.0);
+        self.unsettled_link = None;
         // Each watched link starts from its exact clearance at tick 0.
         self.arm.joint_positions_into(joints, &mut self.points);
         for k in 0..self.watched.len() {
@@ -352,17 +428,10 @@ impl Certifier {
         }
         for tick in 1..=self.max_ticks {
             let holding = tick as u32 <= m;
-            for i in 0..n {
-                let before = self.q[i];
-                if holding {
-                    self.v[i] = kinematics::drive::lagged(self.v[i], command[i], self.drive.blend);
-                } else {
-                    let u = kinematics::braked(self.v[i], self.drive.brake_step[i]);
-                    self.v[i] = kinematics::drive::lagged(self.v[i], u, self.drive.blend);
-                }
-                self.q[i] += self.v[i] * self.drive.dt;
-                self.travel[i] += (self.q[i] - before).abs();
+            if !self.spend_tick() {
+                return Err(Breach::OverBudget);
             }
+            self.advance(command, holding);
             self.counts.plan_ticks += 1;
             self.link_bounds();
             self.check_tick(m, tick, &mut self_then)?;
@@ -371,6 +440,110 @@ impl Certifier {
             }
         }
         Err(Breach::Unsettled)
+    }
+
+    /// One tick of a plan: `command` while `holding`, else the drive's brake.
+    fn advance(&mut self, command: &[f64], holding: bool) {
+        for i in 0..self.q.len() {
+            let before = self.q[i];
+            if holding {
+                self.v[i] = kinematics::drive::lagged(self.v[i], command[i], self.drive.blend);
+            } else {
+                let u = kinematics::braked(self.v[i], self.drive.brake_step[i]);
+                self.v[i] = kinematics::drive::lagged(self.v[i], u, self.drive.blend);
+            }
+            self.q[i] += self.v[i] * self.drive.dt;
+            self.travel[i] += (self.q[i] - before).abs();
+        }
+    }
+
+    /// Every plan starts at `joints`: keep them, and each link's direction.
+    fn set_start(&mut self, joints: &[f64]) {
+        self.start_joints.copy_from_slice(joints);
+        let mut psi = 0.0;
+        for (j, q) in joints.iter().enumerate() {
+            psi += q;
+            let (s, c) = psi.sin_cos();
+            self.start_psi[j] = psi;
+            self.start_angle[j] = [c, s];
+        }
+    }
+
+    /// The joint positions at `self.q`, as [`Arm::joint_positions_into`]
+    /// gives them, but each link's direction turned from the plan's start by
+    /// Δψ_j = ψ_j − ψ_j(0) (a few hundredths of a radian a tick), with
+    /// Taylor polynomials exact to rounding for |Δψ| ≤ 0.5 (the first term
+    /// left out is below 2e-17) and the library's sine and cosine beyond.
+    fn points_at_q(&mut self) {
+        let mut turned = 0.0;
+        for j in 0..self.q.len() {
+            turned += self.q[j] - self.start_joints[j];
+            self.turned[j] = turned;
+        }
+        // Independent per link and without a branch, so it vectorises; the
+        // links turned farther get the library's sine and cosine after.
+        let mut far = false;
+        for ((d, t), [c0, s0]) in self
+            .direction
+            .iter_mut()
+            .zip(&self.turned)
+            .zip(&self.start_angle)
+        {
+            let (dc, ds) = small_angle_cos_sin(*t);
+            *d = [c0 * dc - s0 * ds, s0 * dc + c0 * ds];
+            far |= t.abs() > 0.5;
+        }
+        if far {
+            for j in 0..self.q.len() {
+                if self.turned[j].abs() > 0.5 {
+                    let (s, c) = (self.start_psi[j] + self.turned[j]).sin_cos();
+                    self.direction[j] = [c, s];
+                }
+            }
+        }
+        let l = self.arm.link_length();
+        self.points.clear();
+        let mut p = Vector2::zeros();
+        self.points.push(p);
+        for [c, s] in &self.direction {
+            p += l * Vector2::new(*c, *s);
+            self.points.push(p);
+        }
+    }
+
+    /// Where the last refused command breached is where a command beside it
+    /// (a share of it, or the next cycle's) likeliest breaches too: run that
+    /// plan to that tick, joints only, and check that link there. A breach
+    /// found is a real tick of a real plan, so refusing on it is exact; none
+    /// found leaves the full check to decide. Costs the tick count in
+    /// integration steps and one set of joint positions.
+    fn breaches_where_last_did(&mut self, velocity: &[f64], command: &[f64]) -> Option<Breach> {
+        let (m, tick, link) = self.last_breach_at?;
+        if m > self.drive.hold_ticks + 1
+            || tick == 0
+            || tick > self.max_ticks
+            || link >= self.q.len()
+        {
+            return None;
+        }
+        self.q.copy_from_slice(&self.start_joints);
+        self.v.copy_from_slice(velocity);
+        for t in 1..=tick {
+            if !self.spend_tick() {
+                return None;
+            }
+            self.advance(command, t as u32 <= m);
+        }
+        self.travel.fill(0.0);
+        self.points_at_q();
+        let d = self.link_clearance_now(link);
+        self.counts.link_checks += 1;
+        (d < self.margin).then_some(Breach::Obstacle {
+            hold: m - 1,
+            tick,
+            link,
+            clearance: d,
+        })
     }
 
     /// The exact checks one plan tick needs: each watched link, pair and
@@ -390,7 +563,7 @@ impl Certifier {
                 continue;
             }
             if !have_points {
-                self.arm.joint_positions_into(&self.q, &mut self.points);
+                self.points_at_q();
                 have_points = true;
             }
             let d = self.link_clearance_now(j);
@@ -415,7 +588,7 @@ impl Certifier {
                     continue;
                 }
                 if !have_points {
-                    self.arm.joint_positions_into(&self.q, &mut self.points);
+                    self.points_at_q();
                     have_points = true;
                 }
                 let d = kinematics::collision::segment_distance(
@@ -440,7 +613,7 @@ impl Certifier {
             let widest = self.bound.iter().copied().fold(0.0, f64::max);
             if self_then.0 - 2.0 * (widest - self_then.1) < self.self_margin {
                 if !have_points {
-                    self.arm.joint_positions_into(&self.q, &mut self.points);
+                    self.points_at_q();
                 }
                 let s = self_clearance(&self.points, f64::INFINITY);
                 if s < self.self_margin {
@@ -471,6 +644,19 @@ impl Certifier {
     /// remaining travel bounded by the brake from its present speed.
     fn settled(&mut self, self_then: (f64, f64)) -> bool {
         let n = self.arm.links();
+        // The link that kept the last tick unsettled likeliest keeps this one
+        // so too: one pass over its joints says so without the whole test.
+        if let Some(j) = self.unsettled_link {
+            let l = self.arm.link_length();
+            let mut bound = 0.0;
+            for i in 0..=j {
+                let rest = self.drive.brake_travel_bound(i, self.v[i].abs());
+                bound += (j - i + 1) as f64 * (self.travel[i] + rest);
+            }
+            if self.link_clearance[j] - (l * bound - self.link_bound_then[j]) < self.margin {
+                return false;
+            }
+        }
         // travel ← travel so far + what the brake may still add.
         let mut position_ok = true;
         for i in 0..n {
@@ -485,9 +671,10 @@ impl Certifier {
             self.travel[i] += rest;
         }
         self.link_bounds();
-        let links_ok = self.watched.iter().all(|&j| {
-            self.link_clearance[j] - (self.bound[j] - self.link_bound_then[j]) >= self.margin
+        self.unsettled_link = self.watched.iter().copied().find(|&j| {
+            self.link_clearance[j] - (self.bound[j] - self.link_bound_then[j]) < self.margin
         });
+        let links_ok = self.unsettled_link.is_none();
         let widest = self.bound.iter().copied().fold(0.0, f64::max);
         let mut self_ok =
             !self.check_self || self_then.0 - 2.0 * (widest - self_then.1) >= self.self_margin;
@@ -501,11 +688,8 @@ impl Certifier {
         for i in 0..n {
             self.travel[i] -= self.rest[i];
         }
-        if links_ok && self_ok && position_ok {
-            return true;
-        }
-        self.link_bounds();
-        false
+        // The next tick writes the bounds anew from the travel so far.
+        links_ok && self_ok && position_ok
     }
 
     /// bound_j = l·Σ_{i≤j} (j − i + 1)·travel_i, for every link j (0-based:
@@ -543,6 +727,36 @@ impl Certifier {
             .map(|s| kinematics::collision::segment_distance(a, b, s[0], s[1]))
             .fold(f64::INFINITY, f64::min)
     }
+}
+
+/// (cos x, sin x) for |x| ≤ 0.5, by their Taylor series to x¹⁶ and x¹⁵.
+fn small_angle_cos_sin(x: f64) -> (f64, f64) {
+    let x2 = x * x;
+    // 1/k! for the even and the odd k.
+    const C: [f64; 9] = [
+        1.0,
+        -1.0 / 2.0,
+        1.0 / 24.0,
+        -1.0 / 720.0,
+        1.0 / 40_320.0,
+        -1.0 / 3_628_800.0,
+        1.0 / 479_001_600.0,
+        -1.0 / 87_178_291_200.0,
+        1.0 / 20_922_789_888_000.0,
+    ];
+    const S: [f64; 8] = [
+        1.0,
+        -1.0 / 6.0,
+        1.0 / 120.0,
+        -1.0 / 5_040.0,
+        1.0 / 362_880.0,
+        -1.0 / 39_916_800.0,
+        1.0 / 6_227_020_800.0,
+        -1.0 / 1_307_674_368_000.0,
+    ];
+    let c = C.iter().rev().fold(0.0, |acc, k| acc * x2 + k);
+    let s = S.iter().rev().fold(0.0, |acc, k| acc * x2 + k) * x;
+    (c, s)
 }
 
 /// Smallest distance between two links that share no joint, exact below
@@ -622,6 +836,91 @@ mod tests {
         assert!(quick.certify(&q, &v, &v).is_ok());
         let mut slow = certifier(&wall_at(room), 0, 0.05);
         assert!(slow.certify(&q, &v, &v).is_err());
+    }
+
+    /// The plan's joint positions, turned from the start by polynomials,
+    /// equal the arm's own (library sine and cosine) to rounding, for turns
+    /// inside and beyond the polynomials' range.
+    #[test]
+    fn turned_positions_equal_the_arms_own() {
+        let n = 40;
+        let arm = Arm::new(n, 0.15).unwrap();
+        let drive = Drive::new(&vec![10.0; n], 0.01, 0.0, 0);
+        let inf = vec![f64::INFINITY; n];
+        let mut c = Certifier::new(
+            arm,
+            drive,
+            &wall_at(50.0),
+            0.05,
+            0.01,
+            &vec![-inf[0]; n],
+            &inf,
+        );
+        let start: Vec<f64> = (0..n).map(|i| 0.3 * (i as f64 * 0.7).sin()).collect();
+        c.set_start(&start);
+        let mut expected = Vec::new();
+        for (k, step) in [1e-4, 5e-3, 0.05].into_iter().enumerate() {
+            c.q = start
+                .iter()
+                .enumerate()
+                .map(|(i, q)| q + step * (1.0 + 0.5 * ((i + k) as f64 * 1.3).cos()))
+                .collect();
+            arm.joint_positions_into(&c.q, &mut expected);
+            c.points_at_q();
+            let far = c.turned.iter().any(|t| t.abs() > 0.5);
+            assert_eq!(far, k == 2, "step {step}: turns beyond 0.5 rad");
+            for (j, (a, b)) in c.points.iter().zip(&expected).enumerate() {
+                assert!((a - b).norm() < 1e-13, "step {step}, point {j}: {a} vs {b}");
+            }
+        }
+        for x in [-0.5, -0.31, -1e-3, 0.0, 2e-7, 0.12, 0.5] {
+            let (c, s) = small_angle_cos_sin(x);
+            assert!((c - x.cos()).abs() <= 2.0 * f64::EPSILON, "cos {x}");
+            assert!((s - x.sin()).abs() <= 2.0 * f64::EPSILON, "sin {x}");
+        }
+    }
+
+    /// A command refused at a tick is refused again there before any plan
+    /// runs; the verdict is the full check's.
+    #[test]
+    fn a_refusal_is_looked_for_where_the_last_one_was() {
+        let q = [std::f64::consts::FRAC_PI_2, 0.0];
+        let toward = [-1.0, 0.0];
+        let mut c = certifier(&wall_at(0.12), 0, 0.0);
+        let first = c.certify(&q, &toward, &toward).unwrap_err();
+        let ticks = c.counts().plan_ticks;
+        let again = c.certify(&q, &toward, &toward).unwrap_err();
+        assert_eq!(first, again);
+        assert_eq!(c.counts().plan_ticks, ticks, "no plan ran the second time");
+        assert_eq!(c.counts().refused_where_last, 1);
+        // Swinging away it passes, whatever the hint says.
+        assert!(c.certify(&q, &[1.0, 0.0], &[1.0, 0.0]).is_ok());
+    }
+
+    /// The budget bounds a cycle's work: a command whose plans need more
+    /// link-ticks is refused as over budget, and the next cycle starts anew.
+    #[test]
+    fn the_budget_refuses_what_it_cannot_finish() {
+        // The arm along +x, its tip 0.03 m beyond d_safe from a wall ahead,
+        // swinging sideways: the bound cannot settle it, the plans pass it.
+        let q = [0.0, 0.0];
+        let slow = [0.5, 0.0];
+        let wall = || wall_at(2.08);
+        let mut free = certifier(&wall(), 2, 0.0);
+        assert!(free.certify(&q, &slow, &slow).is_ok());
+        let needed = free.counts().plan_ticks * 2;
+        assert!(needed > 4, "plans ran: {needed} link-ticks");
+        let mut tight = certifier(&wall(), 2, 0.0).with_budget(needed - 2);
+        tight.begin_cycle();
+        assert_eq!(tight.certify(&q, &slow, &slow), Err(Breach::OverBudget));
+        assert_eq!(tight.counts().over_budget, 1);
+        let mut enough = certifier(&wall(), 2, 0.0).with_budget(needed);
+        for _ in 0..3 {
+            enough.begin_cycle();
+            assert!(enough.certify(&q, &slow, &slow).is_ok());
+        }
+        // Without begin_cycle the spent work adds up.
+        assert_eq!(enough.certify(&q, &slow, &slow), Err(Breach::OverBudget));
     }
 
     /// The bound settles far commands without simulating a plan.

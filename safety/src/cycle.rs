@@ -62,6 +62,9 @@ impl FilterCycle {
                     0
                 },
                 active_set: config.safety.active_set,
+                // The certificate judges every answer: a bounded elastic
+                // answer beats a millisecond of Clarabel.
+                elastic: true,
                 hold_cycles: config.deadline_cycles,
                 ..FilterSettings::new(dt, config.safety.tip_weight)
             },
@@ -81,7 +84,8 @@ impl FilterCycle {
             config.safety.self_clearance_m,
             &qmin,
             &qmax,
-        );
+        )
+        .with_budget(config.safety.certificate_budget);
         Ok(FilterCycle {
             filter,
             barriers: Barriers::new(&arm, &config.safety, &obstacles),
@@ -190,6 +194,7 @@ impl FilterCycle {
         if outcome == Outcome::BadInput {
             return outcome;
         }
+        self.certifier.begin_cycle();
         let Err(breach) = self.certifier.certify(q_arm, qd_arm, out) else {
             return outcome;
         };

@@ -35,12 +35,27 @@ const ROUNDING: f64 = 4.0 * DIM as f64 * f64::EPSILON;
 /// a row held in the working set is never met less closely than this.
 const ROUNDING_CAP: f64 = 1e-9;
 
+/// Newton steps a solve of the exact dual, and of the elastic one, may take:
+/// a bounded cost. In the certified bench at n = 100 the exact dual's
+/// solves that succeed take p99 18 steps (4 at the median), the elastic
+/// ones p99 about 40.
+const HARD_STEPS: u32 = 24;
+const ELASTIC_STEPS: u32 = 80;
+/// Steps of the exact dual with no joint free before it gives up: its
+/// successful solves have at most 4 such steps at p99 in that bench.
+const STALLED_STEPS: u32 = 6;
+/// The exact dual's steps in a cycle right after one the elastic QP
+/// answered: the like of it likeliest needs the elastic QP again.
+pub const HARD_STEPS_AFTER_ELASTIC: u32 = 8;
+
 /// Workspace for one arm: `rows` general rows of `links` joints.
 pub struct RowDual {
     links: usize,
     /// G, row-major, and h: `G_r·q̇ ≥ h_r`.
     g: Vec<f64>,
     h: Vec<f64>,
+    /// Each row's [`RowDual::row_size`], computed once a solve.
+    scale: Vec<f64>,
     used: usize,
     /// Row index of each working-set slot (its μ is y[dl + slot]).
     active: [usize; MAX_ACTIVE_ROWS],
@@ -53,6 +68,16 @@ pub struct RowDual {
     /// The last `solve` refused because its rows cannot all hold in the box
     /// (a Farkas certificate was found), not for want of convergence.
     infeasible: bool,
+    /// 0: rows are hard. Else the elastic QP ([`RowDual::solve_elastic`]):
+    /// row r's shortfall s_r costs ½·s_r²/(κ·scale_r²), κ = `softness`.
+    softness: f64,
+    /// Newton steps the present solve has taken, and how many of them had
+    /// no joint free (bounded by `HARD_STEPS`/`ELASTIC_STEPS` and
+    /// `STALLED_STEPS`).
+    steps: u32,
+    stalled: u32,
+    /// Steps the exact dual may take (`HARD_STEPS`, or fewer: `set_hard_steps`).
+    hard_steps: u32,
 }
 
 impl RowDual {
@@ -61,12 +86,17 @@ impl RowDual {
             links,
             g: vec![0.0; rows * links],
             h: vec![0.0; rows],
+            scale: vec![1.0; rows],
             used: 0,
             active: [0; MAX_ACTIVE_ROWS],
             z: vec![0.0; links],
             e: vec![0.0; links],
             rounding: [0.0; DIM],
             infeasible: false,
+            softness: 0.0,
+            steps: 0,
+            stalled: 0,
+            hard_steps: HARD_STEPS,
         }
     }
 
@@ -108,8 +138,13 @@ impl RowDual {
         &self.g[r * self.links..(r + 1) * self.links]
     }
 
+    /// The size of row r's terms (as of the present solve's start).
+    fn row_scale(&self, r: usize, _qp: &BoxQp<'_>) -> f64 {
+        self.scale[r]
+    }
+
     /// The size of row r's terms: 1 + |h_r| + Σ_j |G_rj|·max(|lo_j|, |hi_j|).
-    fn row_scale(&self, r: usize, qp: &BoxQp<'_>) -> f64 {
+    fn row_size(&self, r: usize, qp: &BoxQp<'_>) -> f64 {
         1.0 + self.h[r].abs()
             + self
                 .row(r)
@@ -117,6 +152,24 @@ impl RowDual {
                 .enumerate()
                 .map(|(j, c)| c.abs() * qp.lo[j].abs().max(qp.hi[j].abs()))
                 .sum::<f64>()
+    }
+
+    /// Newton steps one solve may take.
+    fn step_budget(&self) -> u32 {
+        if self.softness == 0.0 {
+            self.hard_steps
+        } else {
+            ELASTIC_STEPS
+        }
+    }
+
+    /// κ·scale_r²: row r's shortfall per unit of its multiplier (0: a hard row).
+    fn row_softness(&self, r: usize, qp: &BoxQp<'_>) -> f64 {
+        if self.softness == 0.0 {
+            return 0.0;
+        }
+        let scale = self.row_scale(r, qp);
+        self.softness * scale * scale
     }
 
     /// Whether the gradient is zero to rounding, each part on its own scale:
@@ -194,11 +247,15 @@ impl RowDual {
         }
         let mut size = 0usize;
         self.infeasible = false;
+        (self.steps, self.stalled) = (0, 0);
+        for r in 0..self.used {
+            self.scale[r] = self.row_size(r, qp);
+        }
         for _ in 0..(4 * MAX_ACTIVE_ROWS) {
             if !self.newton(qp, dl, size, &mut y) {
                 // Multipliers that run away while no joint is free are
                 // often a proof that the rows cannot hold together.
-                self.infeasible = self.rows_cannot_hold(qp, dl, size, &y);
+                self.infeasible = self.softness == 0.0 && self.rows_cannot_hold(qp, dl, size, &y);
                 return false;
             }
             // A row held with a negative multiplier pulls: let it go.
@@ -229,6 +286,9 @@ impl RowDual {
                 if let Some(slot) = self.active[..size].iter().position(|&a| a == r) {
                     let floor = (ROUNDING * self.rounding[dl + slot] / self.row_scale(r, qp))
                         .min(ROUNDING_CAP);
+                    // An elastic row held falls short by exactly κ·scale²·μ.
+                    let give = self.row_softness(r, qp) * y[dl + slot] / self.row_scale(r, qp);
+                    let violation = violation - give;
                     if violation.abs() > ROW_TOL + floor || violation.is_nan() {
                         return false;
                     }
@@ -263,6 +323,46 @@ impl RowDual {
     /// the box: no command meets them all, so no solver could either.
     pub fn proved_infeasible(&self) -> bool {
         self.infeasible
+    }
+
+    /// Lets the exact dual take at most `steps` Newton steps (at most
+    /// `HARD_STEPS`) in the solves that follow.
+    pub fn set_hard_steps(&mut self, steps: u32) {
+        self.hard_steps = steps.min(HARD_STEPS);
+    }
+
+    /// The elastic QP with the rows pushed: each row's shortfall s_r =
+    /// max(0, h_r − G_r·q̇) enters the cost as ½·s_r²/(κ·scale_r²), so the
+    /// dual gains −½·κ·scale_r²·μ_r² and is strongly concave in μ: bounded
+    /// whether or not the rows can hold together, where the hard dual's
+    /// multipliers run away (rows met only at a corner of the box, or
+    /// never). Its optimum is the box point nearest the nominal with the
+    /// least-squares shortfall of the rows; as κ → 0, the hard optimum. On
+    /// success writes it to `out`; [`RowDual::worst_shortfall`] says how
+    /// far it falls short.
+    pub fn solve_elastic(
+        &mut self,
+        qp: &BoxQp<'_>,
+        softness: f64,
+        lambda: &mut [f64; 2],
+        out: &mut [f64],
+    ) -> bool {
+        self.softness = softness;
+        let solved = self.solve(qp, lambda, out);
+        self.softness = 0.0;
+        solved
+    }
+
+    /// The largest shortfall of a pushed row at `out`, max_r (h_r − G_r·out)
+    /// over 1 + |h_r|, the measure Clarabel's answers are re-checked by
+    /// (≤ 0: every row holds).
+    pub fn worst_shortfall(&self, out: &[f64]) -> f64 {
+        (0..self.used)
+            .map(|r| {
+                let lhs: f64 = self.row(r).iter().zip(out).map(|(c, v)| c * v).sum();
+                (self.h[r] - lhs) / (1.0 + self.h[r].abs())
+            })
+            .fold(f64::NEG_INFINITY, f64::max)
     }
 
     /// Farkas: μ ≥ 0 over the working set with max over the box of
@@ -360,11 +460,17 @@ impl RowDual {
                 for i in 0..d {
                     self.rounding[i] += b[i].abs() * size_z;
                 }
+                // The lower triangle only; mirrored below.
                 for r in 0..d {
-                    for c in 0..d {
+                    for c in 0..=r {
                         hess[r * DIM + c] += b[r] * b[c];
                     }
                 }
+            }
+        }
+        for r in 0..d {
+            for c in r + 1..d {
+                hess[r * DIM + c] = hess[c * DIM + r];
             }
         }
         if dl == 2 {
@@ -375,8 +481,10 @@ impl RowDual {
             hess[DIM + 1] += 1.0 / w;
         }
         for i in 0..size {
-            let h = self.h[self.active[i]];
-            grad[dl + i] += h;
+            let r = self.active[i];
+            let soft = self.row_softness(r, qp);
+            grad[dl + i] += self.h[r] - soft * y[dl + i];
+            hess[(dl + i) * DIM + dl + i] += soft;
         }
     }
 
@@ -388,6 +496,20 @@ impl RowDual {
         for _ in 0..60 {
             if self.stationary(qp, dl, size, &grad, 1e-14) {
                 return true;
+            }
+            if self.steps >= self.step_budget() {
+                break;
+            }
+            self.steps += 1;
+            if self.softness == 0.0
+                && (0..self.links).all(|j| !(self.z[j] > qp.lo[j] && self.z[j] < qp.hi[j]))
+            {
+                // With every joint at a bound, g is linear in μ: steps that
+                // keep finding no joint free are multipliers running away.
+                self.stalled += 1;
+                if self.stalled > STALLED_STEPS {
+                    break;
+                }
             }
             let mut step_dir = [0.0; DIM];
             let saved = hess;
@@ -443,7 +565,10 @@ impl RowDual {
             along = (dir[0] * dir[0] + dir[1] * dir[1]) / w;
         }
         for i in 0..size {
-            fixed -= dir[dl + i] * self.h[self.active[i]];
+            let r = self.active[i];
+            let soft = self.row_softness(r, qp);
+            fixed -= dir[dl + i] * (self.h[r] - soft * y[dl + i]);
+            along += soft * dir[dl + i] * dir[dl + i];
         }
         for j in 0..n {
             let mut e = if dl == 2 {
@@ -574,6 +699,91 @@ mod tests {
         let mut out = [0.0; 2];
         let solved = dual.solve(&qp, &mut [0.0; 2], &mut out);
         (solved, dual.proved_infeasible(), out)
+    }
+
+    fn elastic(rows: &[([f64; 2], f64)]) -> (bool, bool, RowDual, [f64; 2]) {
+        let (lo, hi) = ([-1.0; 2], [1.0; 2]);
+        let qp = BoxQp {
+            u: &[0.2, -0.1],
+            jx: &[1.0, 1.0],
+            jy: &[0.0, 1.0],
+            target: (0.1, -0.1),
+            lo: &lo,
+            hi: &hi,
+            weight: 0.5,
+        };
+        let mut dual = RowDual::new(2, rows.len());
+        for (c, h) in rows {
+            assert!(dual.push(c.iter().copied(), *h));
+        }
+        let mut out = [0.0; 2];
+        let hard = dual.solve(&qp, &mut [0.0; 2], &mut out);
+        let proved = dual.proved_infeasible();
+        assert!(dual.solve_elastic(&qp, 1e-6, &mut [0.0; 2], &mut out));
+        assert!(out.iter().all(|v| (-1.0..=1.0).contains(v)), "{out:?}");
+        (hard, proved, dual, out)
+    }
+
+    /// Two rows that hold together with room to spare, where the exact
+    /// dual nonetheless gives up within its step budget, without a proof (a
+    /// case a random search found: 2.6 % of its small QPs). The elastic QP
+    /// answers, its rows short by a few 1e-5 at most.
+    #[test]
+    fn rows_the_exact_dual_gives_up_on_are_answered_by_the_elastic_qp() {
+        let (lo, hi) = ([-1.0; 3], [1.0; 3]);
+        let qp = BoxQp {
+            u: &[
+                -0.7866941427314447,
+                -0.8254401794234001,
+                -1.7195643695364566,
+            ],
+            jx: &[
+                0.3553169612571756,
+                -0.020695526139350662,
+                -0.5082369007386793,
+            ],
+            jy: &[
+                0.7705293133298456,
+                -0.7934035691660397,
+                -0.20760549014112284,
+            ],
+            target: (-0.07852953258432183, 0.8206412651800408),
+            lo: &lo,
+            hi: &hi,
+            weight: 0.5,
+        };
+        let rows = [([1.0, 2.0, 0.0], 2.5), ([1.0, 3.0, 0.0], 3.0)];
+        let mut dual = RowDual::new(3, rows.len());
+        for (c, h) in rows {
+            assert!(dual.push(c.iter().copied(), h));
+        }
+        let mut out = [0.0; 3];
+        assert!(!dual.solve(&qp, &mut [0.0; 2], &mut out));
+        assert!(!dual.proved_infeasible());
+        assert!(dual.solve_elastic(&qp, 1e-6, &mut [0.0; 2], &mut out));
+        assert!(dual.steps <= ELASTIC_STEPS);
+        assert!(out.iter().all(|v| (-1.0..=1.0).contains(v)), "{out:?}");
+        let short = dual.worst_shortfall(&out);
+        assert!(short < 1e-4, "shortfall {short} at {out:?}");
+        // (1, 1, ·) meets both rows: the elastic answer is near that edge.
+        assert!(out[1] > 0.74, "{out:?}");
+    }
+
+    /// Rows that cannot hold together still get an answer inside the box
+    /// from the elastic QP, between the two rows' wishes, each short.
+    #[test]
+    fn rows_that_cannot_hold_get_an_elastic_compromise() {
+        let rows = [([1.0, 0.0], 0.8), ([-1.0, -1.0], 1.5)];
+        let (hard, proved, dual, out) = elastic(&rows);
+        assert!(!hard && proved);
+        let short = dual.worst_shortfall(&out);
+        assert!(short > 0.05 && short < 1.0, "shortfall {short} at {out:?}");
+        for (c, h) in rows {
+            assert!(
+                c[0] * out[0] + c[1] * out[1] < h,
+                "{out:?} meets {c:?} ≥ {h}"
+            );
+        }
     }
 
     /// q̇₁ ≥ 0.8 and q̇₁ + q̇₂ ≤ −1.5 each hold somewhere in the box [−1, 1]²,

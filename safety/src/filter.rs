@@ -45,6 +45,15 @@ use crate::dual::RowDual;
 use crate::rows::{BarrierRows, BoxQp, JointBox};
 pub use crate::settings::{FastPathMisses, FilterError, FilterSettings, Outcome};
 
+/// κ of the elastic QP ([`RowDual::solve_elastic`]): a row falls short by
+/// κ·scale²·μ. Large enough that its dual converges in a few dozen steps;
+/// its rows then fall short by about 1 % of 1 + |h| at the median in the
+/// certified bench at n = 100 (they steer; the certificate decides).
+const ELASTIC_SOFTNESS: f64 = 1e-6;
+/// An elastic answer whose rows all hold to this share of 1 + |h| (the
+/// tolerance Clarabel's answers are re-checked with) solved the QP itself.
+const ROWS_MET: f64 = 1e-9;
+
 /// The QP filter for one arm.
 pub struct SafetyFilter {
     links: usize,
@@ -63,6 +72,8 @@ pub struct SafetyFilter {
     lambda: [f64; 2],
     /// Workspace of the dual solves (box-only, and with barrier and tip-speed rows).
     row_dual: RowDual,
+    /// The last cycle's QP was answered by the elastic QP.
+    went_elastic: bool,
     /// q̇(λ) of the box-only dual; only its λ is kept.
     dual_scratch: Vec<f64>,
 }
@@ -113,6 +124,7 @@ impl SafetyFilter {
             polished: false,
             lambda: [0.0; 2],
             row_dual: RowDual::for_filter(n, k),
+            went_elastic: false,
             dual_scratch: vec![0.0; n],
         })
     }
@@ -304,6 +316,13 @@ impl SafetyFilter {
             {
                 return Outcome::BoxActiveSet;
             }
+            let hard_steps = if self.went_elastic {
+                crate::dual::HARD_STEPS_AFTER_ELASTIC
+            } else {
+                u32::MAX
+            };
+            self.went_elastic = false;
+            self.row_dual.set_hard_steps(hard_steps);
             if self
                 .row_dual
                 .solve_with_rows(&qp, &barriers, self.tip_bound, &mut self.lambda, out)
@@ -313,6 +332,25 @@ impl SafetyFilter {
             if self.row_dual.proved_infeasible() {
                 // No command meets the rows: Clarabel would only say so, slowly.
                 return relaxed_into(&mut self.box_active_set, &qp, self.tip_bound, out);
+            }
+            // Multipliers that ran away without a proof: rows met only at a
+            // corner of the box, or not at all. The elastic QP is bounded
+            // either way, and its answer keeps as much of each row as the
+            // box allows; the certificate judges it like any other.
+            let mut lambda = [0.0; 2];
+            if self.settings.elastic
+                && self
+                    .row_dual
+                    .solve_elastic(&qp, ELASTIC_SOFTNESS, &mut lambda, out)
+            {
+                let shortfall = self.row_dual.worst_shortfall(out);
+                self.misses.elastic += 1;
+                self.went_elastic = true;
+                return if shortfall <= ROWS_MET {
+                    Outcome::RowDual
+                } else {
+                    Outcome::Relaxed
+                };
             }
         }
         // A bound the box cannot reach keeps the rows slack without huge data.

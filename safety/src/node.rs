@@ -61,6 +61,7 @@ struct RefusedBy {
     self_contact: u64,
     position: u64,
     unsettled: u64,
+    over_budget: u64,
 }
 
 /// A state as safety keeps it, with when it came.
@@ -528,20 +529,21 @@ impl SafetyStage<'_> {
                     Some(Breach::Obstacle { .. }) => by.obstacle += 1,
                     Some(Breach::SelfContact { .. }) => by.self_contact += 1,
                     Some(Breach::Position { .. }) => by.position += 1,
+                    Some(Breach::OverBudget) => by.over_budget += 1,
                     _ => by.unsettled += 1,
                 }
                 self.fallback_episode = false;
             }
             Outcome::Relaxed => {
-                // The QP had no answer with its barrier rows; its box-only
-                // optimum passed the certificate.
+                // The QP had no answer that meets its barrier rows; its
+                // box-only optimum or its elastic answer passed the certificate.
                 report.qp_active_cycles += 1;
                 report.fallback_cycles += 1;
                 cmd_flags |= flags::QP_ACTIVE | flags::FALLBACK;
                 if !self.fallback_episode {
                     tracing::warn!(
                         cycle = s,
-                        "QP infeasible with its barrier rows: box-only optimum, certified"
+                        "QP rows not all met (infeasible, or the elastic QP fell short): relaxed answer, certified"
                     );
                     self.fallback_episode = true;
                 }

@@ -67,6 +67,12 @@ pub struct FilterSettings {
     /// binding rows) before Clarabel (default true; false sends every active
     /// cycle through Clarabel, for comparison).
     pub active_set: bool,
+    /// Where the exact dual gives up without a proof of infeasibility,
+    /// answer with the elastic QP (each row's shortfall penalised; bounded
+    /// cost) instead of Clarabel: for a filter whose every answer a
+    /// certificate judges, as the stack's ([`crate::cycle::FilterCycle`]).
+    /// Default false: Clarabel, and rows that hold or an honest `Relaxed`.
+    pub elastic: bool,
     /// Cycles the arm may go on with a command before anything brakes it (the
     /// stack's `deadline_cycles`): position rows let a joint approach its
     /// bound only as fast as it can hold that long, then brake, and stay inside.
@@ -84,6 +90,7 @@ impl FilterSettings {
             max_tip_speed: f64::INFINITY,
             barrier_rows: 0,
             active_set: true,
+            elastic: false,
             hold_cycles: 0,
         }
     }
@@ -124,6 +131,8 @@ pub struct FastPathMisses {
     pub tip_speed: u64,
     /// Obstacle barrier rows.
     pub barrier: u64,
-    /// Clarabel answers that failed the re-check of every row (braked instead).
+    /// Clarabel answers that failed the re-check of every row (relaxed instead).
     pub row_recheck: u64,
+    /// Cycles the elastic QP answered (the exact dual's multipliers ran away).
+    pub elastic: u64,
 }

@@ -870,3 +870,101 @@ fn the_certificate_refuses_what_the_row_cap_lets_through() {
     );
     assert_eq!(certify(0.2), Ok(()));
 }
+
+/// Where the exact dual gives up without a proof (small random QPs, a few
+/// per cent of them), the filter with `elastic` answers without Clarabel:
+/// inside the box, no dearer than Clarabel's exact optimum (it may give up a
+/// little of a row, never of the cost), and with its rows short by at most
+/// 1e-4 of their size where Clarabel shows they can hold. The stack's filter is built so
+/// (`FilterCycle`), since the certificate judges every answer.
+#[test]
+fn the_elastic_qp_answers_where_the_dual_gives_up() {
+    let mut seed = 11u64;
+    let mut rnd = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    let n = 3;
+    let (v, a) = (vec![1.0; n], vec![1e6; n]);
+    let build = |active_set: bool, elastic: bool| {
+        SafetyFilter::new(
+            &v,
+            &a,
+            FilterSettings {
+                barrier_rows: 3,
+                active_set,
+                elastic,
+                ..settings(0.5)
+            },
+        )
+        .unwrap()
+    };
+    let (mut cases, mut feasible, mut worst_short) = (0, 0, 0.0f64);
+    for t in 0..20_000 {
+        let u: Vec<f64> = (0..n).map(|_| 2.0 * rnd()).collect();
+        let jx: Vec<f64> = (0..n).map(|_| rnd()).collect();
+        let jy: Vec<f64> = (0..n).map(|_| rnd()).collect();
+        let rows: Vec<(Vec<f64>, f64)> = (0..1 + t % 3)
+            .map(|_| {
+                let c: Vec<f64> = (0..n).map(|_| (3.0 * rnd()).round()).collect();
+                let most: f64 = c.iter().map(|x| x.abs()).sum();
+                (c, most - 0.5 * (3.0 * rnd().abs()).round())
+            })
+            .collect();
+        let (mut fast, mut exact) = (build(true, true), build(false, false));
+        for f in [&mut fast, &mut exact] {
+            for (r, (c, h)) in rows.iter().enumerate() {
+                f.set_barrier(r, c, *h);
+            }
+        }
+        let (mut x, mut y) = (vec![0.0; n], vec![0.0; n]);
+        let zero = vec![0.0; n];
+        fast.filter_into(&u, &jx, &jy, &zero, &zero, &mut x);
+        if fast.fast_path_misses().elastic == 0 {
+            continue;
+        }
+        cases += 1;
+        assert!(x.iter().all(|q| q.abs() <= 1.0 + 1e-12), "{x:?}");
+        if exact.filter_into(&u, &jx, &jy, &zero, &zero, &mut y) != Outcome::Qp {
+            continue;
+        }
+        feasible += 1;
+        let (tx, ty): (f64, f64) = (
+            jx.iter().zip(&u).map(|(j, u)| j * u).sum(),
+            jy.iter().zip(&u).map(|(j, u)| j * u).sum(),
+        );
+        let cost = |c: &[f64]| {
+            let vx: f64 = jx.iter().zip(c).map(|(j, q)| j * q).sum();
+            let vy: f64 = jy.iter().zip(c).map(|(j, q)| j * q).sum();
+            0.5 * c
+                .iter()
+                .zip(&u)
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>()
+                + 0.25 * ((vx - tx).powi(2) + (vy - ty).powi(2))
+        };
+        assert!(
+            cost(&x) <= cost(&y) + 1e-6 * (1.0 + cost(&y)),
+            "case {t}: elastic cost {} > Clarabel's {}",
+            cost(&x),
+            cost(&y)
+        );
+        for (c, h) in &rows {
+            let most: f64 = c.iter().map(|x| x.abs()).sum();
+            let lhs: f64 = c.iter().zip(&x).map(|(a, b)| a * b).sum();
+            // On the row's own scale, 1 + |h| + Σ|c_j|·max|q̇_j|.
+            worst_short = worst_short.max((h.min(most) - lhs) / (1.0 + h.abs() + most));
+        }
+    }
+    eprintln!("{cases} elastic cases, {feasible} feasible, worst shortfall {worst_short:.2e}");
+    assert!(
+        cases >= 100 && feasible >= 50,
+        "{cases} cases, {feasible} feasible"
+    );
+    assert!(
+        worst_short <= 1e-4,
+        "rows short by {worst_short} of their size"
+    );
+}
