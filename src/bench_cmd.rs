@@ -242,7 +242,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             set.push(format!("namespace=\"bench{}\"", std::process::id()));
         }
         set.push(format!("node.wait=\"{}\"", c.wait.name()));
-        set.push(format!("lead_cycles={}", c.lead));
+        // The lead in cycles of this combination's rate.
+        set.push(format!("lead_ms={}", f64::from(c.lead) * 1e3 / c.rate));
         if args.pin {
             set.push("node.realtime=true".into());
         }

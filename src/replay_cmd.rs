@@ -178,7 +178,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
             first_reference: &first_reference,
             states: &states,
             default_structure,
-            gap_cycles: i64::from(config.deadline_cycles),
+            gap_cycles: i64::from(config.deadline_cycles()),
             dt: config.period_s(),
         };
         replayed = match args.ik {

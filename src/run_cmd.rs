@@ -196,6 +196,9 @@ pub fn prepare(args: &RunArgs) -> anyhow::Result<Prepared> {
     }
     overrides.extend(args.split.overrides(args.config.as_deref())?);
     let config = StackConfig::load(args.config.as_deref(), &overrides)?;
+    for warning in &config.warnings {
+        eprintln!("polyarm: {warning}");
+    }
     // The launcher sizes the shared memory of this half as its processes will open it.
     bus::half::set_half(&config.link);
     if config.link.linked() {
@@ -440,7 +443,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         .zip(&amax)
         .map(|(v, a)| v / a)
         .fold(0.0, f64::max)
-        + f64::from(config.deadline_cycles) * config.period_s();
+        + f64::from(config.deadline_cycles()) * config.period_s();
     // With --ik external: until a node `ik` shows up in the namespace.
     let mut awaiting_ik = external_ik.then(|| started + Duration::from_secs_f64(args.ik_timeout));
     if external_ik && !args.quiet {

@@ -390,8 +390,12 @@ pub fn human(s: &Value) -> String {
     if s["lead_cycles"].as_u64().is_some_and(|l| l > 0) {
         let m = &s["lead_margin_ns"];
         out += &format!(
-            "  lead {} cycles: misses {}  margin µs p50 {}  p1 {}  min {}\n",
+            "  lead {} cycles{}: misses {}  margin µs p50 {}  p1 {}  min {}\n",
             s["lead_cycles"],
+            match (s["lead_cycles"].as_f64(), s["rate_hz"].as_f64()) {
+                (Some(l), Some(r)) if r > 0.0 => format!(" ({:.2} ms)", l * 1e3 / r),
+                _ => String::new(),
+            },
             s["lead_misses"],
             us(&m["p50"]),
             us(&m["p1"]),

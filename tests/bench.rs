@@ -44,7 +44,8 @@ fn short_bench_report_is_self_consistent() {
             "--set",
             &format!("namespace=\"{ns}\""),
             "--set",
-            "deadline_cycles=50",
+            // 50 cycles at 500 Hz.
+            "deadline_ms=100",
         ])
         .arg("--out")
         .arg(&dir)
@@ -180,7 +181,7 @@ fn event_and_spin_waits_complete_the_task() {
                 "2",
                 "--no-figures",
                 "--set",
-                "deadline_cycles=50",
+                "deadline_ms=50",
                 "--set",
                 &format!("node.wait=\"{wait}\""),
             ],

@@ -10,7 +10,7 @@ use std::path::Path;
 use common::*;
 use serde_json::Value;
 
-const TEST_DEADLINE: &str = "deadline_cycles=50";
+const TEST_DEADLINE: &str = "deadline_ms=50";
 /// How near the tip must come to the inspection point, m (the summary's own bound).
 const REACH_M: f64 = 1e-3;
 

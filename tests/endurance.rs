@@ -21,7 +21,7 @@ fn twenty_second_soak_grows_nothing() {
             "5",
             "--no-figures",
             "--set",
-            "deadline_cycles=50",
+            "deadline_ms=50",
         ],
     );
     assert_eq!(code, 0, "{s:#}");

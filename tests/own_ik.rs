@@ -19,7 +19,7 @@ use common::*;
 /// as a difference (measured: 3.7e-9 m on the circle); 1e-6 m is the bound
 /// the built-in IKs meet too (tests/stack.rs).
 const TIP_BOUND_M: f64 = 1e-6;
-const TEST_DEADLINE: &str = "deadline_cycles=50";
+const TEST_DEADLINE: &str = "deadline_ms=50";
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))

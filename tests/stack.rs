@@ -18,7 +18,7 @@ use common::*;
 const TIP_BOUND_M: f64 = 1e-6;
 /// Stalls of 20–120 ms were measured on the 2-core VM: a 50-cycle deadline keeps
 /// the arm from braking on each of them, so tracking can be measured at all.
-const TEST_DEADLINE: &str = "deadline_cycles=50";
+const TEST_DEADLINE: &str = "deadline_ms=50";
 
 fn check_tracking(task: &str, ik: &str) {
     let _guard = serial();
@@ -162,7 +162,7 @@ fn structure_change_with_pinv_ik_holds_still() {
 #[test]
 fn live_ik_swap_resumes_within_limits() {
     let _guard = serial();
-    for lead in ["lead_cycles=0", "lead_cycles=2"] {
+    for lead in ["lead_ms=0", "lead_ms=2"] {
         let ns = namespace("swap");
         let mut p = Procs::new(&ns);
         let common = ["--set", "links=3", "--set", TEST_DEADLINE, "--set", lead];
@@ -242,7 +242,7 @@ fn a_lead_miss_brakes_then_resumes() {
     let _guard = serial();
     let ns = namespace("leadmiss");
     let mut p = Procs::new(&ns);
-    let common = ["--set", "links=3", "--set", "lead_cycles=2"];
+    let common = ["--set", "links=3", "--set", "lead_ms=2"];
     start_circle(&mut p, &common, "ik", &[]);
     std::thread::sleep(Duration::from_millis(1200));
     p.signal("ik", libc::SIGSTOP);

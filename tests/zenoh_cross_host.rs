@@ -27,7 +27,7 @@ use serde_json::Value;
 
 /// A lead that covers two link crossings and the two stages on the other
 /// host with room for this VM's stalls (the README's table: measured need).
-const LEAD: &str = "lead_cycles=8";
+const LEAD: &str = "lead_ms=8";
 
 /// `polyarm-link` beside `polyarm`, and no older than its sources: a test
 /// run of this package alone does not rebuild another package's binary.

@@ -69,7 +69,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let config_hash = config.stack_hash();
     let task_hash = bus::config::fnv1a(task.canonical_toml().as_bytes());
     let ns = config.namespace.clone();
-    let deadline_cycles = u64::from(config.deadline_cycles);
+    let deadline_cycles = u64::from(config.deadline_cycles());
     let warmup_limit = (config.startup_timeout_s * config.rate_hz).ceil() as u64;
 
     let node = topics::create_node("arm_sim", &ns)?;
@@ -82,8 +82,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     // The drive's brake from the fastest allowed speed of the slowest joint
     // (with lag, the velocity follows the brake late), plus the hold.
-    let drive =
-        kinematics::Drive::new(&amax, dt, config.arm.actuator_lag_s, config.deadline_cycles);
+    let drive = kinematics::Drive::new(
+        &amax,
+        dt,
+        config.arm.actuator_lag_s,
+        config.deadline_cycles(),
+    );
     let rest_bound_s = (0..n)
         .map(|i| {
             let (mut v, mut ticks) = (vmax[i], 0u64);
@@ -112,8 +116,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         newest_command: vec![0.0; n],
         newest_cycle: None,
         answered_cycle: None,
-        lead: config.lead_cycles,
-        defer_notify: config.lead_cycles > 0 && config.node.wait == bus::wait::WaitStrategy::Hybrid,
+        lead: config.lead_cycles(),
+        defer_notify: config.lead_cycles() > 0
+            && config.node.wait == bus::wait::WaitStrategy::Hybrid,
         notify_pending: false,
         newest_state_cycle: 0,
         newest_pipeline: false,

@@ -261,7 +261,16 @@ impl Default for NodeConfig {
 /// 2-core VM, 2 cycles gave the lowest p99 and the fewest lead misses of
 /// 1, 2 and 4, at the same CPU; the planner's and the IK's two wake-ups
 /// and compute need far less than one period, but this VM stalls them.
+/// As a time: 2 ms, the lead at every rate (`lead_ms`).
 pub const DEFAULT_LEAD_CYCLES: u32 = 2;
+pub const DEFAULT_LEAD_MS: f64 = 2.0;
+
+/// The default deadline, 3 ms: 3 cycles at 1 kHz, as it always was.
+pub const DEFAULT_DEADLINE_MS: f64 = 3.0;
+
+/// The most cycles a deadline may span (the certificate checks a plan per
+/// cycle of it: its cost grows with it).
+pub const MAX_DEADLINE_CYCLES: u32 = 100;
 
 /// The largest lead: the references ahead, plus a deadline's worth re-sent
 /// after a brake, stay well inside the 128-sample subscriber buffer.
@@ -280,13 +289,19 @@ pub struct StackConfig {
     /// Names the stack: services `polyarm/<namespace>/…`, files `iox2_<namespace>_…`.
     /// 1–32 characters of `[A-Za-z0-9_-]`.
     pub namespace: String,
-    /// Cycles without fresh input before `safety` brakes and `arm_sim` stops (1–100).
-    pub deadline_cycles: u32,
-    /// How many cycles ahead the planner and the IK work (0–64): on a state of
-    /// task cycle r they produce the reference for r + lead, which `safety`
-    /// keeps until that state comes. Then the sense→act path is arm_sim →
-    /// safety → arm_sim, two hops; 0 is lockstep, four hops every cycle.
-    pub lead_cycles: u32,
+    /// How long without fresh input before `safety` brakes and `arm_sim`
+    /// stops holding its last command, ms. In cycles (what the processes
+    /// count) it is rounded up: [`StackConfig::deadline_cycles`], 1–100 of
+    /// them. The old `deadline_cycles = N` is read as N periods, with a
+    /// warning.
+    pub deadline_ms: f64,
+    /// How far ahead the planner and the IK work, ms: on a state of task cycle
+    /// r they produce the reference for r + lead, which `safety` keeps until
+    /// that state comes. Then the sense→act path is arm_sim → safety →
+    /// arm_sim, two hops; 0 is lockstep, four hops every cycle. In cycles it
+    /// is rounded up: [`StackConfig::lead_cycles`], 0–64 of them. The old
+    /// `lead_cycles = N` is read as N periods, with a warning.
+    pub lead_ms: f64,
     /// How long `arm_sim` waits for the loop to close before giving up, seconds.
     pub startup_timeout_s: f64,
     /// Shared memory the stack may take in /dev/shm, MiB; absent: what /dev/shm
@@ -300,6 +315,10 @@ pub struct StackConfig {
     pub node: NodeConfig,
     /// The half of a stack split over two hosts (see [`crate::half`]).
     pub link: crate::half::LinkConfig,
+    /// One line each for what `load` read in an older form (printed by the
+    /// launcher and by each process that loads the file); never serialised.
+    #[serde(skip)]
+    pub warnings: Vec<String>,
 }
 
 impl Default for StackConfig {
@@ -309,8 +328,8 @@ impl Default for StackConfig {
             link_length: 1.0,
             rate_hz: 1000.0,
             namespace: "main".to_string(),
-            deadline_cycles: 3,
-            lead_cycles: DEFAULT_LEAD_CYCLES,
+            deadline_ms: DEFAULT_DEADLINE_MS,
+            lead_ms: DEFAULT_LEAD_MS,
             startup_timeout_s: 20.0,
             shm_limit_mib: None,
             ik: IkConfig::default(),
@@ -319,6 +338,7 @@ impl Default for StackConfig {
             arm: ArmConfig::default(),
             node: NodeConfig::default(),
             link: crate::half::LinkConfig::default(),
+            warnings: Vec::new(),
         }
     }
 }
@@ -348,6 +368,7 @@ impl StackConfig {
                 source_name: "defaults".into(),
                 reason: e.to_string(),
             })?;
+        let mut user_keys: Vec<String> = Vec::new();
         if let Some(path) = path {
             let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
                 path: path.display().to_string(),
@@ -357,18 +378,24 @@ impl StackConfig {
                 source_name: path.display().to_string(),
                 reason: one_line(&e.to_string()),
             })?;
+            user_keys.extend(file.keys().cloned());
             merge(&mut value, toml::Value::Table(file));
         }
         for text in overrides {
             apply_override(&mut value, text)?;
+            if let Some((key, _)) = text.split_once('=') {
+                user_keys.push(key.trim().to_string());
+            }
         }
-        let config: StackConfig =
+        let warnings = read_counts_of_cycles(&mut value, &user_keys)?;
+        let mut config: StackConfig =
             value
                 .try_into()
                 .map_err(|e: toml::de::Error| ConfigError::Parse {
                     source_name: path.map_or("overrides".to_string(), |p| p.display().to_string()),
                     reason: one_line(&e.to_string()),
                 })?;
+        config.warnings = warnings;
         config.validate()?;
         Ok(config)
     }
@@ -378,12 +405,31 @@ impl StackConfig {
     /// # Errors
     /// [`ConfigError::Parse`] or a validation error.
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
-        let config: StackConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+        let parse = |e: String| ConfigError::Parse {
             source_name: "text".into(),
-            reason: one_line(&e.to_string()),
-        })?;
+            reason: one_line(&e),
+        };
+        let table: toml::Table = toml::from_str(text).map_err(|e| parse(e.to_string()))?;
+        let user_keys: Vec<String> = table.keys().cloned().collect();
+        let mut value = toml::Value::Table(table);
+        let warnings = read_counts_of_cycles(&mut value, &user_keys)?;
+        let mut config: StackConfig = value
+            .try_into()
+            .map_err(|e: toml::de::Error| parse(e.to_string()))?;
+        config.warnings = warnings;
         config.validate()?;
         Ok(config)
+    }
+
+    /// The deadline in cycles: `deadline_ms` rounded up to whole periods
+    /// (at least 1). What safety, arm_sim and the certificate count (H).
+    pub fn deadline_cycles(&self) -> u32 {
+        ms_to_cycles(self.deadline_ms, self.rate_hz).max(1)
+    }
+
+    /// The lead in cycles: `lead_ms` rounded up to whole periods (0: lockstep).
+    pub fn lead_cycles(&self) -> u32 {
+        ms_to_cycles(self.lead_ms, self.rate_hz)
     }
 
     pub fn to_toml(&self) -> String {
@@ -420,18 +466,37 @@ impl StackConfig {
                 format!("'{}' must be {}", self.namespace, crate::half::NAME_RULE),
             );
         }
-        if !(1..=100).contains(&self.deadline_cycles) {
+        if !(self.deadline_ms.is_finite() && self.deadline_ms > 0.0) {
             return bad(
-                "deadline_cycles",
-                format!("= {} is outside 1..=100", self.deadline_cycles),
+                "deadline_ms",
+                format!("= {} must be finite and > 0", self.deadline_ms),
             );
         }
-        if self.lead_cycles > MAX_LEAD_CYCLES {
+        if self.deadline_cycles() > MAX_DEADLINE_CYCLES {
             return bad(
-                "lead_cycles",
+                "deadline_ms",
                 format!(
-                    "= {} is outside 0..={MAX_LEAD_CYCLES} (the references ahead must fit a subscriber's buffer)",
-                    self.lead_cycles
+                    "= {} is {} cycles at rate_hz = {}: at most {MAX_DEADLINE_CYCLES} (the certificate checks a plan per cycle of it)",
+                    self.deadline_ms,
+                    self.deadline_cycles(),
+                    self.rate_hz
+                ),
+            );
+        }
+        if !(self.lead_ms.is_finite() && self.lead_ms >= 0.0) {
+            return bad(
+                "lead_ms",
+                format!("= {} must be finite and >= 0", self.lead_ms),
+            );
+        }
+        if self.lead_cycles() > MAX_LEAD_CYCLES {
+            return bad(
+                "lead_ms",
+                format!(
+                    "= {} is {} cycles at rate_hz = {}: at most {MAX_LEAD_CYCLES} (the references ahead must fit a subscriber's buffer)",
+                    self.lead_ms,
+                    self.lead_cycles(),
+                    self.rate_hz
                 ),
             );
         }
@@ -585,6 +650,63 @@ pub fn fnv1a(bytes: &[u8]) -> u64 {
 
 fn one_line(text: &str) -> String {
     text.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+/// `ms` at `rate_hz` in whole periods, rounded up (a hair of rounding below
+/// a whole number of periods counts as that number).
+fn ms_to_cycles(ms: f64, rate_hz: f64) -> u32 {
+    let cycles = (ms * 1e-3 * rate_hz - 1e-9).ceil();
+    if cycles.is_finite() && cycles > 0.0 {
+        cycles.min(f64::from(u32::MAX)) as u32
+    } else {
+        0
+    }
+}
+
+/// The old keys `deadline_cycles` and `lead_cycles` (counts of cycles,
+/// which shrink in time as the rate grows) are read as that many periods at
+/// the configured rate, into `deadline_ms` and `lead_ms`, with one warning
+/// line each; given beside the new key they are refused.
+fn read_counts_of_cycles(
+    value: &mut toml::Value,
+    user_keys: &[String],
+) -> Result<Vec<String>, ConfigError> {
+    let mut warnings = Vec::new();
+    let Some(root) = value.as_table_mut() else {
+        return Ok(warnings);
+    };
+    let rate = match root.get("rate_hz") {
+        Some(toml::Value::Float(r)) => *r,
+        Some(toml::Value::Integer(r)) => *r as f64,
+        _ => StackConfig::default().rate_hz,
+    };
+    for (old, new) in [
+        ("deadline_cycles", "deadline_ms"),
+        ("lead_cycles", "lead_ms"),
+    ] {
+        let Some(count) = root.remove(old) else {
+            continue;
+        };
+        let invalid = |reason: String| ConfigError::Invalid {
+            key: old.into(),
+            reason,
+        };
+        if user_keys.iter().any(|k| k == new) {
+            return Err(invalid(format!(
+                "and {new} are both set: {new} alone says the same at every rate"
+            )));
+        }
+        let cycles = count
+            .as_integer()
+            .filter(|c| *c >= 0)
+            .ok_or_else(|| invalid(format!("= {count} must be a whole number >= 0")))?;
+        let ms = cycles as f64 * 1e3 / rate;
+        warnings.push(format!(
+            "config: {old} = {cycles} counts cycles, which shrink as the rate grows; read as {new} = {ms} (at rate_hz = {rate}): set {new} instead"
+        ));
+        root.insert(new.into(), toml::Value::Float(ms));
+    }
+    Ok(warnings)
 }
 
 fn merge(base: &mut toml::Value, over: toml::Value) {

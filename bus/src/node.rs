@@ -37,6 +37,9 @@ impl CommonArgs {
             overrides.push(format!("namespace=\"{ns}\""));
         }
         let config = StackConfig::load(self.config.as_deref(), &overrides)?;
+        for warning in &config.warnings {
+            tracing::warn!("{warning}");
+        }
         crate::half::set_half(&config.link);
         Ok(config)
     }

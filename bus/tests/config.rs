@@ -52,7 +52,11 @@ fn errors_name_the_key() {
         (&["namespace=\"a/b\""], "namespace"),
         (&["rate_hz=nan"], "rate_hz"),
         (&["safety.feedback_gain=2.0"], "safety.feedback_gain"),
-        (&["deadline_cycles=0"], "deadline_cycles"),
+        (&["deadline_ms=0"], "deadline_ms"),
+        (&["deadline_ms=101"], "at most 100"),
+        (&["rate_hz=10000", "lead_ms=7"], "at most 64"),
+        (&["deadline_cycles=2.5"], "whole number"),
+        (&["deadline_cycles=5", "deadline_ms=5"], "both set"),
         (&["links"], "key=value"),
     ];
     for (sets, needle) in cases {
@@ -133,4 +137,56 @@ fn realtime_is_auto_by_default_and_takes_true_false_or_auto() {
         err.contains("node.realtime") && err.contains("auto") && !err.contains('\n'),
         "{err}"
     );
+}
+
+/// Deadlines and leads are times: the same config means the same time at
+/// every rate, in whole periods rounded up. The old counts of cycles still
+/// load, as that many periods at the configured rate, with one warning each.
+#[test]
+fn deadline_and_lead_are_times() {
+    let at = |sets: &[&str]| {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        StackConfig::load(None, &sets).unwrap()
+    };
+    let d = at(&[]);
+    assert_eq!((d.deadline_ms, d.lead_ms), (3.0, 2.0));
+    assert_eq!((d.deadline_cycles(), d.lead_cycles()), (3, 2));
+    assert!(d.warnings.is_empty());
+    for (rate, deadline, lead) in [(100, 1, 1), (1000, 3, 2), (3000, 9, 6), (10_000, 30, 20)] {
+        let c = at(&[&format!("rate_hz={rate}")]);
+        assert_eq!(
+            (c.deadline_cycles(), c.lead_cycles()),
+            (deadline, lead),
+            "{rate} Hz"
+        );
+    }
+    assert_eq!(at(&["lead_ms=0"]).lead_cycles(), 0);
+    // Old keys: N periods, a warning naming the new key, and nothing old
+    // written back (what the launcher passes its processes).
+    let old = at(&["rate_hz=2000", "deadline_cycles=5", "lead_cycles=3"]);
+    assert_eq!((old.deadline_ms, old.lead_ms), (2.5, 1.5));
+    assert_eq!((old.deadline_cycles(), old.lead_cycles()), (5, 3));
+    assert_eq!(old.warnings.len(), 2, "{:?}", old.warnings);
+    assert!(old.warnings.iter().all(|w| !w.contains('\n')));
+    assert!(
+        old.warnings[0].contains("deadline_ms = 2.5"),
+        "{}",
+        old.warnings[0]
+    );
+    let written = old.to_toml();
+    assert!(!written.contains("_cycles"), "{written}");
+    let back = StackConfig::from_toml(&written).unwrap();
+    assert_eq!((back.deadline_cycles(), back.lead_cycles()), (5, 3));
+    assert!(back.warnings.is_empty());
+    // From a file too.
+    let dir = std::env::temp_dir().join(format!("polyarm-config-times-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("old.toml");
+    std::fs::write(&file, "deadline_cycles = 50\n").unwrap();
+    let c = StackConfig::load(Some(&file), &[]).unwrap();
+    assert_eq!(
+        (c.deadline_ms, c.deadline_cycles(), c.warnings.len()),
+        (50.0, 50, 1)
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
 }

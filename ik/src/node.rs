@@ -101,7 +101,7 @@ pub fn run_plugin<P: IkPlugin>(
     let dt = config.period_s();
     let config_hash = config.stack_hash();
     let ns = config.namespace.clone();
-    let gap_cycles = u64::from(config.deadline_cycles);
+    let gap_cycles = u64::from(config.deadline_cycles());
 
     let node = topics::create_node("ik", &ns)?;
     let setpoints = topics::setpoint_inlet(&node, &ns)?;

@@ -159,7 +159,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             })
             .collect(),
         realtime: bus::node::apply_realtime(&config, 1, 80),
-        lead_cycles: config.lead_cycles,
+        lead_cycles: config.lead_cycles(),
         ..Default::default()
     };
     // The floor copies its input forward: this sample, with the state's first joints.
@@ -181,11 +181,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         sum_sq: 0.0,
         hist: bus::stats::latency_histogram(),
         sent_done: false,
-        lead: i64::from(config.lead_cycles),
+        lead: i64::from(config.lead_cycles()),
         last_run_cycle: None,
         next_emit: -1,
         held_states: 0,
-        resend_every: u64::from(config.deadline_cycles.max(1)),
+        resend_every: u64::from(config.deadline_cycles().max(1)),
         report,
     };
     let result = runtime.run(&mut stage, &[&state], None);

@@ -53,7 +53,7 @@ fn case(n: usize) -> Case {
         &config.acceleration_limits(),
         config.period_s(),
         0.0,
-        config.deadline_cycles,
+        config.deadline_cycles(),
     );
     let mut q: Vec<f64> = (0..n)
         .map(|i| if i % 2 == 0 { 0.02 } else { -0.02 } * (6.0 / n as f64))

@@ -264,12 +264,15 @@ impl Certifier {
         let result = self.check(joints, velocity, command);
         self.counts.refused += u64::from(result.is_err());
         self.counts.over_budget += u64::from(result == Err(Breach::OverBudget));
-        if let Err(Breach::Obstacle {
-            hold, tick, link, ..
-        }) = result
-        {
-            self.last_breach_at = Some((hold + 1, tick, link));
-        }
+        // The hint is a place to look first, never a verdict: a pass (or a
+        // refusal elsewhere) retires it, so it cannot spend the budget of
+        // every cycle after it.
+        self.last_breach_at = match result {
+            Err(Breach::Obstacle {
+                hold, tick, link, ..
+            }) => Some((hold + 1, tick, link)),
+            _ => None,
+        };
         result
     }
 
@@ -282,6 +285,11 @@ impl Certifier {
             let w = velocity[i].abs().max(command[i].abs());
             self.travel[i] =
                 f64::from(hold + 1) * self.drive.dt * w + self.drive.brake_travel_bound(i, w);
+        }
+        // Speeds so large that the bounds overflow (finite, but beyond 1e150)
+        // would make them NaN, which no comparison below may read as room.
+        if !self.travel.iter().all(|t| t.is_finite()) {
+            return Err(Breach::Unsettled);
         }
         let reuse = self.screened.is_some()
             && self.screened_joints == joints
@@ -337,7 +345,8 @@ impl Certifier {
                     clearance: d,
                 });
             }
-            if d - self.bound[j] < self.margin {
+            // A NaN bound is watched, never settled.
+            if !has_room(d - self.bound[j], self.margin) {
                 self.watched.push(j);
             }
         }
@@ -538,6 +547,10 @@ impl Certifier {
         self.points_at_q();
         let d = self.link_clearance_now(link);
         self.counts.link_checks += 1;
+        if d >= self.margin {
+            // Nothing there now: the full check decides, and the hint retires.
+            self.last_breach_at = None;
+        }
         (d < self.margin).then_some(Breach::Obstacle {
             hold: m - 1,
             tick,
@@ -672,7 +685,10 @@ impl Certifier {
         }
         self.link_bounds();
         self.unsettled_link = self.watched.iter().copied().find(|&j| {
-            self.link_clearance[j] - (self.bound[j] - self.link_bound_then[j]) < self.margin
+            !has_room(
+                self.link_clearance[j] - (self.bound[j] - self.link_bound_then[j]),
+                self.margin,
+            )
         });
         let links_ok = self.unsettled_link.is_none();
         let widest = self.bound.iter().copied().fold(0.0, f64::max);
@@ -727,6 +743,14 @@ impl Certifier {
             .map(|s| kinematics::collision::segment_distance(a, b, s[0], s[1]))
             .fold(f64::INFINITY, f64::min)
     }
+}
+
+/// Whether `clearance` keeps `margin`: false for NaN, so that no bound that
+/// went NaN ever reads as room.
+fn has_room(clearance: f64, margin: f64) -> bool {
+    clearance
+        .partial_cmp(&margin)
+        .is_some_and(|o| o != std::cmp::Ordering::Less)
 }
 
 /// (cos x, sin x) for |x| ≤ 0.5, by their Taylor series to x¹⁶ and x¹⁵.
@@ -921,6 +945,52 @@ mod tests {
         }
         // Without begin_cycle the spent work adds up.
         assert_eq!(enough.certify(&q, &slow, &slow), Err(Breach::OverBudget));
+    }
+
+    /// Speeds so large (finite) that the travel bounds overflow are refused,
+    /// never settled by a NaN bound (found by an independent review: 1e155
+    /// rad/s passed before).
+    #[test]
+    fn speeds_that_overflow_the_bounds_are_refused() {
+        let q = [std::f64::consts::FRAC_PI_2, 0.0];
+        let inf = [f64::INFINITY; 2];
+        for w in [1e150, 1e155, 1e200, f64::MAX] {
+            // No position bounds (the stack's default), so only the obstacle
+            // check can refuse.
+            let drive = Drive::new(&[10.0, 10.0], 0.01, 0.0, 0);
+            let arm = Arm::new(2, 1.0).unwrap();
+            let mut c = Certifier::new(arm, drive, &wall_at(0.2), 0.05, 0.01, &[-inf[0]; 2], &inf);
+            let v = [-w, 0.0];
+            assert!(c.certify(&q, &v, &v).is_err(), "{w} rad/s passed");
+        }
+    }
+
+    /// A refusal's hint never starves later commands of budget: a command
+    /// that fits the budget on a fresh certifier passes again by the second
+    /// cycle after a refusal elsewhere left its hint (found by an
+    /// independent review: it was refused as over budget forever).
+    #[test]
+    fn a_stale_hint_does_not_lock_the_budget() {
+        let q = [0.0, 0.0];
+        let slow = [0.5, 0.0];
+        let wall = || wall_at(2.08);
+        let mut fresh = certifier(&wall(), 2, 0.0);
+        assert!(fresh.certify(&q, &slow, &slow).is_ok());
+        let budget = fresh.counts().plan_ticks * 2 + 4;
+        let mut c = certifier(&wall(), 2, 0.0).with_budget(budget);
+        // As a refusal late in a plan leaves it: plan 3, tick 14, link 1
+        // (probing there costs 28 link-ticks, more than the budget leaves).
+        c.last_breach_at = Some((3, 14, 1));
+        let passed_by = (0..2).position(|_| {
+            c.begin_cycle();
+            c.certify(&q, &slow, &slow).is_ok()
+        });
+        assert!(
+            passed_by.is_some(),
+            "over budget every cycle: {:?}",
+            c.counts()
+        );
+        assert!(c.last_breach_at.is_none());
     }
 
     /// The bound settles far commands without simulating a plan.

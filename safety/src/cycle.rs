@@ -65,7 +65,7 @@ impl FilterCycle {
                 // The certificate judges every answer: a bounded elastic
                 // answer beats a millisecond of Clarabel.
                 elastic: true,
-                hold_cycles: config.deadline_cycles,
+                hold_cycles: config.deadline_cycles(),
                 ..FilterSettings::new(dt, config.safety.tip_weight)
             },
         )?
@@ -74,7 +74,7 @@ impl FilterCycle {
             &config.acceleration_limits(),
             dt,
             config.arm.actuator_lag_s,
-            config.deadline_cycles,
+            config.deadline_cycles(),
         );
         let certifier = Certifier::new(
             arm,

@@ -169,9 +169,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         filter,
         config_hash,
         task_hash,
-        deadline_cycles: u64::from(config.deadline_cycles),
+        deadline_cycles: u64::from(config.deadline_cycles()),
         floor: args.floor,
-        lead: config.lead_cycles,
+        lead: config.lead_cycles(),
         period_ns: (dt * 1e9).round() as u64,
         tick_lateness_ns: 0,
         announced_tick_ns: 0,
@@ -193,7 +193,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             alpha_rate_max_per_s: alpha_bound.0,
             alpha_rate_bound_by: alpha_bound.1,
             realtime: bus::node::apply_realtime(&config, 1, 85),
-            lead_cycles: config.lead_cycles,
+            lead_cycles: config.lead_cycles(),
             ..Default::default()
         },
     };

@@ -43,7 +43,7 @@ fn a_safety_cycle_allocates_nothing() {
     });
     let wall = vec![vec![Vector2::new(-5.0, 2.2), Vector2::new(5.0, 2.2)]];
     let mut barriers = Barriers::new(&arm, &config.safety, &wall);
-    let drive = kinematics::Drive::new(&amax, 0.001, 0.0, config.deadline_cycles);
+    let drive = kinematics::Drive::new(&amax, 0.001, 0.0, config.deadline_cycles());
     let mut certifier = safety::certify::Certifier::new(
         arm,
         drive,

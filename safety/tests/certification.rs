@@ -230,7 +230,7 @@ impl Setup {
         let l = self.link_length();
         c.links = self.n;
         c.link_length = l;
-        c.deadline_cycles = self.hold;
+        c.deadline_ms = f64::from(self.hold) * 1e3 / c.rate_hz;
         c.arm.actuator_lag_s = self.lag;
         // The tip about as fast for every n: 3 rad/s per joint at n ≤ 6.
         let v = 3.0 * 6.0 / self.n.max(6) as f64;

@@ -71,7 +71,7 @@ EXTRA = []
 
 def common(ns, lead, out, summary):
     return ["run", "--task", "circle", "--no-record", "--no-figures", "--set", f'namespace="{ns}"',
-            "--set", f"lead_cycles={lead}", "--out", str(out), "--summary", str(summary), *EXTRA]
+            "--set", f"lead_ms={lead}", "--out", str(out), "--summary", str(summary), *EXTRA]
 
 
 def local_run(hosts, lead, out):
