@@ -1,8 +1,10 @@
 //! `polyarm bench`: the real four-process stack for each combination of rate,
 //! links, IK and wait strategy, and in the same run a floor pipeline (the same
 //! processes, hops, message sizes and wait strategy, each stage copying its
-//! input forward). The stack's latency is reported absolutely and as a ratio
-//! to the floor's, which is the figure that holds on a noisy machine.
+//! input forward), and with a lead a second floor, the raw two-hop ring
+//! (`crate::ring`: two processes, the same ports, wait and scheduling, no
+//! work). The stack's latency is reported absolutely and as a ratio to each
+//! floor's, which is the figure that holds on a noisy machine.
 //! Latencies are corrected for coordinated omission at the cycle period.
 
 use std::path::{Path, PathBuf};
@@ -21,7 +23,7 @@ use crate::bench_report::{add_floor_ratios, markdown, max_rate_held, versus_base
 #[command(name = "polyarm bench")]
 pub struct BenchArgs {
     /// Control rates, Hz.
-    #[arg(long, value_delimiter = ',', default_value = "500,1000,2000,4000")]
+    #[arg(long, value_delimiter = ',', default_value = "1000,4000,10000")]
     pub rates: Vec<f64>,
     /// Link counts.
     #[arg(long, value_delimiter = ',', default_value = "6,24,100")]
@@ -109,6 +111,8 @@ impl Combo {
     fn label(&self) -> String {
         let ik = if self.kind == "floor" {
             "copy".to_string()
+        } else if self.kind == "ring" {
+            "none".to_string()
         } else {
             self.ik.name().to_string()
         };
@@ -203,6 +207,11 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
                             ik,
                         };
                         combos.push(combo("floor", Build::This, SolverKind::Polygon));
+                        // The second floor: the raw two-hop ring, with a lead
+                        // only (in lockstep the stack's path is four hops).
+                        if lead > 0 {
+                            combos.push(combo("ring", Build::This, SolverKind::Polygon));
+                        }
                         for &ik in &args.ik {
                             // Alternate which build goes first, so that a
                             // drift of the machine falls on both alike.
@@ -246,6 +255,12 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         set.push(format!("lead_ms={}", f64::from(c.lead) * 1e3 / c.rate));
         if args.pin {
             set.push("node.realtime=true".into());
+        }
+        if c.kind == "ring" {
+            let ring =
+                crate::bench_ring::measure(&set, c.rate, c.links, args.duration, &dir, &label)?;
+            runs.push(ring_entry(c, ring));
+            continue;
         }
         let run_args = RunArgs {
             config: None,
@@ -382,6 +397,24 @@ fn copy_hgrm(s: &Value, dir: &Path, label: &str) -> Vec<String> {
     names
 }
 
+/// The ring's entry, with the fields every entry has.
+fn ring_entry(c: &Combo, mut ring: Value) -> Value {
+    let common = json!({
+        "kind": c.kind,
+        "build": c.build.name(),
+        "round": c.round + 1,
+        "rate_hz": c.rate,
+        "links": c.links,
+        "ik": "none",
+        "wait": c.wait.name(),
+        "lead_cycles": c.lead,
+    });
+    if let (Some(r), Some(m)) = (ring.as_object_mut(), common.as_object()) {
+        r.extend(m.clone());
+    }
+    ring
+}
+
 fn entry(c: &Combo, s: &Value, hgrm: Vec<String>) -> Value {
     let num = |k: &str| s.get(k).cloned().unwrap_or(Value::Null);
     let on_time = s["on_time_cycles"].as_u64().unwrap_or(0);
@@ -396,6 +429,8 @@ fn entry(c: &Combo, s: &Value, hgrm: Vec<String>) -> Value {
         "wait": c.wait.name(),
         "lead_cycles": c.lead,
         "lead_misses": num("lead_misses"),
+        "lead_miss_causes": num("lead_miss_causes"),
+        "lead_misses_after_clock_stall": num("lead_misses_after_clock_stall"),
         "lead_margin_ns": num("lead_margin_ns"),
         // It ran and reported; lost and late cycles are data, not a failure.
         "completed": s["cycles"].as_u64().is_some_and(|c| c > 0),

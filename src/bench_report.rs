@@ -7,7 +7,8 @@ use serde_json::{json, Value};
 const HELD_LATE_FRACTION: f64 = 0.001;
 
 /// For each stack entry, its p50 and p99 over the floor's of the same rate,
-/// links, wait strategy and lead.
+/// links, wait strategy and lead; for each stack and floor entry with a
+/// lead, also over the raw two-hop ring's of the same round (`vs_ring`).
 pub fn add_floor_ratios(runs: &mut [Value]) {
     let floors: Vec<Value> = runs
         .iter()
@@ -27,6 +28,30 @@ pub fn add_floor_ratios(runs: &mut [Value]) {
             (b > 0.0).then_some(a / b)
         };
         r["vs_floor"] = json!({"p50": ratio("p50"), "p99": ratio("p99")});
+    }
+    // Over the second floor, the raw two-hop ring, where one ran (a lead).
+    let rings: Vec<Value> = runs
+        .iter()
+        .filter(|r| r["kind"] == "ring")
+        .cloned()
+        .collect();
+    for r in runs
+        .iter_mut()
+        .filter(|r| r["kind"] == "stack" || r["kind"] == "floor")
+    {
+        let ring = rings.iter().find(|f| {
+            f["rate_hz"] == r["rate_hz"]
+                && f["links"] == r["links"]
+                && f["wait"] == r["wait"]
+                && f["lead_cycles"] == r["lead_cycles"]
+                && f["round"] == r["round"]
+        });
+        let ratio = |q: &str| {
+            let a = r["latency_ns"]["end_to_end"][q].as_f64()?;
+            let b = ring?["latency_ns"]["end_to_end"][q].as_f64()?;
+            (b > 0.0).then_some(a / b)
+        };
+        r["vs_ring"] = json!({"p50": ratio("p50"), "p99": ratio("p99")});
     }
 }
 
@@ -167,8 +192,8 @@ pub fn markdown(report: &Value) -> String {
         "Machine: {} CPUs, {}; {}; {} s per run; latency µs, corrected for coordinated omission.\n\n",
         m["cpus"], m["cpu_model"].as_str().unwrap_or("?"), m["date_utc"].as_str().unwrap_or("?"), report["duration_s"]
     );
-    out += "| kind | wait | lead | rate Hz | n | ik | cycles | late % | lost | lead misses | lead margin p50 / p1 / min | e2e p50 | p99 | p99.9 | max | raw p50 | raw p99 | p50 ×floor | p99 ×floor | IK p50 | filter p50 | CPU % arm_sim / safety / planner / ik | CPU % all |\n";
-    out += "| --- | --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: |\n";
+    out += "| kind | wait | lead | rate Hz | n | ik | cycles | late % | lost | lead misses (setpoint / IK start / IK work / delivery / none) | lead margin p50 / p1 / min | e2e p50 | p99 | p99.9 | max | raw p50 | raw p99 | p50 ×floor | p99 ×floor | p50 ×ring | IK p50 | filter p50 | CPU % arm_sim / safety / planner / ik | CPU % all |\n";
+    out += "| --- | --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: |\n";
     for r in report["runs"].as_array().into_iter().flatten() {
         let e = &r["latency_ns"]["end_to_end"];
         let raw = &r["latency_ns_raw"]["end_to_end"];
@@ -180,7 +205,7 @@ pub fn markdown(report: &Value) -> String {
             .as_object()
             .map_or(0.0, |c| c.values().filter_map(Value::as_f64).sum());
         out += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.0} / {:.0} / {:.0} / {:.0} | {:.0} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.0} / {:.0} / {:.0} / {:.0} | {:.0} |\n",
             match r["build"].as_str() {
                 Some("baseline") => format!("{} (baseline)", r["kind"].as_str().unwrap_or("?")),
                 _ => r["kind"].as_str().unwrap_or("?").to_string(),
@@ -193,8 +218,8 @@ pub fn markdown(report: &Value) -> String {
             r["cycles"],
             if cycles > 0.0 { format!("{:.2}", 100.0 * late / cycles) } else { "-".into() },
             r["lost_cycles"],
-            if lead { r["lead_misses"].to_string() } else { "-".into() },
-            if lead {
+            if lead && r["kind"] != "ring" { lead_misses(r) } else { "-".into() },
+            if lead && r["kind"] != "ring" {
                 let m = &r["lead_margin_ns"];
                 format!(
                     "{} / {} / {}",
@@ -213,6 +238,7 @@ pub fn markdown(report: &Value) -> String {
             us(&raw["p99"]),
             ratio(&r["vs_floor"]["p50"]),
             ratio(&r["vs_floor"]["p99"]),
+            ratio(&r["vs_ring"]["p50"]),
             us(&r["compute_ns"]["ik"]["p50"]),
             us(&r["compute_ns"]["safety"]["p50"]),
             share("arm_sim"),
@@ -221,6 +247,24 @@ pub fn markdown(report: &Value) -> String {
             share("ik"),
             100.0 * cpu
         );
+    }
+    // The scheduling each kind of run got (its first run), as the summary says it.
+    let mut kinds_seen: Vec<&str> = Vec::new();
+    for r in report["runs"].as_array().into_iter().flatten() {
+        let kind = r["kind"].as_str().unwrap_or("?");
+        if kinds_seen.contains(&kind) {
+            continue;
+        }
+        kinds_seen.push(kind);
+        if let Some(line) = crate::summary::scheduling_line(r) {
+            if kinds_seen.len() == 1 {
+                out += "\n";
+            }
+            out += &format!(
+                "- {kind}: {}\n",
+                line.trim().trim_start_matches("scheduling: ")
+            );
+        }
     }
     let versus = report["versus_baseline"]
         .as_array()
@@ -284,4 +328,28 @@ pub fn markdown(report: &Value) -> String {
         );
     }
     out
+}
+
+/// "3 (1 / 0 / 2 / 0 / 0, 2 after a stall)": the misses, then by cause in
+/// the order of the column's name, and those within the lead after a clock
+/// stall; just the count for a report without causes.
+fn lead_misses(r: &Value) -> String {
+    let c = &r["lead_miss_causes"];
+    let keys = [
+        "late_setpoint",
+        "ik_started_late",
+        "ik_work",
+        "late_delivery",
+        "no_reference",
+    ];
+    if c.is_object() {
+        let parts: Vec<String> = keys.iter().map(|k| c[k].to_string()).collect();
+        let stalls = match r["lead_misses_after_clock_stall"].as_u64() {
+            Some(k) if k > 0 => format!(", {k} after a stall"),
+            _ => String::new(),
+        };
+        format!("{} ({}{stalls})", r["lead_misses"], parts.join(" / "))
+    } else {
+        r["lead_misses"].to_string()
+    }
 }

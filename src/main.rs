@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 mod bench_cmd;
 mod bench_report;
+mod bench_ring;
 mod chaos_cmd;
 mod claims_cmd;
 mod figures;
@@ -19,6 +20,7 @@ mod ik_cmd;
 mod record_cmd;
 mod replay_cmd;
 mod replay_live;
+mod ring;
 mod run_cmd;
 mod search_cmd;
 mod split_args;
@@ -68,6 +70,9 @@ enum Command {
         #[arg(long, default_value = "main")]
         namespace: String,
     },
+    /// One end of the bench's raw two-hop ring (started by `polyarm bench`).
+    #[command(hide = true)]
+    Ring(ring::RingArgs),
     /// Run one process of the stack in this terminal (same as its own binary).
     Node {
         role: Role,
@@ -125,6 +130,7 @@ fn command() -> anyhow::Result<ExitCode> {
         Some(Command::Bench(args)) => bench_cmd::run(args),
         Some(Command::Chaos(args)) => chaos_cmd::run(args),
         Some(Command::Node { role, args }) => Ok(node(role, args)),
+        Some(Command::Ring(args)) => ring::run(args),
         Some(Command::Run(args)) => run_cmd::run(args),
         Some(Command::Record(args)) => record_cmd::record(args),
         Some(Command::Export(args)) => record_cmd::export(args),

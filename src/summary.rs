@@ -193,6 +193,8 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "superseded_cycles": num(a, "superseded_cycles"),
         "lead_cycles": num(s, "lead_cycles"),
         "lead_misses": num(s, "lead_misses"),
+        "lead_miss_causes": num(s, "lead_miss_causes"),
+        "lead_misses_after_clock_stall": num(s, "lead_misses_after_clock_stall"),
         "lead_margin_ns": num(s, "lead_margin_ns"),
         "limit_violations": num(a, "limit_violations"),
         "disturbance": json!({
@@ -390,13 +392,14 @@ pub fn human(s: &Value) -> String {
     if s["lead_cycles"].as_u64().is_some_and(|l| l > 0) {
         let m = &s["lead_margin_ns"];
         out += &format!(
-            "  lead {} cycles{}: misses {}  margin µs p50 {}  p1 {}  min {}\n",
+            "  lead {} cycles{}: misses {}{}  margin µs p50 {}  p1 {}  min {}\n",
             s["lead_cycles"],
             match (s["lead_cycles"].as_f64(), s["rate_hz"].as_f64()) {
                 (Some(l), Some(r)) if r > 0.0 => format!(" ({:.2} ms)", l * 1e3 / r),
                 _ => String::new(),
             },
             s["lead_misses"],
+            miss_causes(&s["lead_miss_causes"], &s["lead_misses_after_clock_stall"]),
             us(&m["p50"]),
             us(&m["p1"]),
             m["min"]
@@ -439,7 +442,7 @@ fn joined(list: &Value) -> String {
 
 /// The lines every half has: memory, geometry, recording, link, run folder.
 /// `  scheduling: arm_sim SCHED_FIFO 90 on CPU 0, …`: what each process got.
-fn scheduling_line(s: &Value) -> Option<String> {
+pub(crate) fn scheduling_line(s: &Value) -> Option<String> {
     let roles = s["realtime"].as_object()?;
     let parts: Vec<String> = roles
         .iter()
@@ -569,4 +572,34 @@ fn finish_human(s: &Value, mut out: String) -> String {
         out += &format!("  figures not drawn: {f}\n");
     }
     out
+}
+
+/// The lead misses by cause, for the human summary: " (late setpoint 2,
+/// IK started late 1; 1 after a clock stall)", only the causes that
+/// occurred; "" for none.
+fn miss_causes(c: &Value, after_stall: &Value) -> String {
+    let names = [
+        ("late_setpoint", "late setpoint"),
+        ("ik_started_late", "IK started late"),
+        ("ik_work", "IK's work"),
+        ("late_delivery", "late delivery"),
+        ("no_reference", "none came"),
+    ];
+    let parts: Vec<String> = names
+        .iter()
+        .filter_map(|(key, name)| {
+            c[key]
+                .as_u64()
+                .filter(|&v| v > 0)
+                .map(|v| format!("{name} {v}"))
+        })
+        .collect();
+    if parts.is_empty() {
+        return String::new();
+    }
+    let stalls = match after_stall.as_u64() {
+        Some(0) | None => String::new(),
+        Some(k) => format!("; {k} after a clock stall"),
+    };
+    format!(" ({}{stalls})", parts.join(", "))
 }

@@ -1,7 +1,8 @@
 //! A few seconds of `polyarm bench`: the report is produced and consistent
-//! (lockstep and pipelined side by side, each with its floor, percentiles
-//! monotone, cycles = delivered + superseded + lost, every histogram file
-//! readable, CPU per process). No timing is asserted.
+//! (lockstep and pipelined side by side, each with its floor, and with a
+//! lead the raw two-hop ring; percentiles monotone, cycles = delivered +
+//! superseded + lost, every histogram file readable, CPU per process). No
+//! timing is asserted.
 
 mod common;
 
@@ -60,7 +61,46 @@ fn short_bench_report_is_self_consistent() {
         String::from_utf8_lossy(&out.stderr)
     );
     let report: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    let runs = report["runs"].as_array().unwrap();
+    let all = report["runs"].as_array().unwrap();
+    assert_eq!(all.len(), 5);
+    // The raw two-hop ring: its two ends, the same counts as the stack's.
+    let ring = all
+        .iter()
+        .find(|r| r["kind"] == "ring")
+        .expect("a ring run for the lead");
+    assert_eq!(ring["lead_cycles"], 1);
+    assert_eq!(ring["ok"], true, "{ring:#}");
+    let ring_cycles = ring["cycles"].as_u64().unwrap();
+    assert_eq!(ring_cycles, 1000, "2 s at 500 Hz once the ring closed");
+    let answered: u64 = [
+        "on_time_cycles",
+        "late_cycles",
+        "superseded_cycles",
+        "lost_cycles",
+    ]
+    .iter()
+    .map(|k| ring[*k].as_u64().unwrap())
+    .sum();
+    assert_eq!(answered, ring_cycles, "{ring:#}");
+    monotone(&ring["latency_ns"]["end_to_end"], "ring end_to_end");
+    monotone(&ring["latency_ns_raw"]["end_to_end"], "ring raw end_to_end");
+    assert_eq!(
+        ring["latency_ns_raw"]["end_to_end"]["count"]
+            .as_u64()
+            .unwrap(),
+        ring["on_time_cycles"].as_u64().unwrap() + ring["late_cycles"].as_u64().unwrap()
+    );
+    let ring_cpu = ring["cpu_share"].as_object().unwrap();
+    assert_eq!(ring_cpu.len(), 2, "{ring_cpu:?}");
+    assert!(ring_cpu
+        .values()
+        .all(|v| (0.0..=1.5).contains(&v.as_f64().unwrap())));
+    assert!(ring["realtime"]["arm_sim"].is_object() && ring["realtime"]["safety"].is_object());
+    let runs: Vec<Value> = all
+        .iter()
+        .filter(|r| r["kind"] != "ring")
+        .cloned()
+        .collect();
     assert_eq!(runs.len(), 4);
     let kinds: Vec<(&str, u64)> = runs
         .iter()
@@ -87,7 +127,7 @@ fn short_bench_report_is_self_consistent() {
                     .starts_with("bench-")
         })
         .expect("bench folder");
-    for r in runs {
+    for r in &runs {
         let what = r["kind"].as_str().unwrap();
         assert_eq!(r["rate_hz"], 500.0);
         assert_eq!(r["links"], 6);
@@ -145,24 +185,33 @@ fn short_bench_report_is_self_consistent() {
             assert!(text.contains("Percentile") && text.contains("#[Max"), "{f}");
         }
     }
+    // With the lead, the floor and the stack over the ring; in lockstep, none.
+    for r in [&runs[2], &runs[3]] {
+        assert!(r["vs_ring"]["p50"].as_f64().unwrap() > 0.0, "{r:#}");
+    }
+    assert!(runs[1]["vs_ring"]["p50"].is_null());
     for stack in [&runs[1], &runs[3]] {
         assert!(stack["vs_floor"]["p50"].as_f64().unwrap() > 0.0);
         monotone(&stack["compute_ns"]["ik"], "ik compute");
         monotone(&stack["compute_ns"]["planner"], "planner compute");
     }
-    assert_eq!(report["max_rate_held"].as_array().unwrap().len(), 4);
+    assert_eq!(report["max_rate_held"].as_array().unwrap().len(), 5);
     let md = std::fs::read_to_string(bench_dir.join("report.md")).unwrap();
     for row in [
         "| floor | hybrid | 0 | 500 | 6 |",
         "| stack | hybrid | 0 | 500 | 6 | polygon |",
         "| floor | hybrid | 1 | 500 | 6 |",
         "| stack | hybrid | 1 | 500 | 6 | polygon |",
+        "| ring | hybrid | 1 | 500 | 6 | none | 1000 |",
     ] {
         assert!(md.contains(row), "{row} missing in {md}");
     }
+    assert!(md.contains("\n- stack: arm_sim "), "the scheduling: {md}");
+    assert!(md.contains("\n- ring: arm_sim "), "the scheduling: {md}");
     let png = std::fs::read(bench_dir.join("percentiles.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 1000);
     assert_no_leftovers(&ns);
+    assert_no_leftovers(&format!("{ns}ring"));
 }
 
 /// The other wait strategies run the same stack to the same end: ok, no lost

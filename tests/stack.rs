@@ -265,7 +265,22 @@ fn a_lead_miss_brakes_then_resumes() {
     assert_eq!(a["lost_cycles"], 0, "{a:#}");
     assert_no_violations(&a, "lead miss");
     assert_eq!(s["lead_cycles"], 2);
-    assert!(s["lead_misses"].as_u64().unwrap() >= 1, "{s:#}");
+    let misses = s["lead_misses"].as_u64().unwrap();
+    assert!(misses >= 1, "{s:#}");
+    // Every miss has one cause. The IK was stopped while the states came, and
+    // their setpoints were out in time: it began to solve them late.
+    let causes = &s["lead_miss_causes"];
+    let sum: u64 = causes
+        .as_object()
+        .expect("lead_miss_causes")
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(sum, misses, "{causes:#}");
+    assert!(
+        causes["ik_started_late"].as_u64().unwrap() >= 1,
+        "the stopped IK: {causes:#}"
+    );
     assert!(
         s["stale_stops"].as_u64().unwrap() >= 1,
         "safety braked: {s:#}"

@@ -57,6 +57,11 @@ pub mod flags {
     /// comes (`safety` sends it when stale, after a QP failure, and when the
     /// certificate refused the QP's answer).
     pub const BRAKE: u32 = 32;
+    /// A setpoint the planner sent again (task time stood still), and a
+    /// reference made from one or sent again by the IK: its first copy went
+    /// out earlier. Safety puts a lead miss that such a copy ends on the IK,
+    /// not on the planner's stamp of the copy (`safety::lead`).
+    pub const REPEAT: u32 = 64;
 }
 
 /// Bits of `StateHeader::flags`.

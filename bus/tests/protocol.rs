@@ -248,6 +248,7 @@ fn every_flag_bit_is_documented() {
         ("flags::FALLBACK", flags::FALLBACK),
         ("flags::QP_ACTIVE", flags::QP_ACTIVE),
         ("flags::BRAKE", flags::BRAKE),
+        ("flags::REPEAT", flags::REPEAT),
         ("state_flags::BRAKING", state_flags::BRAKING),
         ("state_flags::FLOOR", state_flags::FLOOR),
         ("phase::WARMUP", phase::WARMUP),

@@ -27,6 +27,7 @@ import numpy as np
 from messages import (
     BUFFER,
     FLAG_DONE,
+    FLAG_REPEAT,
     MAX_NODES,
     OBSERVERS,
     PHASE_DONE,
@@ -228,7 +229,7 @@ class Ik:
         h.config_hash = m.config_hash
         h.stamps = m.stamps
         h.stamps.ik_ns = now_ns()
-        h.links, h.flags, h.solver, h._reserved = n, m.flags & FLAG_DONE, SOLVER_CODE, 0
+        h.links, h.flags, h.solver, h._reserved = n, m.flags & (FLAG_DONE | FLAG_REPEAT), SOLVER_CODE, 0
         h.compute_ns = compute_ns
         sample.assume_init().send()
         self.reference_events.notify()

@@ -11,6 +11,7 @@ c_u32, c_u64, c_i64, c_f64 = ctypes.c_uint32, ctypes.c_uint64, ctypes.c_int64, c
 PROTOCOL_VERSION = 1
 
 FLAG_DONE = 1
+FLAG_REPEAT = 64
 PHASE_DONE = 2
 STATE_FLAG_FLOOR = 2
 

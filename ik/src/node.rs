@@ -264,6 +264,7 @@ impl<P: IkPlugin> IkStage<'_, P> {
         header.stamps.ik_ns = now_ns();
         header.cycle = m.cycle;
         header.since_cycle = m.since_cycle;
+        header.flags |= flags::REPEAT;
         self.reference.send(3 * n, |payload| {
             payload.copy_from_slice(values);
             header
@@ -327,7 +328,7 @@ impl<P: IkPlugin> IkStage<'_, P> {
             config_hash: self.config_hash,
             stamps: m.stamps,
             links: n as u32,
-            flags: m.flags & flags::DONE,
+            flags: m.flags & (flags::DONE | flags::REPEAT),
             solver: P::CODE,
             _reserved: 0,
             compute_ns,

@@ -352,7 +352,7 @@ impl PlannerStage<'_> {
         };
         for run_cycle in first..=last {
             let cycle = h.cycle + (run_cycle - r) as u64;
-            self.send(h, cycle, run_cycle)?;
+            self.send(h, cycle, run_cycle, run_cycle < self.next_emit)?;
         }
         self.last_run_cycle = Some(r);
         self.next_emit = self.next_emit.max(last + 1);
@@ -360,8 +360,15 @@ impl PlannerStage<'_> {
     }
 
     /// Sends the setpoint of task cycle `run_cycle`: the plan at
-    /// (run_cycle + 1)·dt, or the warm-up hold at t = 0 for −1.
-    fn send(&mut self, h: &StateHeader, cycle: u64, run_cycle: i64) -> anyhow::Result<()> {
+    /// (run_cycle + 1)·dt, or the warm-up hold at t = 0 for −1; `repeat`
+    /// when it went out before (`flags::REPEAT`).
+    fn send(
+        &mut self,
+        h: &StateHeader,
+        cycle: u64,
+        run_cycle: i64,
+        repeat: bool,
+    ) -> anyhow::Result<()> {
         let started = now_ns();
         let (dt, end_s) = (self.dt, self.end_s);
         let next_s = if run_cycle < 0 {
@@ -393,7 +400,9 @@ impl PlannerStage<'_> {
                 planner_ns: now_ns(),
                 ..Stamps::default()
             },
-            flags: flags::HAS_SHAPE | if done { flags::DONE } else { 0 },
+            flags: flags::HAS_SHAPE
+                | if done { flags::DONE } else { 0 }
+                | if repeat { flags::REPEAT } else { 0 },
             stage: sample.stage as u32,
             position: [sample.position.x, sample.position.y],
             velocity: [v(sample.velocity.x), v(sample.velocity.y)],

@@ -20,6 +20,7 @@ pub mod clarabel_qp;
 pub mod cycle;
 pub mod dual;
 pub mod filter;
+pub mod lead;
 pub mod node;
 pub mod rows;
 pub mod settings;

@@ -22,6 +22,7 @@ use serde::Serialize;
 use crate::certify::Breach;
 use crate::cycle::FilterCycle;
 use crate::filter::Outcome;
+use crate::lead::{LeadMisses, MissCauses};
 
 /// `safety` + the common arguments.
 #[derive(Debug, clap::Parser)]
@@ -117,6 +118,11 @@ struct Report {
     /// reference was published. Warm-up states, which may come before any IK
     /// is up, do not count.
     lead_misses: u64,
+    /// The misses by cause ([`crate::lead`]): they sum to `lead_misses`.
+    lead_miss_causes: MissCauses,
+    /// Of the misses, those within the lead window after a clock stall
+    /// (a state a period or more after its announced tick): the machine's.
+    lead_misses_after_clock_stall: u64,
     lead_margin_ns: LeadMargin,
     realtime: bus::node::Realtime,
     runtime: bus::runtime::RuntimeReport,
@@ -187,6 +193,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         started: false,
         stale: false,
         margins: bus::stats::latency_histogram(),
+        misses: LeadMisses::new(config.lead_cycles(), (dt * 1e9).round() as u64),
         fallback_episode: false,
         hist: bus::stats::latency_histogram(),
         report: Report {
@@ -207,6 +214,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         report.lead_margin_ns.p1 = m.value_at_quantile(0.01);
         report.lead_margin_ns.count = m.len();
     }
+    report.lead_miss_causes = stage.misses.causes();
+    report.lead_misses_after_clock_stall = stage.misses.after_clock_stall();
     report.fast_path_misses = stage.filter.filter.fast_path_misses();
     report.certificate = stage.filter.certifier.counts();
     report.runtime = runtime.report().clone();
@@ -258,6 +267,8 @@ struct SafetyStage<'a> {
     fallback_episode: bool,
     hist: bus::stats::Histogram<u64>,
     margins: bus::stats::Histogram<u64>,
+    /// The lead misses' causes, as their references come.
+    misses: LeadMisses,
     report: Report,
 }
 
@@ -283,6 +294,8 @@ impl Stage for SafetyStage<'_> {
         if self.lead > 0 && running && !have && newest.wake == self.wakes && self.missed != Some(k)
         {
             self.report.lead_misses += 1;
+            self.misses
+                .missing(newest.header.run_cycle, newest.header.stamps.state_ns);
             self.missed = Some(k);
         }
         if let Some(s) = self.answerable(k) {
@@ -363,6 +376,9 @@ impl SafetyStage<'_> {
             if self.announced_tick_ns > 0 && s.header.stamps.state_ns > self.announced_tick_ns {
                 let late = s.header.stamps.state_ns - self.announced_tick_ns;
                 self.tick_lateness_ns = (self.tick_lateness_ns + 1000).min(late);
+                if late >= self.period_ns {
+                    self.misses.clock_stalled(s.header.stamps.state_ns);
+                }
             }
             self.announced_tick_ns = s.header.next_tick_ns;
             // When the next state is due, fixed once per state: the clock says
@@ -385,7 +401,8 @@ impl SafetyStage<'_> {
     fn take_references(&mut self, polled: bool) {
         let n = self.links;
         let passed = self.newest_state.map(|s| s.header.run_cycle);
-        let (references, report) = (&mut self.references, &mut self.report);
+        let (references, report, misses) =
+            (&mut self.references, &mut self.report, &mut self.misses);
         let drain = if polled {
             SliceInlet::drain_queue
         } else {
@@ -409,6 +426,7 @@ impl SafetyStage<'_> {
                 if passed.is_some_and(|r| h.run_cycle < r) {
                     report.stale_references += 1;
                 }
+                misses.arrived(h);
                 references.insert(h.run_cycle, *h, payload);
             },
         );
@@ -477,6 +495,7 @@ impl SafetyStage<'_> {
                 let _ = self.margins.record((margin as u64).max(1));
             } else if self.missed != Some(s) {
                 self.report.lead_misses += 1;
+                self.misses.answered_late(seen.header.stamps.state_ns, &h);
                 self.missed = Some(s);
             }
         }
