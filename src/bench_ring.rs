@@ -66,15 +66,17 @@ pub fn measure(
             .spawn()
             .with_context(|| format!("starting the ring's {role}"))
     };
-    let echo = start("echo", &echo_report)?;
-    let clock = start("clock", &clock_report)?;
-    // The clock ends on its own after the duration; the echo when the
-    // clock's last state (or its absence) says so.
-    let limit = Duration::from_secs_f64(duration_s + 60.0);
     let log = |role: &str| dir.join(format!("{label}-{role}.log"));
-    let clock_out = wait_or_kill(clock, limit, &log("clock"))?;
-    let echo_out = wait_or_kill(echo, Duration::from_secs(10), &log("echo"))?;
+    let echo = start("echo", &echo_report)?;
+    // The clock ends on its own after the duration; the echo when the
+    // clock's last state (or its absence) says so. The echo is ended, and
+    // the namespace cleaned, whatever happens to the clock.
+    let limit = Duration::from_secs_f64(duration_s + 60.0);
+    let clock_out =
+        start("clock", &clock_report).and_then(|c| wait_or_kill(c, limit, &log("clock")));
+    let echo_out = wait_or_kill(echo, Duration::from_secs(10), &log("echo"));
     let _ = bus::topics::clean_namespace(&namespace);
+    let (clock_out, echo_out) = (clock_out?, echo_out?);
     let read = |p: &Path| -> Value {
         std::fs::read_to_string(p)
             .ok()
@@ -113,8 +115,14 @@ pub fn measure(
 fn wait_or_kill(mut child: Child, limit: Duration, log: &Path) -> anyhow::Result<(bool, String)> {
     let started = Instant::now();
     let status = loop {
-        if let Some(status) = child.try_wait()? {
-            break Some(status);
+        match child.try_wait() {
+            Ok(Some(status)) => break Some(status),
+            Ok(None) => {}
+            Err(_) => {
+                let _ = child.kill();
+                let _ = child.wait();
+                break None;
+            }
         }
         if started.elapsed() > limit {
             let _ = child.kill();

@@ -2,7 +2,7 @@
 //! itself in any node role so that `cargo run --release` needs nothing else built.
 
 // serde_json's json! macro recurses once per key; the summary has many.
-#![recursion_limit = "256"]
+#![recursion_limit = "512"]
 
 use std::ffi::OsString;
 use std::process::ExitCode;

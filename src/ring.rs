@@ -158,8 +158,10 @@ fn clock(
     report.lost_cycles = report
         .cycles
         .saturating_sub(report.on_time_cycles + report.late_cycles + report.superseded_cycles);
-    report.wall_s = now_ns().saturating_sub(stage.started.0) as f64 * 1e-9;
-    report.cpu_s = cpu_s() - stage.started.1;
+    if stage.first.is_some() {
+        report.wall_s = now_ns().saturating_sub(stage.started.0) as f64 * 1e-9;
+        report.cpu_s = cpu_s() - stage.started.1;
+    }
     report.runtime = runtime.report().clone();
     finish(report_path.as_deref(), &report, result.err())
 }
@@ -284,26 +286,28 @@ impl Stage for ClockStage<'_> {
             }
             None => {}
             Some(_) => {
-                // One state per tick handled; the ticks missed meanwhile are
-                // counted apart (the machine's, as arm_sim's missed ticks).
                 // Each state counted has had a period for its answer.
                 self.report.missed_ticks += expired - 1;
                 if self.report.cycles >= self.cycles {
                     return Ok(Flow::Stop);
                 }
-                self.report.cycles += 1;
             }
         }
-        self.cycle += 1;
-        self.send(phase::RUNNING)?;
+        // As arm_sim: a state for every period, the missed ones late.
+        for _ in 0..expired {
+            self.cycle += 1;
+            self.report.cycles += u64::from(self.first.is_some());
+            self.send(phase::RUNNING)?;
+        }
         Ok(Flow::Continue)
     }
 
+    /// As arm_sim's: poll for this state's command once the one before came
+    /// back (not in warm-up, nor after a lost one).
     fn due(&self) -> Due {
-        if self.poll && self.newest_back != Some(self.cycle) {
-            Due::Now
-        } else {
-            Due::Idle
+        match self.newest_back {
+            Some(b) if self.poll && b + 1 == self.cycle => Due::Now,
+            _ => Due::Idle,
         }
     }
 }
@@ -315,13 +319,13 @@ fn echo(config: &bus::StackConfig, report_path: Option<PathBuf>) -> anyhow::Resu
     let states = topics::state_inlet(&node, ns)?;
     let command = topics::command_outlet(&node, ns, n)?;
     let mut runtime = RuntimeBuilder::new("safety", config).create()?;
-    let started = (now_ns(), cpu_s());
     let mut stage = EchoStage {
         states: &states,
         command: &command,
         links: n,
         config_hash: config.stack_hash(),
         answered: None,
+        started: None,
         next_due: None,
         announced_tick_ns: 0,
         tick_lateness_ns: 0,
@@ -334,8 +338,11 @@ fn echo(config: &bus::StackConfig, report_path: Option<PathBuf>) -> anyhow::Resu
     };
     let result = runtime.run(&mut stage, &[&states], None);
     let mut report = stage.report;
-    report.wall_s = (now_ns() - started.0) as f64 * 1e-9;
-    report.cpu_s = cpu_s() - started.1;
+    // From its first answer, as the clock counts from the ring's closing.
+    if let Some((wall, cpu)) = stage.started {
+        report.wall_s = now_ns().saturating_sub(wall) as f64 * 1e-9;
+        report.cpu_s = cpu_s() - cpu;
+    }
     report.runtime = runtime.report().clone();
     finish(report_path.as_deref(), &report, result.err())
 }
@@ -346,6 +353,8 @@ struct EchoStage<'a> {
     links: usize,
     config_hash: u64,
     answered: Option<u64>,
+    /// When it first answered: wall ns and CPU s.
+    started: Option<(u64, f64)>,
     next_due: Option<std::time::Instant>,
     /// As safety: the tick the newest state announced, and how late after
     /// its tick a state comes at least (a floor rising 1 µs per state).
@@ -393,6 +402,9 @@ impl Stage for EchoStage<'_> {
         })?;
         self.answered = Some(h.cycle);
         self.report.answered += 1;
+        if self.started.is_none() {
+            self.started = Some((now_ns(), cpu_s()));
+        }
         // The next state, as safety expects it: the announced tick and the
         // lateness seen.
         if self.announced_tick_ns > 0 && h.stamps.state_ns > self.announced_tick_ns {

@@ -23,7 +23,7 @@ pub struct RunArgs {
     /// Stack configuration (TOML); compiled-in defaults otherwise.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Built-in task (bottle, point, circle, structure-change) or a task file.
+    /// Built-in task (bottle, point, circle, structure-change, line-first, point-floor) or a task file.
     #[arg(long, default_value = DEFAULT_TASK)]
     pub task: String,
     /// IK process to run (overrides `ik.solver`); `external` starts every

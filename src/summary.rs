@@ -185,6 +185,7 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "refused_cycles": num(s, "refused_cycles"),
         "blended_cycles": num(s, "blended_cycles"),
         "refused_by": num(s, "refused_by"),
+        "barrier_row_cycles": num(s, "barrier_row_cycles"),
         "certificate": num(s, "certificate"),
         "clearance_violations": num(a, "clearance_violations"),
         "held_ticks": num(a, "held_ticks"),
@@ -500,12 +501,13 @@ fn finish_human(s: &Value, mut out: String) -> String {
     if let Some(c) = s["min_clearance_m"].as_f64() {
         let cv = &s["clearance_violations"];
         out += &format!(
-            "  min clearance {c:.4} m from obstacles (d_safe {} m, {} ticks inside), {} m between links; {} commands refused by the certificate (braked){}\n",
+            "  min clearance {c:.4} m from obstacles (d_safe {} m, {} ticks inside), {} m between links; barrier rows in {} cycles; {} commands refused by the certificate (braked){}\n",
             cv["margin_m"],
             cv["obstacles"]["count"],
             s["min_self_clearance_m"]
                 .as_f64()
                 .map_or("-".into(), |v| format!("{v:.3}")),
+            s["barrier_row_cycles"],
             s["refused_cycles"],
             match s["refused_by"]["over_budget"].as_u64() {
                 Some(b) if b > 0 => format!(", {b} of them over its work budget"),

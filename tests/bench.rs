@@ -71,7 +71,13 @@ fn short_bench_report_is_self_consistent() {
     assert_eq!(ring["lead_cycles"], 1);
     assert_eq!(ring["ok"], true, "{ring:#}");
     let ring_cycles = ring["cycles"].as_u64().unwrap();
-    assert_eq!(ring_cycles, 1000, "2 s at 500 Hz once the ring closed");
+    // 2 s at 500 Hz once the ring closed; ticks the machine missed at the
+    // end go out together, so up to that many more.
+    let missed = ring["missed_ticks"].as_u64().unwrap();
+    assert!(
+        (1000..=1000 + missed).contains(&ring_cycles),
+        "{ring_cycles} cycles, {missed} missed ticks"
+    );
     let answered: u64 = [
         "on_time_cycles",
         "late_cycles",
@@ -202,7 +208,7 @@ fn short_bench_report_is_self_consistent() {
         "| stack | hybrid | 0 | 500 | 6 | polygon |",
         "| floor | hybrid | 1 | 500 | 6 |",
         "| stack | hybrid | 1 | 500 | 6 | polygon |",
-        "| ring | hybrid | 1 | 500 | 6 | none | 1000 |",
+        "| ring | hybrid | 1 | 500 | 6 | none |",
     ] {
         assert!(md.contains(row), "{row} missing in {md}");
     }

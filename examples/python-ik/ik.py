@@ -218,7 +218,7 @@ class Ik:
         pending.sort(key=lambda m: m.run_cycle)
         return pending
 
-    def send(self, m, q, qd, qdd, compute_ns):
+    def send(self, m, q, qd, qdd, compute_ns, repeat=False):
         n = self.n
         sample = self.publisher.loan_slice_uninit(3 * n)
         ptr = ctypes.cast(sample.payload().data_ptr, ctypes.POINTER(ctypes.c_double))
@@ -229,7 +229,8 @@ class Ik:
         h.config_hash = m.config_hash
         h.stamps = m.stamps
         h.stamps.ik_ns = now_ns()
-        h.links, h.flags, h.solver, h._reserved = n, m.flags & (FLAG_DONE | FLAG_REPEAT), SOLVER_CODE, 0
+        flags = m.flags & (FLAG_DONE | FLAG_REPEAT) | (FLAG_REPEAT if repeat else 0)
+        h.links, h.flags, h.solver, h._reserved = n, flags, SOLVER_CODE, 0
         h.compute_ns = compute_ns
         sample.assume_init().send()
         self.reference_events.notify()
@@ -237,7 +238,8 @@ class Ik:
     def answer(self, m):
         started = now_ns()
         solved_before = self.last_run_cycle is not None and m.run_cycle <= self.last_run_cycle
-        if solved_before and m.run_cycle in self.sent:
+        repeat = solved_before and m.run_cycle in self.sent
+        if repeat:
             q, qd, qdd = self.sent[m.run_cycle]
             self.counts["resent"] += 1
         else:
@@ -262,9 +264,12 @@ class Ik:
             self.sent[m.run_cycle] = (q, qd, qdd)
             self.sent.pop(m.run_cycle - BUFFER, None)
             self.counts["cycles"] += 1
-        compute_ns = now_ns() - started
-        self.compute_ns.append(compute_ns)
-        self.send(m, q, qd, qdd, compute_ns)
+        # A reference sent again was not solved: no compute time (safety's
+        # lead-miss causes take its send as its start).
+        compute_ns = 0 if repeat else now_ns() - started
+        if not repeat:
+            self.compute_ns.append(compute_ns)
+        self.send(m, q, qd, qdd, compute_ns, repeat)
         if m.flags & FLAG_DONE:
             raise SystemExit(0)
 

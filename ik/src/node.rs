@@ -265,6 +265,8 @@ impl<P: IkPlugin> IkStage<'_, P> {
         header.cycle = m.cycle;
         header.since_cycle = m.since_cycle;
         header.flags |= flags::REPEAT;
+        // Nothing was solved for it: its start is its send (safety::lead).
+        header.compute_ns = 0;
         self.reference.send(3 * n, |payload| {
             payload.copy_from_slice(values);
             header

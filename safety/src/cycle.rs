@@ -23,6 +23,9 @@ pub struct FilterCycle {
     pub certifier: Certifier,
     /// Why the last refused command was refused.
     pub last_breach: Option<Breach>,
+    /// Cycles filtered with at least one barrier row (a link within the
+    /// activation distance of an obstacle).
+    pub barrier_row_cycles: u64,
     arm: Arm,
     dt: f64,
     /// Feedback gain g of the tracking law.
@@ -91,6 +94,7 @@ impl FilterCycle {
             barriers: Barriers::new(&arm, &config.safety, &obstacles),
             certifier,
             last_breach: None,
+            barrier_row_cycles: 0,
             arm,
             dt,
             gain: config.safety.feedback_gain,
@@ -178,6 +182,7 @@ impl FilterCycle {
     fn uncertified(&mut self, q_arm: &[f64], qd_arm: &[f64], out: &mut [f64]) -> Outcome {
         self.arm.jacobian_into(q_arm, &mut self.jx, &mut self.jy);
         self.barriers.fill(q_arm, &mut self.filter);
+        self.barrier_row_cycles += u64::from(self.filter.barrier_rows_in_use() > 0);
         self.filter
             .filter_into(&self.nominal, &self.jx, &self.jy, q_arm, qd_arm, out)
     }

@@ -153,6 +153,11 @@ impl SafetyFilter {
         self.barrier_lower.fill(f64::NEG_INFINITY);
     }
 
+    /// Barrier rows set for the next `filter_into` (links near an obstacle).
+    pub fn barrier_rows_in_use(&self) -> usize {
+        self.barrier_lower.iter().filter(|l| l.is_finite()).count()
+    }
+
     /// Barrier rows the filter holds (K).
     pub fn barrier_capacity(&self) -> usize {
         self.barrier_lower.len()

@@ -10,12 +10,14 @@
 //! - `ik_started_late`: the setpoint was out in time, but the IK began to
 //!   solve it after the state: the IK was not running (scheduling, or it was
 //!   still solving earlier setpoints of the same wake);
-//! - `ik_work`: the IK began in time and finished after the state;
+//! - `ik_work`: the IK began in time and finished after the state (its
+//!   start is `ik_ns − compute_ns`: an IK that reports no `compute_ns`, and
+//!   every reference the IK sends again unsolved, count as starting late);
 //! - `late_delivery`: the IK published it before the state, yet safety did
 //!   not have it when it took the state;
-//! - `no_reference`: no reference of that task cycle came before safety
-//!   needed another one, or before the run ended (a stopped or dead IK, a
-//!   setpoint it could not solve).
+//! - `no_reference`: no reference of that task cycle came before the run
+//!   ended, or before 16 later task cycles missed theirs too (a stopped or
+//!   dead IK, a setpoint it could not solve).
 //!
 //! Every miss gets exactly one cause: the causes sum to the misses.
 //!
@@ -79,7 +81,7 @@ enum Cause {
     NoReference,
 }
 
-/// Misses whose reference has not come yet: all of one task cycle (while the
+/// Misses whose reference has not come yet, all of one task cycle (while the
 /// arm brakes, task time stands still and each state misses the same one).
 #[derive(Debug, Clone, Copy)]
 struct Waiting {
@@ -89,11 +91,17 @@ struct Waiting {
     misses: u64,
 }
 
+/// Task cycles whose misses wait for their reference at once. Task time
+/// advances only on a command built from the reference of the state's own
+/// task cycle, so more than one waits only in rare orders (an older state
+/// answered against a newer one); the oldest is written off first.
+const WAITING: usize = 16;
+
 /// Counts lead misses by cause as states and references come.
 #[derive(Debug, Default)]
 pub struct LeadMisses {
     causes: MissCauses,
-    waiting: Option<Waiting>,
+    waiting: [Option<Waiting>; WAITING],
     /// How long before a miss a clock stall counts: the lead and one period.
     window_ns: u64,
     /// When the newest state that came after a clock stall was published.
@@ -132,25 +140,44 @@ impl LeadMisses {
     /// before its reference: the cause is known when the reference comes.
     pub fn missing(&mut self, run_cycle: i64, state_ns: u64) {
         self.note_stall(state_ns);
-        match &mut self.waiting {
-            Some(w) if w.run_cycle == run_cycle => w.misses += 1,
-            _ => {
-                self.flush_waiting();
-                self.waiting = Some(Waiting {
-                    run_cycle,
-                    state_ns,
-                    misses: 1,
-                });
-            }
+        if let Some(w) = self
+            .waiting
+            .iter_mut()
+            .flatten()
+            .find(|w| w.run_cycle == run_cycle)
+        {
+            w.misses += 1;
+            return;
         }
+        let slot = match self.waiting.iter().position(Option::is_none) {
+            Some(free) => free,
+            None => {
+                // Full: the oldest task cycle is written off.
+                let oldest = (0..WAITING)
+                    .min_by_key(|&i| self.waiting[i].map_or(i64::MAX, |w| w.run_cycle))
+                    .unwrap_or(0);
+                if let Some(w) = self.waiting[oldest].take() {
+                    self.add(Cause::NoReference, w.misses);
+                }
+                oldest
+            }
+        };
+        self.waiting[slot] = Some(Waiting {
+            run_cycle,
+            state_ns,
+            misses: 1,
+        });
     }
 
     /// A reference came: if states of its task cycle missed it, their cause.
     pub fn arrived(&mut self, reference: &ReferenceHeader) {
-        if let Some(w) = self.waiting {
-            if w.run_cycle == reference.run_cycle {
+        let found = self
+            .waiting
+            .iter_mut()
+            .find(|w| w.is_some_and(|w| w.run_cycle == reference.run_cycle));
+        if let Some(slot) = found {
+            if let Some(w) = slot.take() {
                 self.add(cause_of(w.state_ns, reference), w.misses);
-                self.waiting = None;
             }
         }
     }
@@ -166,16 +193,8 @@ impl LeadMisses {
     /// `no_reference` (at the run's end, none will come).
     pub fn causes(&self) -> MissCauses {
         let mut c = self.causes;
-        if let Some(w) = self.waiting {
-            c.no_reference += w.misses;
-        }
+        c.no_reference += self.waiting.iter().flatten().map(|w| w.misses).sum::<u64>();
         c
-    }
-
-    fn flush_waiting(&mut self) {
-        if let Some(w) = self.waiting.take() {
-            self.add(Cause::NoReference, w.misses);
-        }
     }
 
     fn add(&mut self, cause: Cause, misses: u64) {
@@ -253,6 +272,24 @@ mod tests {
         m.answered_late(500, &reference(7, 450, 520, 30));
         assert_eq!(m.causes().ik_work, 1);
         assert_eq!(m.causes().total(), 5);
+        // r = 5 comes at last, after r = 6 and 7: its three misses get a cause.
+        m.arrived(&reference(5, 50, 700, 100));
+        let c = m.causes();
+        assert_eq!((c.no_reference, c.ik_started_late, c.total()), (0, 3, 5));
+    }
+
+    #[test]
+    fn more_waiting_cycles_than_room_write_the_oldest_off() {
+        let mut m = LeadMisses::new(2, 100);
+        for r in 0..(WAITING as i64 + 3) {
+            m.missing(r, 1000 + r as u64);
+        }
+        // The three oldest were written off; the rest still wait.
+        m.arrived(&reference(0, 0, 5000, 1));
+        m.arrived(&reference(3, 0, 5000, 1));
+        let c = m.causes();
+        assert_eq!(c.total(), WAITING as u64 + 3);
+        assert_eq!((c.ik_started_late, c.no_reference), (1, WAITING as u64 + 2));
     }
 
     #[test]

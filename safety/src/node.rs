@@ -112,6 +112,8 @@ struct Report {
     superseded_states: u64,
     /// References for a task cycle the arm had already passed.
     stale_references: u64,
+    /// Cycles filtered with at least one barrier row.
+    barrier_row_cycles: u64,
     lead_cycles: u32,
     /// States of the running task (the loop closed) whose reference was not
     /// there when they came (lead > 0), and how long before its state each
@@ -181,6 +183,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         period_ns: (dt * 1e9).round() as u64,
         tick_lateness_ns: 0,
         announced_tick_ns: 0,
+        tick_before_ns: 0,
         next_due: None,
         links: n,
         newest_state: None,
@@ -215,6 +218,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         report.lead_margin_ns.count = m.len();
     }
     report.lead_miss_causes = stage.misses.causes();
+    report.barrier_row_cycles = stage.filter.barrier_row_cycles;
     report.lead_misses_after_clock_stall = stage.misses.after_clock_stall();
     report.fast_path_misses = stage.filter.filter.fast_path_misses();
     report.certificate = stage.filter.certifier.counts();
@@ -244,6 +248,8 @@ struct SafetyStage<'a> {
     tick_lateness_ns: u64,
     /// The tick the newest state announced as next.
     announced_tick_ns: u64,
+    /// The same, for the stall check, which reads every state of a wake.
+    tick_before_ns: u64,
     /// When the state after the newest is due.
     next_due: Option<std::time::Instant>,
     links: usize,
@@ -333,6 +339,10 @@ impl SafetyStage<'_> {
         let mut mismatch = None;
         let wake = self.wakes;
         let (states, bad) = (&mut self.states, &mut self.report.bad_states);
+        // Each state against the tick the one before it announced: a clock
+        // stall shows on the state after it, however many come in one wake.
+        let (mut announced, period_ns) = (self.tick_before_ns, self.period_ns);
+        let mut stalled_at = None;
         let drain = if polled {
             SliceInlet::drain_queue
         } else {
@@ -360,10 +370,18 @@ impl SafetyStage<'_> {
                 *bad += 1;
                 return;
             }
+            if announced > 0 && h.stamps.state_ns >= announced.saturating_add(period_ns) {
+                stalled_at = Some(h.stamps.state_ns);
+            }
+            announced = h.next_tick_ns;
             let seen = SeenState { header: *h, wake };
             states.insert(h.cycle as i64, seen, payload);
             latest = Some(seen);
         });
+        self.tick_before_ns = announced;
+        if let Some(t) = stalled_at {
+            self.misses.clock_stalled(t);
+        }
         if let Some(m) = mismatch {
             anyhow::bail!(m);
         }
@@ -376,9 +394,6 @@ impl SafetyStage<'_> {
             if self.announced_tick_ns > 0 && s.header.stamps.state_ns > self.announced_tick_ns {
                 let late = s.header.stamps.state_ns - self.announced_tick_ns;
                 self.tick_lateness_ns = (self.tick_lateness_ns + 1000).min(late);
-                if late >= self.period_ns {
-                    self.misses.clock_stalled(s.header.stamps.state_ns);
-                }
             }
             self.announced_tick_ns = s.header.next_tick_ns;
             // When the next state is due, fixed once per state: the clock says

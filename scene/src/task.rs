@@ -16,6 +16,7 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ),
     ("bottle", include_str!("../../tasks/bottle.toml")),
     ("line-first", include_str!("../../tasks/line-first.toml")),
+    ("point-floor", include_str!("../../tasks/point-floor.toml")),
 ];
 
 /// Profile names in task files and on the command line.
@@ -236,6 +237,11 @@ fn default_max_checks() -> usize {
 #[serde(deny_unknown_fields)]
 pub struct ObstacleSpec {
     pub points: Vec<[f64; 2]>,
+    /// Units of its points when not the task's: a floor in metres under a
+    /// task written in fractions of the reach stays as near the base on
+    /// every arm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub units: Option<Units>,
 }
 
 fn default_settle() -> f64 {

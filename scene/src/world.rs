@@ -95,7 +95,17 @@ impl Scene {
                     reason: "needs at least 2 finite points".into(),
                 });
             }
-            obstacles.push(o.points.iter().map(|&q| point(q)).collect());
+            let scale = match o.units {
+                None => metres_per_unit,
+                Some(Units::M) => 1.0,
+                Some(Units::Reach) => arm.reach(),
+            };
+            obstacles.push(
+                o.points
+                    .iter()
+                    .map(|&q| Vector2::new(q[0], q[1]) * scale)
+                    .collect(),
+            );
         }
         let mut inspect = Vec::with_capacity(task.inspect.len());
         for (i, q) in task.inspect.iter().enumerate() {
@@ -154,6 +164,27 @@ mod tests {
             let tip = arm.tip(&scene.start_joints);
             assert!((tip - scene.start_tip()).norm() < 1e-9, "{name}");
         }
+    }
+
+    #[test]
+    fn an_obstacle_in_metres_stays_put_whatever_the_reach() {
+        // point-floor is written in reach; its floor is in metres.
+        let task = TaskSpec::load("point-floor").unwrap();
+        for n in [6, 24, 1024] {
+            let arm = Arm::new(n, 1.0).unwrap();
+            let scene = Scene::new(&task, arm).unwrap();
+            assert_eq!(
+                scene.obstacles[0],
+                vec![Vector2::new(-4.0, -0.2), Vector2::new(4.0, -0.2)],
+                "n = {n}"
+            );
+        }
+        // The same floor without its own units is in the task's: reach.
+        let mut task = task;
+        task.obstacles[0].units = None;
+        let arm = Arm::new(24, 1.0).unwrap();
+        let scene = Scene::new(&task, arm).unwrap();
+        assert!((scene.obstacles[0][0].y - (-0.2 * 24.0)).abs() < 1e-12);
     }
 
     #[test]
