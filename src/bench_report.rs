@@ -7,51 +7,29 @@ use serde_json::{json, Value};
 const HELD_LATE_FRACTION: f64 = 0.001;
 
 /// For each stack entry, its p50 and p99 over the floor's of the same rate,
-/// links, wait strategy and lead; for each stack and floor entry with a
-/// lead, also over the raw two-hop ring's of the same round (`vs_ring`).
+/// links, wait strategy, lead and round (`vs_floor`); for each stack and
+/// floor entry with a lead, also over the raw two-hop ring's (`vs_ring`).
 pub fn add_floor_ratios(runs: &mut [Value]) {
-    let floors: Vec<Value> = runs
-        .iter()
-        .filter(|r| r["kind"] == "floor")
-        .cloned()
-        .collect();
-    for r in runs.iter_mut().filter(|r| r["kind"] == "stack") {
-        let floor = floors.iter().find(|f| {
-            f["rate_hz"] == r["rate_hz"]
-                && f["links"] == r["links"]
-                && f["wait"] == r["wait"]
-                && f["lead_cycles"] == r["lead_cycles"]
-        });
-        let ratio = |q: &str| {
-            let a = r["latency_ns"]["end_to_end"][q].as_f64()?;
-            let b = floor?["latency_ns"]["end_to_end"][q].as_f64()?;
-            (b > 0.0).then_some(a / b)
-        };
-        r["vs_floor"] = json!({"p50": ratio("p50"), "p99": ratio("p99")});
-    }
-    // Over the second floor, the raw two-hop ring, where one ran (a lead).
-    let rings: Vec<Value> = runs
-        .iter()
-        .filter(|r| r["kind"] == "ring")
-        .cloned()
-        .collect();
+    add_ratios(runs, "floor", &["stack"], "vs_floor");
+    add_ratios(runs, "ring", &["stack", "floor"], "vs_ring");
+}
+
+/// `key` of each entry of `kinds`: its p50 and p99 over those of the
+/// `base` entry of the same rate, links, wait, lead and round (null without one).
+fn add_ratios(runs: &mut [Value], base: &str, kinds: &[&str], key: &str) {
+    let bases: Vec<Value> = runs.iter().filter(|r| r["kind"] == base).cloned().collect();
+    let same = ["rate_hz", "links", "wait", "lead_cycles", "round"];
     for r in runs
         .iter_mut()
-        .filter(|r| r["kind"] == "stack" || r["kind"] == "floor")
+        .filter(|r| kinds.iter().any(|k| r["kind"] == *k))
     {
-        let ring = rings.iter().find(|f| {
-            f["rate_hz"] == r["rate_hz"]
-                && f["links"] == r["links"]
-                && f["wait"] == r["wait"]
-                && f["lead_cycles"] == r["lead_cycles"]
-                && f["round"] == r["round"]
-        });
+        let b = bases.iter().find(|b| same.iter().all(|k| b[k] == r[k]));
         let ratio = |q: &str| {
-            let a = r["latency_ns"]["end_to_end"][q].as_f64()?;
-            let b = ring?["latency_ns"]["end_to_end"][q].as_f64()?;
-            (b > 0.0).then_some(a / b)
+            let x = r["latency_ns"]["end_to_end"][q].as_f64()?;
+            let y = b?["latency_ns"]["end_to_end"][q].as_f64()?;
+            (y > 0.0).then_some(x / y)
         };
-        r["vs_ring"] = json!({"p50": ratio("p50"), "p99": ratio("p99")});
+        r[key] = json!({"p50": ratio("p50"), "p99": ratio("p99")});
     }
 }
 
