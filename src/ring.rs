@@ -26,7 +26,7 @@ use bus::node::{finish, init_logging, CommonArgs};
 use bus::runtime::{Due, Flow, RuntimeBuilder, Stage, Wake};
 use bus::time::now_ns;
 use bus::timer::PeriodicTimer;
-use bus::topics::{self, SliceInlet, SliceOutlet};
+use bus::topics::{self, SliceInlet, SliceLoan, SliceOutlet};
 use serde::Serialize;
 
 /// `polyarm ring --role clock|echo`: one end of the raw two-hop ring.
@@ -322,6 +322,7 @@ fn echo(config: &bus::StackConfig, report_path: Option<PathBuf>) -> anyhow::Resu
     let mut stage = EchoStage {
         states: &states,
         command: &command,
+        loaned: None,
         links: n,
         config_hash: config.stack_hash(),
         answered: None,
@@ -350,6 +351,8 @@ fn echo(config: &bus::StackConfig, report_path: Option<PathBuf>) -> anyhow::Resu
 struct EchoStage<'a> {
     states: &'a SliceInlet<StateHeader>,
     command: &'a SliceOutlet<CommandHeader>,
+    /// The next command's sample, loaned when the polling window opened.
+    loaned: Option<SliceLoan<'a, CommandHeader>>,
     links: usize,
     config_hash: u64,
     answered: Option<u64>,
@@ -396,10 +399,13 @@ impl Stage for EchoStage<'_> {
             links: self.links as u32,
             ..CommandHeader::default()
         };
-        self.command.send(self.links, |p| {
-            p.fill(0.0);
-            header
-        })?;
+        // As safety: the sample loaned ahead when the polling window opened.
+        let mut loan = match self.loaned.take() {
+            Some(loan) => loan,
+            None => self.command.loan(self.links)?,
+        };
+        loan.payload_mut().fill(0.0);
+        loan.send(header)?;
         self.answered = Some(h.cycle);
         self.report.answered += 1;
         if self.started.is_none() {
@@ -425,6 +431,12 @@ impl Stage for EchoStage<'_> {
         match (self.poll, self.next_due) {
             (true, Some(t)) => Due::At(t),
             _ => Due::Idle,
+        }
+    }
+
+    fn warm(&mut self) {
+        if self.loaned.is_none() {
+            self.loaned = self.command.loan(self.links).ok();
         }
     }
 }

@@ -186,6 +186,7 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "blended_cycles": num(s, "blended_cycles"),
         "refused_by": num(s, "refused_by"),
         "barrier_row_cycles": num(s, "barrier_row_cycles"),
+        "rehearsed_cycles": num(s, "rehearsals"),
         "certificate": num(s, "certificate"),
         "clearance_violations": num(a, "clearance_violations"),
         "held_ticks": num(a, "held_ticks"),

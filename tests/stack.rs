@@ -265,6 +265,16 @@ fn a_lead_miss_brakes_then_resumes() {
     assert_eq!(a["lost_cycles"], 0, "{a:#}");
     assert_no_violations(&a, "lead miss");
     assert_eq!(s["lead_cycles"], 2);
+    // Safety polls for each state from shortly before it, and warms its
+    // filter there on the cycle to come (`Stage::warm`): most cycles.
+    let (rehearsed, cycles) = (
+        s["rehearsals"].as_u64().unwrap(),
+        s["cycles"].as_u64().unwrap(),
+    );
+    assert!(
+        rehearsed >= cycles / 10,
+        "rehearsed {rehearsed} of {cycles} cycles"
+    );
     let misses = s["lead_misses"].as_u64().unwrap();
     assert!(misses >= 1, "{s:#}");
     // Every miss has one cause. The IK was stopped while the states came, and

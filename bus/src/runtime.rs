@@ -86,6 +86,12 @@ pub trait Stage {
     fn due(&self) -> Due {
         Due::Idle
     }
+
+    /// A hybrid wait opened a polling window for the input [`Stage::due`]
+    /// announced (`wake_early_us` before it): rehearse the work that input
+    /// will need, so that its code and data are in the caches when it comes.
+    /// Must not change what the stage sends or reports. The default does nothing.
+    fn warm(&mut self) {}
 }
 
 /// What the runtime itself saw, for the process's report.
@@ -206,6 +212,10 @@ impl Runtime {
                     Woken::Attachment(id) => Some(id),
                     Woken::Polled => None,
                     Woken::Spent => return step(stage, &due, &mut failure, Wake::Spent),
+                    Woken::Opened => {
+                        stage.warm();
+                        return CallbackProgression::Continue;
+                    }
                 };
                 let wake = if tick_guard
                     .as_ref()

@@ -6,7 +6,9 @@
 //! wake ([`Due`]): `arm_sim` between publishing a state and receiving its
 //! command, `safety` from `wake_early_us` before the next state is due. The
 //! planner and the IK, off the sense→act path once they work ahead, block.
-//! An input that comes while a process blocks still wakes it at once.
+//! An input that comes while a process blocks still wakes it at once. When a
+//! polling window opens before its input, the stage may warm its caches for
+//! it ([`crate::runtime::Stage::warm`]).
 
 use std::cell::Cell;
 use std::time::{Duration, Instant};
@@ -66,6 +68,8 @@ pub enum Woken {
     Polled,
     /// A polling window's budget ran out before the stage's `due` changed.
     Spent,
+    /// A polling window opened, before its first poll.
+    Opened,
 }
 
 /// What a hybrid wait did, for the process's report.
@@ -176,7 +180,7 @@ impl Waiter {
                 timer.expirations();
                 return CallbackProgression::Continue;
             }
-            woke.set(!matches!(w, Woken::Spent));
+            woke.set(!matches!(w, Woken::Spent | Woken::Opened));
             f(w)
         };
         // The due whose polling budget ran out: block until the next input.
@@ -205,6 +209,11 @@ impl Waiter {
             }
             spent = None;
             self.polls.windows += 1;
+            // Warm only while the input has not come: a late window (the
+            // timerfd fires 20–60 µs late on some VMs) goes straight to it.
+            if !ready() && handle(Woken::Opened) == CallbackProgression::Stop {
+                return Ok(WaitSetRunResult::StopRequest);
+            }
             let opened = Instant::now();
             // Until `spin_budget` after the due time (after now for `Now`).
             let end = match d {

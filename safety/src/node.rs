@@ -14,7 +14,7 @@ use bus::ring::KeyedRing;
 use bus::runtime::{Due, Flow, RuntimeBuilder, Stage, Wake};
 use bus::time::now_ns;
 use bus::topics;
-use bus::topics::{SliceInlet, SliceOutlet};
+use bus::topics::{SliceInlet, SliceLoan, SliceOutlet};
 use kinematics::polygon::max_extension_rate;
 use kinematics::Arm;
 use serde::Serialize;
@@ -76,6 +76,9 @@ struct SeenState {
 #[derive(Debug, Default, Serialize)]
 struct Report {
     cycles: u64,
+    /// Cycles rehearsed by the second filter before their state came
+    /// ([`Stage::warm`]).
+    rehearsals: u64,
     fast_path_cycles: u64,
     /// Cycles the filter changed the command (a row bound), and of those, the
     /// ones solved exactly without Clarabel: by the box-only active set, and
@@ -152,6 +155,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let task = scene::TaskSpec::load(task)?;
     let scene = scene::Scene::new(&task, arm)?;
     let task_hash = bus::config::fnv1a(task.canonical_toml().as_bytes());
+    let rehearsal = FilterCycle::new(&config, arm, scene.obstacles.clone())?;
     let filter = FilterCycle::new(&config, arm, scene.obstacles)?;
 
     let node = topics::create_node("safety", &ns)?;
@@ -174,6 +178,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         state: &state,
         reference_inlet: &references,
         command: &command,
+        loaned: None,
+        rehearsal,
+        work: vec![0.0; n],
+        last_filter_ns: 0,
+        last_rehearsal_ns: 0,
+        rehearse_below_ns: rehearse_below_ns(&config),
         filter,
         config_hash,
         task_hash,
@@ -233,8 +243,19 @@ struct SafetyStage<'a> {
     state: &'a SliceInlet<StateHeader>,
     reference_inlet: &'a SliceInlet<ReferenceHeader>,
     command: &'a SliceOutlet<CommandHeader>,
+    /// The next command's sample, loaned ahead by [`Stage::warm`].
+    loaned: Option<SliceLoan<'a, CommandHeader>>,
     /// The filter and the tracking law (shared with `polyarm replay`).
     filter: FilterCycle,
+    /// A second filter of the same configuration that [`Stage::warm`] runs
+    /// on the cycle to come, its answer thrown away.
+    rehearsal: FilterCycle,
+    work: Vec<f64>,
+    /// The last answer's time, and the longest with which the next cycle
+    /// is still rehearsed (a rehearsal must end well before the state).
+    last_filter_ns: u64,
+    rehearse_below_ns: u64,
+    last_rehearsal_ns: u64,
     config_hash: u64,
     task_hash: u64,
     deadline_cycles: u64,
@@ -327,6 +348,66 @@ impl Stage for SafetyStage<'_> {
             return Due::Idle;
         }
         self.next_due.map_or(Due::Idle, Due::At)
+    }
+
+    /// Before the next state: the command's sample is loaned (1–2 µs off the
+    /// sense→act path on the VM this was built on), and the rehearsal filter
+    /// runs the cycle to come on the newest state and the next reference, so
+    /// that the filter's code is in the caches when the state comes (a cold
+    /// cycle took about twice a warm one there). The rehearsal is a filter of
+    /// its own: nothing the stage sends or counts depends on it.
+    fn warm(&mut self) {
+        let n = self.links;
+        if self.loaned.is_none() {
+            self.loaned = self.command.loan(n).ok();
+        }
+        if self.floor || self.last_filter_ns > self.rehearse_below_ns {
+            return;
+        }
+        let Some(newest) = self.newest_state else {
+            return;
+        };
+        let Some((_, arm_now)) = self.states.get(newest.header.cycle as i64) else {
+            return;
+        };
+        let reference = self
+            .references
+            .get(newest.header.run_cycle + 1)
+            .or_else(|| self.references.get(newest.header.run_cycle));
+        let Some((_, r)) = reference else {
+            return;
+        };
+        // Only where it ends well before the state is due.
+        let now = std::time::Instant::now();
+        let room = self.next_due.map_or(std::time::Duration::ZERO, |due| {
+            due.saturating_duration_since(now)
+        });
+        if room.as_nanos() < 4 * u128::from(self.last_rehearsal_ns.max(self.last_filter_ns)) {
+            return;
+        }
+        let (q, qd) = (&arm_now[..n], &arm_now[n..2 * n]);
+        let _ = self.rehearsal.command(r, q, q, qd, &mut self.work);
+        self.last_rehearsal_ns = now.elapsed().as_nanos() as u64;
+        self.report.rehearsals += 1;
+    }
+}
+
+/// At most 20 µs, and a quarter of the time a polling window opens before
+/// its state (`node.wake_early_us`, at most 40 % of the period).
+fn rehearse_below_ns(config: &bus::StackConfig) -> u64 {
+    let early_ns = (config.node.wake_early_us as f64 * 1e3).min(0.4 * config.period_s() * 1e9);
+    (0.25 * early_ns).min(20_000.0) as u64
+}
+
+/// The sample [`Stage::warm`] loaned ahead, or a new one.
+fn take_loan<'a>(
+    loaned: &mut Option<SliceLoan<'a, CommandHeader>>,
+    command: &'a SliceOutlet<CommandHeader>,
+    links: usize,
+) -> Result<SliceLoan<'a, CommandHeader>, bus::BusError> {
+    match loaned.take() {
+        Some(loan) => Ok(loan),
+        None => command.loan(links),
     }
 }
 
@@ -472,7 +553,7 @@ impl SafetyStage<'_> {
         let Some((_, arm_now)) = self.states.get(h.cycle as i64) else {
             return Ok(());
         };
-        let mut loan = self.command.loan(n)?;
+        let mut loan = take_loan(&mut self.loaned, self.command, n)?;
         self.filter
             .filter
             .brake_into(&arm_now[n..], loan.payload_mut());
@@ -526,7 +607,7 @@ impl SafetyStage<'_> {
         };
         let (q_arm, qd_arm) = (&arm_now[..n], &arm_now[n..]);
         // The command is computed in place, in the loaned sample.
-        let mut loan = self.command.loan(n)?;
+        let mut loan = take_loan(&mut self.loaned, self.command, n)?;
         let out = loan.payload_mut();
         let outcome = if self.floor {
             // The floor copies its input forward: q̇_ref, unfiltered.
@@ -588,6 +669,7 @@ impl SafetyStage<'_> {
             }
         }
         let compute_ns = now_ns().saturating_sub(started);
+        self.last_filter_ns = compute_ns;
         let _ = self.hist.record(compute_ns.max(1));
         let stamps = Stamps {
             state_ns: seen.header.stamps.state_ns,
