@@ -211,6 +211,12 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
                 "ik": num(&info.ik_report["runtime"], "interrupted_waits"),
                 "safety": num(&s["runtime"], "interrupted_waits"),
             },
+            "stranded_inputs": {
+                "arm_sim": num(&a["runtime"], "stranded_inputs"),
+                "planner": num(&p["runtime"], "stranded_inputs"),
+                "ik": num(&info.ik_report["runtime"], "stranded_inputs"),
+                "safety": num(&s["runtime"], "stranded_inputs"),
+            },
             "dropped_malformed": {
                 "arm_sim": num(a, "bad_commands"),
                 "planner": num(p, "bad_states"),
@@ -321,6 +327,19 @@ fn arm_lines(s: &Value, out: &mut String) {
         s["disturbance"]["stalls"],
         s["disturbance"]["longest_gap_cycles"]
     );
+    // Input found waiting with no wake for it (see bus::runtime::stranded_check).
+    let stranded: Vec<String> = s["disturbance"]["stranded_inputs"]
+        .as_object()
+        .into_iter()
+        .flatten()
+        .filter_map(|(role, n)| n.as_u64().filter(|&n| n > 0).map(|n| format!("{role} {n}")))
+        .collect();
+    if !stranded.is_empty() {
+        *out += &format!(
+            "  inputs found without a wake (a lost notification, taken up within half the lead): {}\n",
+            stranded.join(", ")
+        );
+    }
 }
 
 /// The summary for a person.

@@ -32,6 +32,22 @@ use crate::wait::{Waiter, Woken};
 /// How long without input before the runtime checks that the clock is alive.
 pub const SILENCE: Duration = Duration::from_millis(100);
 
+/// How often the runtime looks for input that no notification announced:
+/// half the lead (`lead_ms`), within these bounds. iceoryx2 0.10's event can
+/// lose a wake for good: a notify that lands while the listener empties its
+/// socket leaves the event marked notified with no datagram queued, and
+/// every later notify sees "notified" and sends none (a 10 kHz run stopped
+/// so, its IK 60 s without a wake while the planner sent). Draining the
+/// inputs (their listener's `try_wait`) clears it. Half the lead takes the
+/// input up before the lead runs out.
+pub const STRANDED_CHECK_MIN: Duration = Duration::from_millis(1);
+pub const STRANDED_CHECK_MAX: Duration = Duration::from_millis(10);
+
+/// The stranded-input check's interval for `config` (see [`STRANDED_CHECK_MIN`]).
+pub fn stranded_check(config: &StackConfig) -> Duration {
+    Duration::from_secs_f64(0.5e-3 * config.lead_ms).clamp(STRANDED_CHECK_MIN, STRANDED_CHECK_MAX)
+}
+
 /// Role name of the process that owns the clock.
 pub const CLOCK_ROLE: &str = "arm_sim";
 
@@ -88,9 +104,10 @@ pub trait Stage {
     }
 
     /// A hybrid wait opened a polling window for the input [`Stage::due`]
-    /// announced (`wake_early_us` before it): rehearse the work that input
-    /// will need, so that its code and data are in the caches when it comes.
-    /// Must not change what the stage sends or reports. The default does nothing.
+    /// announced (`wake_early_us` before it), and that input has not come
+    /// yet: prepare for it (loan the output's sample, rehearse the work so
+    /// that its code is in the caches). Must not change the values, flags or
+    /// headers the stage sends. The default does nothing.
     fn warm(&mut self) {}
 }
 
@@ -103,6 +120,10 @@ pub struct RuntimeReport {
     pub silent_wakes: u64,
     /// The longest time without any input, ms.
     pub longest_silence_ms: u64,
+    /// Checks ([`stranded_check`]) that found input waiting, no wake since
+    /// the check before, and none for two periods: a lost notification, or
+    /// one queued behind a stall of the process. The stage was woken for it.
+    pub stranded_inputs: u64,
     /// SIGINT/SIGTERM received.
     pub termination_requests: u64,
     /// The stage stopped because the clock's node was gone.
@@ -154,6 +175,8 @@ impl<'a> RuntimeBuilder<'a> {
             namespace: self.config.namespace.clone(),
             waitset,
             waiter: Waiter::new(self.config),
+            stranded_check: stranded_check(self.config),
+            period: Duration::from_secs_f64(self.config.period_s()),
             watch_clock: self.watch_clock,
             report: RuntimeReport::default(),
         })
@@ -168,6 +191,8 @@ pub struct Runtime {
     namespace: String,
     waitset: WaitSet<ipc::Service>,
     waiter: Waiter,
+    stranded_check: Duration,
+    period: Duration,
     watch_clock: bool,
     report: RuntimeReport,
 }
@@ -198,6 +223,12 @@ impl Runtime {
             None => None,
         };
         let silence_guard = ws.attach_interval(SILENCE).map_err(attach_err)?;
+        let stranded_guard = ws
+            .attach_interval(self.stranded_check)
+            .map_err(attach_err)?;
+        let period = self.period;
+        // An input wake since the last stranded-input check.
+        let mut woken_since_check = false;
         let mut failure: Option<anyhow::Error> = None;
         let mut last_input = Instant::now();
         // Every input starts at the clock, so one proves the clock was there.
@@ -230,7 +261,22 @@ impl Runtime {
                     // A polling wait saw a sample before its notification.
                     last_input = Instant::now();
                     clock_seen = true;
+                    woken_since_check = true;
                     Wake::Polled
+                } else if id
+                    .as_ref()
+                    .is_some_and(|id| id.has_event_from(&stranded_guard))
+                {
+                    let unannounced = !woken_since_check && ready();
+                    woken_since_check = false;
+                    if !unannounced {
+                        return CallbackProgression::Continue;
+                    }
+                    // A sample's notify follows its send within microseconds:
+                    // one unannounced for two periods was lost.
+                    report.stranded_inputs += u64::from(last_input.elapsed() >= 2 * period);
+                    last_input = Instant::now();
+                    Wake::Input
                 } else if id
                     .as_ref()
                     .is_some_and(|id| id.has_event_from(&silence_guard))
@@ -257,6 +303,7 @@ impl Runtime {
                 } else {
                     last_input = Instant::now();
                     clock_seen = true;
+                    woken_since_check = true;
                     Wake::Input
                 };
                 step(stage, &due, &mut failure, wake)

@@ -68,7 +68,8 @@ pub enum Woken {
     Polled,
     /// A polling window's budget ran out before the stage's `due` changed.
     Spent,
-    /// A polling window opened, before its first poll.
+    /// A polling window opened, before its first poll, and no input is
+    /// waiting yet.
     Opened,
 }
 
@@ -110,7 +111,7 @@ impl Waiter {
     /// comes. The callback keeps `due` up to date for a hybrid wait. `f` gets
     /// the attachment that fired, [`Woken::Polled`] when a polling wait saw
     /// `ready()` before any notification, [`Woken::Spent`] when a polling
-    /// window ran out.
+    /// window ran out, [`Woken::Opened`] when one opened before its input.
     ///
     /// # Errors
     /// The WaitSet's own.

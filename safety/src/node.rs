@@ -182,6 +182,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         rehearsal,
         work: vec![0.0; n],
         last_filter_ns: 0,
+        last_cheap: false,
         last_rehearsal_ns: 0,
         rehearse_below_ns: rehearse_below_ns(&config),
         filter,
@@ -251,9 +252,12 @@ struct SafetyStage<'a> {
     /// on the cycle to come, its answer thrown away.
     rehearsal: FilterCycle,
     work: Vec<f64>,
-    /// The last answer's time, and the longest with which the next cycle
-    /// is still rehearsed (a rehearsal must end well before the state).
+    /// The last answer's time; whether it took the fast path or the
+    /// box-only active set; the longest last answer after which the next
+    /// cycle is still rehearsed; the last rehearsal's time. A rehearsal must
+    /// end well before its state.
     last_filter_ns: u64,
+    last_cheap: bool,
     rehearse_below_ns: u64,
     last_rehearsal_ns: u64,
     config_hash: u64,
@@ -361,7 +365,9 @@ impl Stage for SafetyStage<'_> {
         if self.loaned.is_none() {
             self.loaned = self.command.loan(n).ok();
         }
-        if self.floor || self.last_filter_ns > self.rehearse_below_ns {
+        // Only after a cheap cycle (no dual, no refusal): the rehearsal
+        // cannot be cut short, so it must be as short as the cycle it warms.
+        if self.floor || !self.last_cheap || self.last_filter_ns > self.rehearse_below_ns {
             return;
         }
         let Some(newest) = self.newest_state else {
@@ -370,9 +376,11 @@ impl Stage for SafetyStage<'_> {
         let Some((_, arm_now)) = self.states.get(newest.header.cycle as i64) else {
             return;
         };
-        let reference = self
-            .references
-            .get(newest.header.run_cycle + 1)
+        let reference = newest
+            .header
+            .run_cycle
+            .checked_add(1)
+            .and_then(|next| self.references.get(next))
             .or_else(|| self.references.get(newest.header.run_cycle));
         let Some((_, r)) = reference else {
             return;
@@ -383,6 +391,8 @@ impl Stage for SafetyStage<'_> {
             due.saturating_duration_since(now)
         });
         if room.as_nanos() < 4 * u128::from(self.last_rehearsal_ns.max(self.last_filter_ns)) {
+            // One slow rehearsal (a preemption) must not end them for good.
+            self.last_rehearsal_ns /= 2;
             return;
         }
         let (q, qd) = (&arm_now[..n], &arm_now[n..2 * n]);
@@ -392,11 +402,13 @@ impl Stage for SafetyStage<'_> {
     }
 }
 
-/// At most 20 µs, and a quarter of the time a polling window opens before
-/// its state (`node.wake_early_us`, at most 40 % of the period).
+/// At most 20 µs, a quarter of the time a polling window opens before its
+/// state (`node.wake_early_us`, at most 40 % of the period), and 2 % of the
+/// period: a rehearsal takes CPU from the planner, which shares safety's CPU.
 fn rehearse_below_ns(config: &bus::StackConfig) -> u64 {
-    let early_ns = (config.node.wake_early_us as f64 * 1e3).min(0.4 * config.period_s() * 1e9);
-    (0.25 * early_ns).min(20_000.0) as u64
+    let period_ns = config.period_s() * 1e9;
+    let early_ns = (config.node.wake_early_us as f64 * 1e3).min(0.4 * period_ns);
+    (0.25 * early_ns).min(0.02 * period_ns).min(20_000.0) as u64
 }
 
 /// The sample [`Stage::warm`] loaned ahead, or a new one.
@@ -670,6 +682,7 @@ impl SafetyStage<'_> {
         }
         let compute_ns = now_ns().saturating_sub(started);
         self.last_filter_ns = compute_ns;
+        self.last_cheap = matches!(outcome, Outcome::FastPath | Outcome::BoxActiveSet);
         let _ = self.hist.record(compute_ns.max(1));
         let stamps = Stamps {
             state_ns: seen.header.stamps.state_ns,
