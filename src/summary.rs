@@ -336,7 +336,7 @@ fn arm_lines(s: &Value, out: &mut String) {
         .collect();
     if !stranded.is_empty() {
         *out += &format!(
-            "  inputs found without a wake (a lost notification, taken up within half the lead): {}\n",
+            "  inputs found without a wake (lost notifications, or wakes queued behind a stall; taken up within half the lead): {}\n",
             stranded.join(", ")
         );
     }
