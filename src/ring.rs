@@ -400,10 +400,7 @@ impl Stage for EchoStage<'_> {
             ..CommandHeader::default()
         };
         // As safety: the sample loaned ahead when the polling window opened.
-        let mut loan = match self.loaned.take() {
-            Some(loan) => loan,
-            None => self.command.loan(self.links)?,
-        };
+        let mut loan = self.command.held_or_loan(&mut self.loaned, self.links)?;
         loan.payload_mut().fill(0.0);
         loan.send(header)?;
         self.answered = Some(h.cycle);
@@ -435,9 +432,7 @@ impl Stage for EchoStage<'_> {
     }
 
     fn warm(&mut self) {
-        if self.loaned.is_none() {
-            self.loaned = self.command.loan(self.links).ok();
-        }
+        self.command.loan_ahead(&mut self.loaned, self.links);
     }
 }
 

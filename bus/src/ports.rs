@@ -61,6 +61,29 @@ impl<H: std::fmt::Debug + ZeroCopySend + Default + Copy + 'static> SliceOutlet<H
         loan.send(header)
     }
 
+    /// Loans a sample of `len` values into `held` ahead of its cycle, if
+    /// none is held (a failed loan leaves `held` empty: the cycle loans then).
+    pub fn loan_ahead<'a>(&'a self, held: &mut Option<SliceLoan<'a, H>>, len: usize) {
+        if held.is_none() {
+            *held = self.loan(len).ok();
+        }
+    }
+
+    /// The sample [`SliceOutlet::loan_ahead`] put in `held`, or a new one.
+    ///
+    /// # Errors
+    /// [`BusError::Send`] when loaning fails.
+    pub fn held_or_loan<'a>(
+        &'a self,
+        held: &mut Option<SliceLoan<'a, H>>,
+        len: usize,
+    ) -> Result<SliceLoan<'a, H>, BusError> {
+        match held.take() {
+            Some(loan) => Ok(loan),
+            None => self.loan(len),
+        }
+    }
+
     /// Like [`SliceOutlet::send`] without the notification: subscribers that
     /// poll see the sample at once, blocked ones at the next [`SliceOutlet::notify`].
     ///

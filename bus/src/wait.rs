@@ -60,6 +60,14 @@ impl WaitStrategy {
     }
 }
 
+/// How long before its input is due a hybrid wait starts to poll:
+/// `node.wake_early_us`, at most 40 % of the period, so that fast rates keep
+/// some idle time (the spin budget has the same cap).
+pub fn wake_early(config: &StackConfig) -> Duration {
+    Duration::from_micros(config.node.wake_early_us)
+        .min(Duration::from_secs_f64(0.4 * config.period_s()))
+}
+
 /// Why a waiter calls back.
 pub enum Woken {
     /// An attachment of the WaitSet fired.
@@ -99,9 +107,7 @@ impl Waiter {
         Self {
             polls: PollReport::default(),
             strategy: config.node.wait,
-            // At most 40 % of the period each, so fast rates keep some idle time.
-            wake_early: Duration::from_micros(config.node.wake_early_us)
-                .min(Duration::from_secs_f64(0.4 * config.period_s())),
+            wake_early: wake_early(config),
             spin_budget: Duration::from_micros(config.node.spin_budget_us)
                 .min(Duration::from_secs_f64(0.4 * config.period_s())),
         }

@@ -362,9 +362,7 @@ impl Stage for SafetyStage<'_> {
     /// its own: nothing the stage sends or counts depends on it.
     fn warm(&mut self) {
         let n = self.links;
-        if self.loaned.is_none() {
-            self.loaned = self.command.loan(n).ok();
-        }
+        self.command.loan_ahead(&mut self.loaned, n);
         // Only after a cheap cycle (no dual, no refusal): the rehearsal
         // cannot be cut short, so it must be as short as the cycle it warms.
         if self.floor || !self.last_cheap || self.last_filter_ns > self.rehearse_below_ns {
@@ -407,20 +405,8 @@ impl Stage for SafetyStage<'_> {
 /// period: a rehearsal takes CPU from the planner, which shares safety's CPU.
 fn rehearse_below_ns(config: &bus::StackConfig) -> u64 {
     let period_ns = config.period_s() * 1e9;
-    let early_ns = (config.node.wake_early_us as f64 * 1e3).min(0.4 * period_ns);
+    let early_ns = bus::wait::wake_early(config).as_nanos() as f64;
     (0.25 * early_ns).min(0.02 * period_ns).min(20_000.0) as u64
-}
-
-/// The sample [`Stage::warm`] loaned ahead, or a new one.
-fn take_loan<'a>(
-    loaned: &mut Option<SliceLoan<'a, CommandHeader>>,
-    command: &'a SliceOutlet<CommandHeader>,
-    links: usize,
-) -> Result<SliceLoan<'a, CommandHeader>, bus::BusError> {
-    match loaned.take() {
-        Some(loan) => Ok(loan),
-        None => command.loan(links),
-    }
 }
 
 impl SafetyStage<'_> {
@@ -565,7 +551,7 @@ impl SafetyStage<'_> {
         let Some((_, arm_now)) = self.states.get(h.cycle as i64) else {
             return Ok(());
         };
-        let mut loan = take_loan(&mut self.loaned, self.command, n)?;
+        let mut loan = self.command.held_or_loan(&mut self.loaned, n)?;
         self.filter
             .filter
             .brake_into(&arm_now[n..], loan.payload_mut());
@@ -619,7 +605,7 @@ impl SafetyStage<'_> {
         };
         let (q_arm, qd_arm) = (&arm_now[..n], &arm_now[n..]);
         // The command is computed in place, in the loaned sample.
-        let mut loan = take_loan(&mut self.loaned, self.command, n)?;
+        let mut loan = self.command.held_or_loan(&mut self.loaned, n)?;
         let out = loan.payload_mut();
         let outcome = if self.floor {
             // The floor copies its input forward: q̇_ref, unfiltered.
