@@ -432,6 +432,7 @@ fn entry(c: &Combo, s: &Value, hgrm: Vec<String>) -> Value {
         "lead_miss_causes": num("lead_miss_causes"),
         "lead_misses_after_clock_stall": num("lead_misses_after_clock_stall"),
         "lead_margin_ns": num("lead_margin_ns"),
+        "rt_load": num("rt_load"),
         // It ran and reported; lost and late cycles are data, not a failure.
         "completed": s["cycles"].as_u64().is_some_and(|c| c > 0),
         "ok": num("ok"),

@@ -21,6 +21,7 @@ mod record_cmd;
 mod replay_cmd;
 mod replay_live;
 mod ring;
+mod rt_load;
 mod run_cmd;
 mod search_cmd;
 mod split_args;

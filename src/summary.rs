@@ -151,7 +151,7 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         ));
     }
     let ok = problems.is_empty();
-    json!({
+    let mut summary = json!({
         "task": info.task,
         "ik": info.ik,
         "links": info.links,
@@ -280,7 +280,9 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "link": info.link,
         "ok": ok,
         "problems": problems,
-    })
+    });
+    summary["rt_load"] = crate::rt_load::rt_load(&summary, bus::sched::rt_throttling());
+    summary
 }
 
 fn us(v: &Value) -> String {
@@ -491,6 +493,7 @@ pub(crate) fn scheduling_line(s: &Value) -> Option<String> {
 
 fn finish_human(s: &Value, mut out: String) -> String {
     out += &scheduling_line(s).unwrap_or_default();
+    out += &crate::rt_load::rt_load_line(s).unwrap_or_default();
     let mem = &s["memory"];
     if let Some(rss) = mem["peak_rss_kib"].as_object() {
         let parts: Vec<String> = rss

@@ -267,14 +267,19 @@ impl Runtime {
                     .as_ref()
                     .is_some_and(|id| id.has_event_from(&stranded_guard))
                 {
-                    let unannounced = !woken_since_check && ready();
+                    let announced = woken_since_check;
                     woken_since_check = false;
-                    if !unannounced {
+                    if !ready() {
                         return CallbackProgression::Continue;
                     }
+                    // Waiting input is taken up at every check, even after a
+                    // wake since the last one: a wake lost after that wake
+                    // would otherwise wait two intervals, the whole lead. A
+                    // sample whose notify is on its way costs one empty wake.
                     // A sample's notify follows its send within microseconds:
                     // one unannounced for two periods was lost.
-                    report.stranded_inputs += u64::from(last_input.elapsed() >= 2 * period);
+                    report.stranded_inputs +=
+                        u64::from(!announced && last_input.elapsed() >= 2 * period);
                     last_input = Instant::now();
                     Wake::Input
                 } else if id
