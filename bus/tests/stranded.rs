@@ -199,13 +199,13 @@ fn a_wake_lost_right_after_a_wake_waits_at_most_one_check() {
         runtime.run(&mut stage, &[&states], None).unwrap();
         sender.join().unwrap()
     });
+    drop(states);
+    drop(node);
+    let _ = topics::clean_namespace(&ns);
     // A stall of the machine can make one late; a runtime that waits two
     // checks makes about 19 of 20 late.
     assert!(
         in_time >= PAIRS / 2,
         "quiet samples taken within one check: {in_time} of {PAIRS}"
     );
-    drop(states);
-    drop(node);
-    let _ = topics::clean_namespace(&ns);
 }
