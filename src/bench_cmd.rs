@@ -269,6 +269,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
             ik_timeout: 60.0,
             links: Some(c.links),
             rate: Some(c.rate),
+            namespace: None,
             duration: Some(args.duration),
             profile: None,
             set,

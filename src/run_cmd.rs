@@ -40,6 +40,10 @@ pub struct RunArgs {
     /// Control rate, Hz.
     #[arg(long)]
     pub rate: Option<f64>,
+    /// The stack's iceoryx2 namespace (overrides `namespace`): stacks in
+    /// different namespaces do not see each other.
+    #[arg(long)]
+    pub namespace: Option<String>,
     /// Stop after this many seconds of task time.
     #[arg(long)]
     pub duration: Option<f64>,
@@ -165,6 +169,10 @@ pub fn prepare(args: &RunArgs) -> anyhow::Result<Prepared> {
     }
     if let Some(r) = args.rate {
         overrides.push(format!("rate_hz={r}"));
+    }
+    if let Some(ns) = &args.namespace {
+        // A TOML string; the config's own check refuses a name iceoryx2 cannot use.
+        overrides.push(format!("namespace={}", toml::Value::String(ns.clone())));
     }
     match args.ik {
         Some(ik @ (IkChoice::Polygon | IkChoice::Pinv | IkChoice::Nn)) => {

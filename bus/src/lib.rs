@@ -9,6 +9,7 @@
 //! (`polyarm-link` bridges it to another host). It holds no control logic and
 //! must never decide what the arm does; it only carries what others decided.
 
+#[cfg(feature = "alloc-count")]
 pub mod alloc_count;
 pub mod config;
 pub mod half;

@@ -9,7 +9,12 @@
 //! One process holds all the ports, under its own namespace, and leaves no
 //! file behind.
 
-use bus::alloc_count::{count, Counting};
+// The module itself, compiled into this test: bus's own tests cannot enable
+// its `alloc-count` feature.
+#[path = "../src/alloc_count.rs"]
+mod alloc_count;
+
+use alloc_count::{count, Counting};
 use bus::messages::{
     CommandHeader, ReferenceHeader, SetpointMsg, StateHeader, TraceHeader, TrackingMsg,
 };

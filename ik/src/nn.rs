@@ -66,9 +66,9 @@ struct WeightsFile {
     w2: Vec<Vec<f64>>,
     b2: Vec<f64>,
     sha256: String,
-    #[serde(default)]
-    #[allow(dead_code)]
-    training: serde_json::Value,
+    /// How the network was trained: for people, not read here.
+    #[serde(default, rename = "training")]
+    _training: serde::de::IgnoredAny,
 }
 
 const INPUTS: [&str; 3] = ["x_m/l", "y_m/l", "m"];
