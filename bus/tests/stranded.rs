@@ -10,30 +10,53 @@ use std::time::{Duration, Instant};
 
 use bus::messages::{phase, StateHeader};
 use bus::runtime::{Flow, RuntimeBuilder, Stage, Wake};
-use bus::topics::{self, SliceInlet};
+use bus::topics::{self, SliceInlet, SliceOutlet};
 use bus::StackConfig;
 
 /// Samples sent without a notification, 5 ms apart (so that each one is
 /// unannounced for more than two periods of the 1 kHz config).
 const QUIET_SAMPLES: u64 = 20;
 
-struct Counting<'a> {
+/// The tests' stage: takes every state, counts those of the running phase,
+/// keeps the newest cycle (+1, 0 for none), and stops on `DONE`.
+struct Taking<'a> {
     states: &'a SliceInlet<StateHeader>,
-    quiet_seen: u64,
+    running: &'a AtomicU64,
+    newest: &'a AtomicU64,
 }
 
-impl Stage for Counting<'_> {
+impl Stage for Taking<'_> {
     fn process(&mut self, _wake: Wake) -> anyhow::Result<Flow> {
         let mut stop = false;
         self.states.drain(|h: &StateHeader, _| {
             if h.phase == phase::DONE {
                 stop = true;
             } else {
-                self.quiet_seen += 1;
+                self.running.fetch_add(1, Ordering::SeqCst);
             }
+            self.newest.store(h.cycle + 1, Ordering::SeqCst);
         });
         Ok(if stop { Flow::Stop } else { Flow::Continue })
     }
+}
+
+/// A state of `n` links, zero joints: sent notified or quietly.
+fn send_state(out: &SliceOutlet<StateHeader>, n: usize, cycle: u64, phase: u32, notify: bool) {
+    let fill = |p: &mut [f64]| {
+        p.fill(0.0);
+        StateHeader {
+            cycle,
+            phase,
+            links: n as u32,
+            ..StateHeader::default()
+        }
+    };
+    let sent = if notify {
+        out.send(2 * n, fill)
+    } else {
+        out.send_quietly(2 * n, fill)
+    };
+    sent.unwrap();
 }
 
 #[test]
@@ -47,43 +70,30 @@ fn samples_without_a_notification_reach_the_stage_and_are_counted() {
     let node = topics::create_node("safety", &ns).unwrap();
     let states = topics::state_inlet(&node, &ns).unwrap();
     let sent = AtomicBool::new(false);
+    let (running, newest) = (AtomicU64::new(0), AtomicU64::new(0));
     let report = std::thread::scope(|scope| {
         scope.spawn(|| {
             let clock = topics::create_node("arm_sim", &ns).unwrap();
             let out = topics::state_outlet(&clock, &ns, n).unwrap();
-            let header = |cycle, phase| StateHeader {
-                cycle,
-                phase,
-                links: n as u32,
-                ..StateHeader::default()
-            };
             for cycle in 0..QUIET_SAMPLES {
-                out.send_quietly(2 * n, |p| {
-                    p.fill(0.0);
-                    header(cycle, phase::RUNNING)
-                })
-                .unwrap();
+                send_state(&out, n, cycle, phase::RUNNING, false);
                 std::thread::sleep(Duration::from_millis(5));
             }
             sent.store(true, Ordering::SeqCst);
             // Only now a notified sample, which ends the stage.
             std::thread::sleep(Duration::from_millis(50));
-            out.send(2 * n, |p| {
-                p.fill(0.0);
-                header(QUIET_SAMPLES, phase::DONE)
-            })
-            .unwrap();
+            send_state(&out, n, QUIET_SAMPLES, phase::DONE, true);
         });
         let mut runtime = RuntimeBuilder::new("safety", &config).create().unwrap();
-        let mut stage = Counting {
+        let mut stage = Taking {
             states: &states,
-            quiet_seen: 0,
+            running: &running,
+            newest: &newest,
         };
-        let report = runtime.run(&mut stage, &[&states], None).unwrap();
-        (stage.quiet_seen, report)
+        runtime.run(&mut stage, &[&states], None).unwrap()
     });
     assert!(sent.load(Ordering::SeqCst));
-    let (quiet_seen, report) = report;
+    let quiet_seen = running.load(Ordering::SeqCst);
     assert_eq!(
         quiet_seen, QUIET_SAMPLES,
         "every unnotified sample reached the stage"
@@ -104,23 +114,6 @@ fn samples_without_a_notification_reach_the_stage_and_are_counted() {
 /// taken the first (the wake lost right after a wake).
 const PAIRS: u64 = 20;
 
-struct Latest<'a> {
-    states: &'a SliceInlet<StateHeader>,
-    /// The newest cycle the stage has taken, +1 (0: none yet).
-    seen: &'a AtomicU64,
-}
-
-impl Stage for Latest<'_> {
-    fn process(&mut self, _wake: Wake) -> anyhow::Result<Flow> {
-        let mut stop = false;
-        self.states.drain(|h: &StateHeader, _| {
-            stop |= h.phase == phase::DONE;
-            self.seen.store(h.cycle + 1, Ordering::SeqCst);
-        });
-        Ok(if stop { Flow::Stop } else { Flow::Continue })
-    }
-}
-
 /// A wake lost just after a wake must not wait two checks: the check after
 /// a wake still takes up waiting input. With a 10 ms check (a 20 ms lead),
 /// each quiet sample is looked for for 1.05 checks; a runtime that skips the
@@ -139,17 +132,11 @@ fn a_wake_lost_right_after_a_wake_waits_at_most_one_check() {
     let n = 2;
     let node = topics::create_node("safety", &ns).unwrap();
     let states = topics::state_inlet(&node, &ns).unwrap();
-    let seen = AtomicU64::new(0);
+    let (running, seen) = (AtomicU64::new(0), AtomicU64::new(0));
     let in_time = std::thread::scope(|scope| {
         let sender = scope.spawn(|| {
             let clock = topics::create_node("arm_sim", &ns).unwrap();
             let out = topics::state_outlet(&clock, &ns, n).unwrap();
-            let header = |cycle, phase| StateHeader {
-                cycle,
-                phase,
-                links: n as u32,
-                ..StateHeader::default()
-            };
             let wait_for = |cycle: u64, limit: Duration| {
                 let start = Instant::now();
                 while seen.load(Ordering::SeqCst) < cycle + 1 {
@@ -163,20 +150,12 @@ fn a_wake_lost_right_after_a_wake_waits_at_most_one_check() {
             let mut in_time = 0;
             for pair in 0..PAIRS {
                 let (announced, quiet) = (2 * pair, 2 * pair + 1);
-                out.send(2 * n, |p| {
-                    p.fill(0.0);
-                    header(announced, phase::RUNNING)
-                })
-                .unwrap();
+                send_state(&out, n, announced, phase::RUNNING, true);
                 assert!(
                     wait_for(announced, Duration::from_secs(5)),
                     "a notified sample was not taken"
                 );
-                out.send_quietly(2 * n, |p| {
-                    p.fill(0.0);
-                    header(quiet, phase::RUNNING)
-                })
-                .unwrap();
+                send_state(&out, n, quiet, phase::RUNNING, false);
                 in_time += u64::from(wait_for(quiet, interval * 21 / 20));
                 // Whichever check takes it, it is taken before the next pair.
                 assert!(
@@ -184,17 +163,14 @@ fn a_wake_lost_right_after_a_wake_waits_at_most_one_check() {
                     "a quiet sample was never taken"
                 );
             }
-            out.send(2 * n, |p| {
-                p.fill(0.0);
-                header(2 * PAIRS, phase::DONE)
-            })
-            .unwrap();
+            send_state(&out, n, 2 * PAIRS, phase::DONE, true);
             in_time
         });
         let mut runtime = RuntimeBuilder::new("safety", &config).create().unwrap();
-        let mut stage = Latest {
+        let mut stage = Taking {
             states: &states,
-            seen: &seen,
+            running: &running,
+            newest: &seen,
         };
         runtime.run(&mut stage, &[&states], None).unwrap();
         sender.join().unwrap()
