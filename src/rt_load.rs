@@ -16,14 +16,21 @@ use serde_json::{json, Value};
 /// second than the average trips the throttle.
 pub const NEAR_BUDGET: f64 = 0.10;
 
-/// `{"budget": 0.95 | null, "cpus": [{"cpu": 1, "load": 0.91, "roles":
+/// `{"throttling": "on" | "off" | "unknown", "budget": 0.95 | null,
+/// "period_s": 1.0 | null, "cpus": [{"cpu": 1, "load": 0.91, "roles":
 /// ["planner", "safety"], "near_budget": true}]}` from a summary's
 /// `realtime` and `cpu_share`, with the kernel's throttling
-/// (`bus::sched::rt_throttling`: runtime, period in µs; runtime −1: off).
+/// (`bus::sched::rt_throttling`: runtime, period in µs; runtime −1: off;
+/// `None`: not readable).
 pub fn rt_load(summary: &Value, throttling: Option<(i64, i64)>) -> Value {
-    let budget = match throttling {
-        Some((run, period)) if run >= 0 && period > 0 => Some(run as f64 / period as f64),
-        _ => None,
+    let (state, budget, period_s) = match throttling {
+        Some((run, period)) if run >= 0 && period > 0 => (
+            "on",
+            Some(run as f64 / period as f64),
+            Some(period as f64 * 1e-6),
+        ),
+        Some((-1, _)) => ("off", None, None),
+        _ => ("unknown", None, None),
     };
     let mut cpus: Vec<(u64, f64, Vec<String>)> = Vec::new();
     let roles = summary["realtime"].as_object();
@@ -50,11 +57,11 @@ pub fn rt_load(summary: &Value, throttling: Option<(i64, i64)>) -> Value {
             json!({"cpu": cpu, "load": load, "roles": roles, "near_budget": near})
         })
         .collect();
-    json!({"budget": budget, "cpus": cpus})
+    json!({"throttling": state, "budget": budget, "period_s": period_s, "cpus": cpus})
 }
 
 /// `  real-time load: CPU 0 0.66 (arm_sim, ik), CPU 1 0.91 (planner, safety)
-/// of the kernel's 0.95 a second`, and what a CPU near it costs.
+/// of the kernel's 0.95 of each 1 s`, and what a CPU near it costs.
 pub fn rt_load_line(summary: &Value) -> Option<String> {
     let load = &summary["rt_load"];
     let cpus = load["cpus"].as_array().filter(|c| !c.is_empty())?;
@@ -73,9 +80,13 @@ pub fn rt_load_line(summary: &Value) -> Option<String> {
             )
         })
         .collect();
-    let budget = match load["budget"].as_f64() {
-        Some(b) => format!(" of the kernel's {b:.2} a second"),
-        None => " (the kernel does not throttle)".to_string(),
+    let budget = match (load["budget"].as_f64(), load["throttling"].as_str()) {
+        (Some(b), _) => format!(
+            " of the kernel's {b:.2} of each {} s",
+            load["period_s"].as_f64().unwrap_or(f64::NAN)
+        ),
+        (None, Some("off")) => " (the kernel's RT throttling is off)".to_string(),
+        _ => " (the kernel's RT throttling could not be read)".to_string(),
     };
     let near: Vec<String> = cpus
         .iter()
@@ -86,7 +97,7 @@ pub fn rt_load_line(summary: &Value) -> Option<String> {
         String::new()
     } else {
         format!(
-            "; CPU {} near it: past it the kernel stops their real-time work for the rest of each second (the arm brakes); a lower rate leaves room",
+            "; CPU {} near it: past it the kernel stops their real-time work for the rest of that period (the arm brakes); a lower rate leaves room",
             near.join(", ")
         )
     };
@@ -117,6 +128,7 @@ mod tests {
     fn the_load_of_each_cpu_sums_its_fifo_processes_only() {
         let l = rt_load(&summary(), Some((950_000, 1_000_000)));
         assert_eq!(l["budget"].as_f64(), Some(0.95));
+        assert_eq!(l["throttling"], json!("on"));
         let cpus = l["cpus"].as_array().unwrap();
         assert_eq!(cpus.len(), 2);
         assert!((cpus[0]["load"].as_f64().unwrap() - 0.70).abs() < 1e-12);
@@ -131,12 +143,15 @@ mod tests {
         let line = rt_load_line(&s).unwrap();
         assert!(line.contains("CPU 1 0.90 (planner, safety)"), "{line}");
         assert!(line.contains("CPU 1 near it"), "{line}");
+        assert!(line.contains("of the kernel's 0.95 of each 1 s"), "{line}");
     }
 
     #[test]
     fn without_throttling_or_fifo_there_is_no_warning() {
         let l = rt_load(&summary(), Some((-1, 1_000_000)));
         assert_eq!(l["budget"], Value::Null);
+        assert_eq!(l["throttling"], json!("off"));
+        assert_eq!(rt_load(&summary(), None)["throttling"], json!("unknown"));
         assert!(l["cpus"]
             .as_array()
             .unwrap()

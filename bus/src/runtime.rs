@@ -32,8 +32,8 @@ use crate::wait::{Waiter, Woken};
 /// How long without input before the runtime checks that the clock is alive.
 pub const SILENCE: Duration = Duration::from_millis(100);
 
-/// How often the runtime looks for input that no notification announced:
-/// half the lead (`lead_ms`), within these bounds. iceoryx2 0.10's event can
+/// How often the runtime looks for input waiting in a queue, and wakes the
+/// stage for it: half the lead (`lead_ms`), within these bounds. iceoryx2 0.10's event can
 /// lose a wake for good: a notify that lands while the listener empties its
 /// socket leaves the event marked notified with no datagram queued, and
 /// every later notify sees "notified" and sends none (a 10 kHz run stopped
@@ -70,7 +70,8 @@ impl Flow {
 /// Why the stage is called.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Wake {
-    /// An input was notified: drain the inlets.
+    /// An input was notified, or the stranded-input check found one
+    /// waiting: drain the inlets.
     Input,
     /// A polling wait saw a sample in a queue, before its notification:
     /// drain the queues ([`crate::topics::SliceInlet::drain_queue`]); the
@@ -120,9 +121,13 @@ pub struct RuntimeReport {
     pub silent_wakes: u64,
     /// The longest time without any input, ms.
     pub longest_silence_ms: u64,
-    /// Checks ([`stranded_check`]) that found input waiting, no wake since
-    /// the check before, and none for two periods: a lost notification, or
-    /// one queued behind a stall of the process. The stage was woken for it.
+    /// Checks ([`stranded_check`]) that found input waiting and woke the
+    /// stage for it.
+    pub check_wakes: u64,
+    /// Of those, the checks with no wake since the check before and none for
+    /// two periods: a lost notification, or one queued behind a stall of the
+    /// process. A wake lost right after another wake is taken up too, but not
+    /// counted here.
     pub stranded_inputs: u64,
     /// SIGINT/SIGTERM received.
     pub termination_requests: u64,
@@ -237,12 +242,15 @@ impl Runtime {
         let clock_node = self.clock_node;
         let report = &mut self.report;
         let due = std::cell::Cell::new(Due::Idle);
+        let stage_ran = std::cell::Cell::new(false);
         loop {
-            let result = self.waiter.run(ws, &due, &ready, |woken| {
+            let result = self.waiter.run(ws, &due, &ready, &stage_ran, |woken| {
                 let id = match woken {
                     Woken::Attachment(id) => Some(id),
                     Woken::Polled => None,
-                    Woken::Spent => return step(stage, &due, &mut failure, Wake::Spent),
+                    Woken::Spent => {
+                        return step(stage, &due, &stage_ran, &mut failure, Wake::Spent)
+                    }
                     Woken::Opened => {
                         stage.warm();
                         return CallbackProgression::Continue;
@@ -275,9 +283,12 @@ impl Runtime {
                     // Waiting input is taken up at every check, even after a
                     // wake since the last one: a wake lost after that wake
                     // would otherwise wait two intervals, the whole lead. A
-                    // sample whose notify is on its way costs one empty wake.
-                    // A sample's notify follows its send within microseconds:
-                    // one unannounced for two periods was lost.
+                    // sample whose notify is still to come (arm_sim notifies
+                    // its state once the command is back) costs one empty
+                    // wake when it comes (`check_wakes` counts them all).
+                    // Otherwise a notify follows its send within
+                    // microseconds: one unannounced for two periods was lost.
+                    report.check_wakes += 1;
                     report.stranded_inputs +=
                         u64::from(!announced && last_input.elapsed() >= 2 * period);
                     last_input = Instant::now();
@@ -311,7 +322,7 @@ impl Runtime {
                     woken_since_check = true;
                     Wake::Input
                 };
-                step(stage, &due, &mut failure, wake)
+                step(stage, &due, &stage_ran, &mut failure, wake)
             });
             match result {
                 Ok(WaitSetRunResult::Interrupt) => {
@@ -345,14 +356,16 @@ impl Runtime {
 }
 
 /// One call of the stage: its flow for the WaitSet, its next due for the
-/// waiter, its error kept for the caller.
+/// waiter (and that it ran), its error kept for the caller.
 fn step<S: Stage>(
     stage: &mut S,
     due: &std::cell::Cell<Due>,
+    stage_ran: &std::cell::Cell<bool>,
     failure: &mut Option<anyhow::Error>,
     wake: Wake,
 ) -> CallbackProgression {
     let flow = stage.process(wake);
+    stage_ran.set(true);
     due.set(stage.due());
     match flow {
         Ok(flow) => flow.progression(),

@@ -118,6 +118,9 @@ impl Waiter {
     /// the attachment that fired, [`Woken::Polled`] when a polling wait saw
     /// `ready()` before any notification, [`Woken::Spent`] when a polling
     /// window ran out, [`Woken::Opened`] when one opened before its input.
+    /// The callback sets `stage_ran` when it called the stage: only that
+    /// reopens a polling window whose budget ran out (a timer of the runtime
+    /// alone does not).
     ///
     /// # Errors
     /// The WaitSet's own.
@@ -126,6 +129,7 @@ impl Waiter {
         ws: &WaitSet<ipc::Service>,
         due: &Cell<Due>,
         ready: &dyn Fn() -> bool,
+        stage_ran: &Cell<bool>,
         mut f: F,
     ) -> RunResult
     where
@@ -150,7 +154,7 @@ impl Waiter {
                 }
             },
             WaitStrategy::Hybrid => match PeriodicTimer::disarmed() {
-                Ok(timer) => self.hybrid(ws, &timer, due, ready, f),
+                Ok(timer) => self.hybrid(ws, &timer, due, ready, stage_ran, f),
                 Err(e) => {
                     tracing::warn!("hybrid wait needs a timerfd ({e}): waiting on events instead");
                     ws.wait_and_process(|id| f(Woken::Attachment(id)))
@@ -171,6 +175,7 @@ impl Waiter {
         timer: &PeriodicTimer,
         due: &Cell<Due>,
         ready: &dyn Fn() -> bool,
+        stage_ran: &Cell<bool>,
         mut f: F,
     ) -> RunResult
     where
@@ -181,13 +186,11 @@ impl Waiter {
             return ws.wait_and_process(|id| f(Woken::Attachment(id)));
         };
         let (early, budget) = (self.wake_early, self.spin_budget);
-        let woke = Cell::new(false);
         let mut handle = |w: Woken| {
             if matches!(&w, Woken::Attachment(id) if id.has_event_from(&guard)) {
                 timer.expirations();
                 return CallbackProgression::Continue;
             }
-            woke.set(!matches!(w, Woken::Spent | Woken::Opened));
             f(w)
         };
         // The due whose polling budget ran out: block until the next input.
@@ -209,7 +212,8 @@ impl Waiter {
                 if r != WaitSetRunResult::AllEventsHandled {
                     return Ok(r);
                 }
-                if woke.replace(false) {
+                // Only a call of the stage (an input, a tick) ends the block.
+                if stage_ran.replace(false) {
                     spent = None;
                 }
                 continue;
@@ -256,6 +260,8 @@ impl Waiter {
                     if handle(Woken::Spent) == CallbackProgression::Stop {
                         return Ok(WaitSetRunResult::StopRequest);
                     }
+                    // The stage's answer to its spent budget does not reopen it.
+                    stage_ran.set(false);
                     break;
                 }
                 // Yield now and then (every 20 µs): a process woken on this

@@ -116,9 +116,11 @@ const PAIRS: u64 = 20;
 
 /// A wake lost just after a wake must not wait two checks: the check after
 /// a wake still takes up waiting input. With a 10 ms check (a 20 ms lead),
-/// each quiet sample is looked for for 1.05 checks; a runtime that skips the
-/// check after a wake takes it up within that only when the check happens
-/// to come in the first 0.5 ms (about 1 pair in 20).
+/// each quiet sample is looked for for 1.5 checks. The checks run on a fixed
+/// grid and each pair starts right after the check that took the last quiet
+/// sample, so a runtime that takes it at the next check needs about one
+/// check, and one that skips the check after a wake about two (0 of 20 in
+/// time).
 #[test]
 fn a_wake_lost_right_after_a_wake_waits_at_most_one_check() {
     let ns = format!("strandedpair{}", std::process::id());
@@ -147,22 +149,25 @@ fn a_wake_lost_right_after_a_wake_waits_at_most_one_check() {
                 }
                 true
             };
-            let mut in_time = 0;
-            for pair in 0..PAIRS {
-                let (announced, quiet) = (2 * pair, 2 * pair + 1);
-                send_state(&out, n, announced, phase::RUNNING, true);
-                assert!(
-                    wait_for(announced, Duration::from_secs(5)),
-                    "a notified sample was not taken"
-                );
-                send_state(&out, n, quiet, phase::RUNNING, false);
-                in_time += u64::from(wait_for(quiet, interval * 21 / 20));
-                // Whichever check takes it, it is taken before the next pair.
-                assert!(
-                    wait_for(quiet, Duration::from_secs(5)),
-                    "a quiet sample was never taken"
-                );
-            }
+            let pairs = || {
+                let mut in_time = 0;
+                for pair in 0..PAIRS {
+                    let (announced, quiet) = (2 * pair, 2 * pair + 1);
+                    send_state(&out, n, announced, phase::RUNNING, true);
+                    if !wait_for(announced, Duration::from_secs(5)) {
+                        return Err(format!("notified sample {announced} was not taken"));
+                    }
+                    send_state(&out, n, quiet, phase::RUNNING, false);
+                    in_time += u64::from(wait_for(quiet, interval * 3 / 2));
+                    // Whichever check takes it, it is taken before the next pair.
+                    if !wait_for(quiet, Duration::from_secs(5)) {
+                        return Err(format!("quiet sample {quiet} was never taken"));
+                    }
+                }
+                Ok(in_time)
+            };
+            let in_time = pairs();
+            // Always, so that the stage stops and the namespace is cleaned.
             send_state(&out, n, 2 * PAIRS, phase::DONE, true);
             in_time
         });
@@ -178,8 +183,9 @@ fn a_wake_lost_right_after_a_wake_waits_at_most_one_check() {
     drop(states);
     drop(node);
     let _ = topics::clean_namespace(&ns);
+    let in_time = in_time.unwrap();
     // A stall of the machine can make one late; a runtime that waits two
-    // checks makes about 19 of 20 late.
+    // checks makes every one late.
     assert!(
         in_time >= PAIRS / 2,
         "quiet samples taken within one check: {in_time} of {PAIRS}"
