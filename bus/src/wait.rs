@@ -61,11 +61,15 @@ impl WaitStrategy {
 }
 
 /// How long before its input is due a hybrid wait starts to poll:
-/// `node.wake_early_us`, at most 40 % of the period, so that fast rates keep
-/// some idle time (the spin budget has the same cap).
+/// `node.wake_early_us`, capped as [`capped_by_period`] says.
 pub fn wake_early(config: &StackConfig) -> Duration {
-    Duration::from_micros(config.node.wake_early_us)
-        .min(Duration::from_secs_f64(0.4 * config.period_s()))
+    capped_by_period(config.node.wake_early_us, config)
+}
+
+/// `us` microseconds, at most 40 % of the period: the cap of both the
+/// polling lead and the spin budget, so that fast rates keep some idle time.
+fn capped_by_period(us: u64, config: &StackConfig) -> Duration {
+    Duration::from_micros(us).min(Duration::from_secs_f64(0.4 * config.period_s()))
 }
 
 /// Why a waiter calls back.
@@ -108,8 +112,7 @@ impl Waiter {
             polls: PollReport::default(),
             strategy: config.node.wait,
             wake_early: wake_early(config),
-            spin_budget: Duration::from_micros(config.node.spin_budget_us)
-                .min(Duration::from_secs_f64(0.4 * config.period_s())),
+            spin_budget: capped_by_period(config.node.spin_budget_us, config),
         }
     }
 
