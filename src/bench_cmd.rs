@@ -11,8 +11,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
-use bus::wait::WaitStrategy;
-use ik::SolverKind;
+use config::IkSolver;
+use config::WaitStrategy;
 use serde_json::{json, Value};
 
 use crate::run_cmd::{self, RunArgs};
@@ -35,7 +35,7 @@ pub struct BenchArgs {
         value_enum,
         default_value = "polygon,pinv"
     )]
-    pub ik: Vec<SolverKind>,
+    pub ik: Vec<IkSolver>,
     /// Seconds of task time per run.
     #[arg(long, default_value_t = 10.0)]
     pub duration: f64,
@@ -104,7 +104,7 @@ struct Combo {
     lead: u32,
     rate: f64,
     links: usize,
-    ik: SolverKind,
+    ik: IkSolver,
 }
 
 impl Combo {
@@ -161,15 +161,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         eprintln!("error: --rates, --links, --ik, --wait and --lead each need at least one value");
         return Ok(ExitCode::from(2));
     }
-    if let Some(l) = args
-        .lead
-        .iter()
-        .find(|&&l| l > bus::config::MAX_LEAD_CYCLES)
-    {
-        eprintln!(
-            "error: --lead {l} is above {}",
-            bus::config::MAX_LEAD_CYCLES
-        );
+    if let Some(l) = args.lead.iter().find(|&&l| l > config::MAX_LEAD_CYCLES) {
+        eprintln!("error: --lead {l} is above {}", config::MAX_LEAD_CYCLES);
         return Ok(ExitCode::from(2));
     }
     if !(args.duration.is_finite() && args.duration > 0.0) {
@@ -206,11 +199,11 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
                             links,
                             ik,
                         };
-                        combos.push(combo("floor", Build::This, SolverKind::Polygon));
+                        combos.push(combo("floor", Build::This, IkSolver::Polygon));
                         // The second floor: the raw two-hop ring, with a lead
                         // only (in lockstep the stack's path is four hops).
                         if lead > 0 {
-                            combos.push(combo("ring", Build::This, SolverKind::Polygon));
+                            combos.push(combo("ring", Build::This, IkSolver::Polygon));
                         }
                         for &ik in &args.ik {
                             // Alternate which build goes first, so that a

@@ -75,7 +75,7 @@ pub fn measure(
     let clock_out =
         start("clock", &clock_report).and_then(|c| wait_or_kill(c, limit, &log("clock")));
     let echo_out = wait_or_kill(echo, Duration::from_secs(10), &log("echo"));
-    let _ = bus::topics::clean_namespace(&namespace);
+    let _ = bus::Namespace::local(&namespace).clean();
     let (clock_out, echo_out) = (clock_out?, echo_out?);
     let read = |p: &Path| -> Value {
         std::fs::read_to_string(p)

@@ -104,7 +104,7 @@ pub struct ChaosArgs {
 /// The config key `--lag` sets.
 const LAG_KEY: &str = "arm.actuator_lag_s";
 
-use bus::half::ROLES;
+use config::Role;
 
 /// One trial's plan.
 struct Trial {
@@ -117,8 +117,8 @@ struct Trial {
 
 pub fn run(args: ChaosArgs) -> anyhow::Result<std::process::ExitCode> {
     for p in &args.processes {
-        if !ROLES.contains(&p.as_str()) {
-            bail!("--processes: '{p}' is not one of {}", ROLES.join(", "));
+        if Role::from_name(p).is_none() {
+            bail!("--processes: '{p}' is not one of {}", Role::names(", "));
         }
     }
     if !(args.lag.is_finite() && args.lag >= 0.0) {
@@ -426,8 +426,8 @@ fn run_trial(
             .as_ref()
             .and_then(|f| read_json(&f.join("pids.json")))
         {
-            for role in ROLES {
-                if let Some(p) = pids[role].as_u64() {
+            for role in Role::ALL {
+                if let Some(p) = pids[role.name()].as_u64() {
                     signal(p as u32, libc::SIGKILL);
                 }
             }
@@ -444,9 +444,9 @@ fn run_trial(
         .or(folder)
         .or_else(|| run_folder(&out));
     let arm = arm_report(run_dir.as_deref(), &summary);
-    let left = crate::footprint::namespace_files(&ns);
+    let left = crate::footprint::namespace_files(&bus::Namespace::local(&ns));
     // Whatever a hung or failed trial left is removed, after it was counted.
-    let _ = bus::topics::clean_namespace(&ns);
+    let _ = bus::Namespace::local(&ns).clean();
     let mut r = judge(
         t,
         &summary,

@@ -17,8 +17,8 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::Args;
-use ik::solver::{PinvIk, PolygonIk, Setpoint};
 use ik::{IkPlugin, Network, NnIk};
+use ik::{PinvIk, PolygonIk, Setpoint};
 use kinematics::polygon::chord_length;
 use kinematics::{Arm, Damping, PositionSettings, PseudoInverse, ShapeParams, Structure};
 use nalgebra::Vector2;

@@ -50,8 +50,8 @@ fn cpu_seconds(pid: u32) -> Option<f64> {
 /// Shared-memory pages count in VmRSS once touched, and a ring's samples are
 /// first touched as it wraps: up to the namespace's whole segment bound
 /// (1.5 MiB at n = 6). Add 1 MiB of allocator and page-cache slack.
-pub fn rss_growth_bound_kib(links: usize) -> u64 {
-    bus::topics::shm_bound_bytes(links) / 1024 + 1024
+pub fn rss_growth_bound_kib(links: usize, namespace: &bus::Namespace) -> u64 {
+    bus::shm_bound_bytes(links, namespace) / 1024 + 1024
 }
 
 fn vm_rss_kib(pid: u32) -> Option<u64> {
@@ -96,8 +96,8 @@ fn files_with_prefix(dir: &Path, prefix: &str, recurse: bool, total: &mut (u64, 
 }
 
 /// Files of `namespace` in /dev/shm and under /tmp/iceoryx2 (what a stack left behind).
-pub fn namespace_files(namespace: &str) -> usize {
-    let prefix = bus::topics::file_prefix(namespace);
+pub fn namespace_files(namespace: &bus::Namespace) -> usize {
+    let prefix = namespace.file_prefix();
     let mut shm = (0, 0, 0);
     files_with_prefix(Path::new("/dev/shm"), &prefix, false, &mut shm);
     let mut tmp = (0, 0, 0);
@@ -107,7 +107,7 @@ pub fn namespace_files(namespace: &str) -> usize {
 
 impl Footprint {
     /// Takes one sample of `children` (role, pid) and of the namespace's files.
-    pub fn sample(&mut self, children: &[(&str, u32)], namespace: &str) {
+    pub fn sample(&mut self, children: &[(&str, u32)], namespace: &bus::Namespace) {
         for (role, pid) in children {
             if let Some(kib) = vm_hwm_kib(*pid) {
                 let slot = self.peak_rss_kib.entry(role.to_string()).or_default();
@@ -117,7 +117,7 @@ impl Footprint {
                 self.cpu_s.insert(role.to_string(), cpu);
             }
         }
-        let prefix = bus::topics::file_prefix(namespace);
+        let prefix = namespace.file_prefix();
         let mut shm = (0, 0, 0);
         files_with_prefix(Path::new("/dev/shm"), &prefix, false, &mut shm);
         let mut tmp = (0, 0, 0);
@@ -134,7 +134,7 @@ impl Footprint {
     pub fn sample_endurance(
         &mut self,
         children: &[(&str, u32)],
-        namespace: &str,
+        namespace: &bus::Namespace,
         since_launch_s: f64,
     ) {
         self.sample_times_s.push(since_launch_s);
@@ -148,7 +148,7 @@ impl Footprint {
             let slot = self.rss_growth_kib.entry(role.to_string()).or_default();
             *slot = (*slot).max(growth);
         }
-        let names = shm_names(&bus::topics::file_prefix(namespace));
+        let names = shm_names(&namespace.file_prefix());
         match &self.baseline {
             None => self.baseline = Some(names),
             Some(base) => {
@@ -177,8 +177,8 @@ pub fn free_bytes(path: &str) -> Option<u64> {
 ///
 /// # Errors
 /// Names the bytes needed and the bytes available.
-pub fn check_shm_fits(config: &bus::StackConfig) -> anyhow::Result<u64> {
-    let need = bus::topics::shm_bound_bytes(config.links);
+pub fn check_shm_fits(config: &config::StackConfig) -> anyhow::Result<u64> {
+    let need = bus::shm_bound_bytes(config.links, &bus::Namespace::of(config));
     let free = free_bytes("/dev/shm");
     let limit = config.shm_limit_mib.map(|m| (m * 1048576.0) as u64);
     let (avail, what) = match (free, limit) {

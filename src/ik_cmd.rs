@@ -3,7 +3,8 @@
 use std::process::ExitCode;
 
 use clap::Args;
-use ik::{solve_once, SolverKind};
+use config::IkSolver;
+use ik::solve_once;
 use kinematics::{Arm, Structure};
 use nalgebra::Vector2;
 
@@ -24,8 +25,8 @@ pub struct IkArgs {
     /// Absolute line direction θ_rk, rad (structures with a line).
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     line_angle: f64,
-    #[arg(long, value_enum, default_value_t = SolverKind::Polygon)]
-    solver: SolverKind,
+    #[arg(long, value_enum, default_value_t = IkSolver::Polygon)]
+    solver: IkSolver,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,

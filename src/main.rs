@@ -121,7 +121,7 @@ fn main() -> ExitCode {
 fn command() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
     if cli.show_default_config {
-        print!("{}", bus::StackConfig::default().to_toml());
+        print!("{}", config::StackConfig::default().to_toml());
         return Ok(ExitCode::SUCCESS);
     }
     match cli.command {
@@ -138,7 +138,7 @@ fn command() -> anyhow::Result<ExitCode> {
         Some(Command::Replay(args)) => replay_cmd::run(args),
         Some(Command::Top(args)) => top_cmd::run(args),
         Some(Command::Clean { namespace }) => {
-            let c = bus::topics::clean_namespace(&namespace)?;
+            let c = bus::Namespace::local(&namespace).clean()?;
             if c.alive > 0 {
                 eprintln!("namespace '{namespace}' has {} running node(s): removed only what dead nodes left ({})", c.alive, c.dead_removed);
                 return Ok(ExitCode::from(1));

@@ -185,7 +185,7 @@ pub fn record(args: RecordArgs) -> anyhow::Result<ExitCode> {
     use clap::Parser;
     let result = record::node::run(record::node::Args::parse_from(argv));
     // The stack may have ended first: the last one out removes the files.
-    let _ = bus::topics::clean_namespace(&args.namespace);
+    let _ = bus::Namespace::local(&args.namespace).clean();
     if result.is_ok() {
         let rec = Recording::open(&args.out)?;
         let counts = rec.counts()?;

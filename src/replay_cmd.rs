@@ -10,9 +10,10 @@ use std::time::Instant;
 
 use anyhow::{anyhow, Context};
 use bus::messages::flags;
-use bus::StackConfig;
+use config::IkSolver;
+use config::StackConfig;
 use ik::IkPlugin;
-use ik::{PinvIk, PolygonIk, SolverKind};
+use ik::{PinvIk, PolygonIk};
 use kinematics::{Arm, Structure};
 use record::channels::{Channel, CommandJson, ReferenceJson, SetpointJson, StateJson};
 use record::Recording;
@@ -26,7 +27,7 @@ pub struct ReplayArgs {
     pub file: PathBuf,
     /// The IK to replay the setpoints through.
     #[arg(long, value_enum)]
-    pub ik: SolverKind,
+    pub ik: IkSolver,
     /// The per-cycle comparison (CSV); `replay-<ik>.csv` beside the recording otherwise.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -182,9 +183,9 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
             dt: config.period_s(),
         };
         replayed = match args.ik {
-            SolverKind::Polygon => offline.solve(PolygonIk::new(&arm)),
-            SolverKind::Pinv => offline.solve(PinvIk::new(&arm)),
-            SolverKind::Nn => offline.solve(ik::NnIk::new(
+            IkSolver::Polygon => offline.solve(PolygonIk::new(&arm)),
+            IkSolver::Pinv => offline.solve(PinvIk::new(&arm)),
+            IkSolver::Nn => offline.solve(ik::NnIk::new(
                 &arm,
                 ik::Network::for_arm(n, config.ik.nn_weights.as_deref())?,
             )?),

@@ -11,9 +11,8 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context};
 use bus::messages::{Stamps, StateHeader};
 use bus::time::now_ns;
-use bus::topics;
-use bus::StackConfig;
-use ik::SolverKind;
+use config::IkSolver;
+use config::StackConfig;
 use record::channels::{Channel, SetpointJson, StateJson};
 use record::Recording;
 
@@ -66,7 +65,7 @@ pub fn play(
     rec: &Recording,
     config: &StackConfig,
     task_toml: &str,
-    ik: SolverKind,
+    ik: IkSolver,
     dir: &Path,
 ) -> anyhow::Result<(PathBuf, String)> {
     let states: Vec<StateJson> = rec.messages(Channel::State)?;
@@ -84,14 +83,11 @@ pub fn play(
         .collect();
     events.sort_by_key(|(t, _)| *t);
 
-    let ns = format!("replay{}", std::process::id());
+    let name = format!("replay{}", std::process::id());
     let mut config = config.clone();
-    config.namespace = ns.clone();
-    config.ik.solver = match ik {
-        SolverKind::Polygon => bus::IkSolver::Polygon,
-        SolverKind::Pinv => bus::IkSolver::Pinv,
-        SolverKind::Nn => bus::IkSolver::Nn,
-    };
+    config.namespace = name.clone();
+    let ns = bus::Namespace::of(&config);
+    config.ik.solver = ik;
     let run = dir.join(format!("replay-{}-live", ik.name()));
     std::fs::create_dir_all(&run).with_context(|| format!("creating {}", run.display()))?;
     let config_path = run.join("stack.toml");
@@ -101,12 +97,12 @@ pub fn play(
     let hash = config.stack_hash();
     let exe = std::env::current_exe()?;
     let out = run.join("run.mcap");
-    let _ = topics::clean_namespace(&ns);
+    let _ = ns.clean();
 
     // The player's ports first, so that the processes find the services.
-    let node = topics::create_node("arm_sim", &ns)?;
-    let state_out = topics::state_outlet(&node, &ns, config.links)?;
-    let setpoint_out = topics::setpoint_outlet(&node, &ns)?;
+    let node = ns.create_node("arm_sim")?;
+    let state_out = bus::open::state_outlet(&node, &ns, config.links)?;
+    let setpoint_out = bus::open::setpoint_outlet(&node, &ns)?;
     let mut recorder = crate::record_cmd::start_recorder(
         &exe,
         &run,
@@ -116,16 +112,14 @@ pub fn play(
     )?;
     let mut safety = spawn(&exe, &run, "safety", &config_path, Some(&task_path))?;
     let mut ik_child = spawn(&exe, &run, "ik", &config_path, None)?;
-    let task_hash = bus::config::fnv1a(
+    let task_hash = config::fnv1a(
         scene::TaskSpec::parse("task.toml", task_toml)?
             .canonical_toml()
             .as_bytes(),
     );
     let result = (|| -> anyhow::Result<()> {
         let since = Instant::now();
-        while topics::find_node(&ns, "ik") != Some(true)
-            || topics::find_node(&ns, "safety") != Some(true)
-        {
+        while ns.find_node("ik") != Some(true) || ns.find_node("safety") != Some(true) {
             if since.elapsed() > STARTUP {
                 bail!(
                     "the ik and safety did not come up within {} s (see {})",
@@ -201,7 +195,7 @@ pub fn play(
     drop(setpoint_out);
     drop(node);
     crate::record_cmd::await_recorder(&mut recorder);
-    let _ = topics::clean_namespace(&ns);
+    let _ = ns.clean();
     result?;
-    Ok((out, ns))
+    Ok((out, name))
 }

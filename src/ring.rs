@@ -23,10 +23,10 @@ use std::time::Duration;
 use anyhow::bail;
 use bus::messages::{phase, CommandHeader, Stamps, StateHeader};
 use bus::node::{finish, init_logging, CommonArgs};
+use bus::ports::{SliceInlet, SliceLoan, SliceOutlet};
 use bus::runtime::{Due, Flow, RuntimeBuilder, Stage, Wake};
 use bus::time::now_ns;
 use bus::timer::PeriodicTimer;
-use bus::topics::{self, SliceInlet, SliceLoan, SliceOutlet};
 use serde::Serialize;
 
 /// `polyarm ring --role clock|echo`: one end of the raw two-hop ring.
@@ -110,15 +110,15 @@ pub fn run(args: RingArgs) -> anyhow::Result<std::process::ExitCode> {
 }
 
 fn clock(
-    config: &bus::StackConfig,
+    config: &config::StackConfig,
     duration_s: f64,
     report_path: Option<PathBuf>,
 ) -> anyhow::Result<()> {
-    let ns = &config.namespace;
+    let ns = &bus::Namespace::of(config);
     let n = config.links;
-    let node = topics::create_node("arm_sim", ns)?;
-    let commands = topics::command_inlet(&node, ns)?;
-    let state = topics::state_outlet(&node, ns, n)?;
+    let node = ns.create_node("arm_sim")?;
+    let commands = bus::open::command_inlet(&node, ns)?;
+    let state = bus::open::state_outlet(&node, ns, n)?;
     let mut runtime = RuntimeBuilder::new("arm_sim", config).create()?;
     let timer = PeriodicTimer::new(Duration::from_secs_f64(config.period_s()))?;
     let mut stage = ClockStage {
@@ -135,7 +135,7 @@ fn clock(
         newest_back: None,
         notify_pending: false,
         // A lead defers the notification and polls, as arm_sim does.
-        poll: config.lead_cycles() > 0 && config.node.wait == bus::wait::WaitStrategy::Hybrid,
+        poll: config.lead_cycles() > 0 && config.node.wait == config::WaitStrategy::Hybrid,
         started: (0, 0.0),
         period_ns: (config.period_s() * 1e9).round() as u64,
         raw: bus::stats::latency_histogram(),
@@ -312,12 +312,12 @@ impl Stage for ClockStage<'_> {
     }
 }
 
-fn echo(config: &bus::StackConfig, report_path: Option<PathBuf>) -> anyhow::Result<()> {
-    let ns = &config.namespace;
+fn echo(config: &config::StackConfig, report_path: Option<PathBuf>) -> anyhow::Result<()> {
+    let ns = &bus::Namespace::of(config);
     let n = config.links;
-    let node = topics::create_node("safety", ns)?;
-    let states = topics::state_inlet(&node, ns)?;
-    let command = topics::command_outlet(&node, ns, n)?;
+    let node = ns.create_node("safety")?;
+    let states = bus::open::state_inlet(&node, ns)?;
+    let command = bus::open::command_outlet(&node, ns, n)?;
     let mut runtime = RuntimeBuilder::new("safety", config).create()?;
     let mut stage = EchoStage {
         states: &states,

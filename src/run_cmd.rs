@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use bus::StackConfig;
+use config::StackConfig;
 use kinematics::Arm;
 use planner::{Plan, ProfileName, TaskSpec};
 use serde_json::Value;
@@ -109,12 +109,12 @@ impl IkChoice {
     }
 }
 
-impl From<ik::SolverKind> for IkChoice {
-    fn from(k: ik::SolverKind) -> Self {
+impl From<config::IkSolver> for IkChoice {
+    fn from(k: config::IkSolver) -> Self {
         match k {
-            ik::SolverKind::Polygon => IkChoice::Polygon,
-            ik::SolverKind::Pinv => IkChoice::Pinv,
-            ik::SolverKind::Nn => IkChoice::Nn,
+            config::IkSolver::Polygon => IkChoice::Polygon,
+            config::IkSolver::Pinv => IkChoice::Pinv,
+            config::IkSolver::Nn => IkChoice::Nn,
         }
     }
 }
@@ -133,7 +133,7 @@ extern "C" fn on_signal(_: libc::c_int) {
     STOP.store(true, Ordering::SeqCst);
 }
 
-use bus::half::ROLES;
+use config::Role;
 
 /// The merged configuration and task of a run, validated before anything starts.
 pub struct Prepared {
@@ -207,14 +207,12 @@ pub fn prepare(args: &RunArgs) -> anyhow::Result<Prepared> {
     for warning in &config.warnings {
         eprintln!("polyarm: {warning}");
     }
-    // The launcher sizes the shared memory of this half as its processes will open it.
-    bus::half::set_half(&config.link);
     if config.link.linked() {
         link_exe()?;
     }
     crate::footprint::check_shm_fits(&config)?;
     let arm = Arm::new(config.links, config.link_length)?;
-    if config.ik.solver == bus::IkSolver::Nn && args.ik != Some(IkChoice::External) {
+    if config.ik.solver == config::IkSolver::Nn && args.ik != Some(IkChoice::External) {
         // The IK checks it too; here a bad file stops the run before anything starts.
         ik::NnIk::new(
             &arm,
@@ -302,7 +300,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     } = prepared;
     // A half's folder names its roles: two halves on one machine never share one.
     let half = if config.link.linked() {
-        format!("-{}", config.link.roles.join("+"))
+        format!("-{}", role_names(&config.link.roles, "+"))
     } else {
         String::new()
     };
@@ -351,11 +349,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         )?),
         None => None,
     };
+    let namespace = bus::Namespace::of(&config);
     let mut children: Vec<(&str, Child)> = Vec::new();
     let mut pgid: i32 = 0;
-    let here = ROLES
+    let here = Role::ALL
         .into_iter()
-        .filter(|r| config.link.runs(r) && !(external_ik && *r == "ik"));
+        .filter(|r| config.link.runs(*r) && !(external_ik && *r == Role::Ik))
+        .map(Role::name);
     for role in here {
         let child = spawner.spawn(role, pgid, 0)?;
         if pgid == 0 {
@@ -399,7 +399,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         if config.link.linked() {
             eprintln!(
                 "polyarm: this half runs {}; the other half is reached over Zenoh ({})",
-                config.link.roles.join(", "),
+                role_names(&config.link.roles, ", "),
                 config
                     .link
                     .listen
@@ -462,7 +462,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     }
     loop {
         if let Some(deadline) = awaiting_ik {
-            if bus::topics::find_node(&config.namespace, "ik") == Some(true) {
+            if namespace.find_node(Role::Ik.name()) == Some(true) {
                 awaiting_ik = None;
                 if !args.quiet {
                     eprintln!("polyarm: external IK connected");
@@ -475,16 +475,12 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             }
         }
         if Instant::now() >= next_endurance && statuses_all_running(&statuses) {
-            footprint.sample_endurance(
-                &roles_pids,
-                &config.namespace,
-                started.elapsed().as_secs_f64(),
-            );
+            footprint.sample_endurance(&roles_pids, &namespace, started.elapsed().as_secs_f64());
             next_endurance += every;
         }
         // Every 100 ms: peak RSS and the namespace's shared-memory files.
         if last_sample.elapsed() >= Duration::from_millis(100) {
-            footprint.sample(&roles_pids, &config.namespace);
+            footprint.sample(&roles_pids, &namespace);
             last_sample = Instant::now();
         }
         for i in 0..children.len() {
@@ -585,10 +581,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         crate::record_cmd::await_recorder(child);
     }
     // Every child is gone: remove what the namespace holds in /dev/shm and /tmp/iceoryx2.
-    if let Err(e) = bus::topics::clean_namespace(&config.namespace) {
+    if let Err(e) = namespace.clean() {
         eprintln!("warning: cleaning namespace '{}': {e}", config.namespace);
     }
-    let reports: Vec<Value> = ROLES
+    let reports: Vec<Value> = Role::ALL
         .iter()
         .map(|r| read_json(&run_dir.join(format!("{r}.json"))))
         .collect();
@@ -637,7 +633,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         ik: ik_name,
         links: config.links,
         rate_hz: config.rate_hz,
-        namespace: &config.namespace,
+        namespace: &namespace,
         profile: args.profile,
         run_dir: &run_dir,
         failure: failure.as_deref(),
@@ -671,4 +667,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::FAILURE
     })
+}
+
+/// `roles` by name, joined by `sep`.
+fn role_names(roles: &[Role], sep: &str) -> String {
+    roles.iter().map(|r| r.name()).collect::<Vec<_>>().join(sep)
 }

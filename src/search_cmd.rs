@@ -6,8 +6,8 @@
 use std::time::Instant;
 
 use anyhow::{bail, Context};
-use bus::StackConfig;
 use clap::Args;
+use config::StackConfig;
 use kinematics::Arm;
 use planner::{Plan, TaskSpec};
 use serde_json::json;

@@ -21,7 +21,7 @@ pub struct RunInfo<'a> {
     pub ik: &'a str,
     pub links: usize,
     pub rate_hz: f64,
-    pub namespace: &'a str,
+    pub namespace: &'a bus::Namespace,
     pub profile: Option<ProfileName>,
     pub run_dir: &'a Path,
     pub failure: Option<&'a str>,
@@ -124,7 +124,7 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
             }
         }
     }
-    let bound = crate::footprint::rss_growth_bound_kib(info.links);
+    let bound = crate::footprint::rss_growth_bound_kib(info.links, info.namespace);
     for (role, growth) in &info.footprint.rss_growth_kib {
         if *growth > bound {
             problems.push(format!(
@@ -156,7 +156,7 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "ik": info.ik,
         "links": info.links,
         "rate_hz": info.rate_hz,
-        "namespace": info.namespace,
+        "namespace": info.namespace.name(),
         "profile": info.profile.map(|p| format!("{p:?}").to_lowercase()),
         "cycles": num(a, "cycles"),
         "late_cycles": num(a, "late_cycles"),
@@ -249,8 +249,8 @@ pub fn merge(info: &RunInfo<'_>) -> Value {
         "figure_error": info.figure_error,
         "startup_ms": num(a, "startup_ms"),
         "memory": serde_json::to_value(info.footprint).unwrap_or(Value::Null),
-        "shm_bound_bytes": bus::topics::shm_bound_bytes(info.links),
-        "rss_growth_bound_kib": crate::footprint::rss_growth_bound_kib(info.links),
+        "shm_bound_bytes": bus::shm_bound_bytes(info.links, info.namespace),
+        "rss_growth_bound_kib": crate::footprint::rss_growth_bound_kib(info.links, info.namespace),
         "cpu_share": info
             .footprint
             .cpu_s

@@ -10,7 +10,6 @@ use std::time::{Duration, Instant};
 
 use bus::messages::{flags, phase};
 use bus::time::now_ns;
-use bus::topics;
 
 #[derive(Debug, clap::Parser)]
 pub struct TopArgs {
@@ -64,7 +63,7 @@ impl Window {
         self.arrivals.entry(topic).or_default().push_back(t);
     }
 
-    fn drain(&mut self, taps: &topics::Taps) {
+    fn drain(&mut self, taps: &bus::open::Taps) {
         let t = now_ns();
         taps.state.drain(|h, _| {
             self.arrive("arm/state", t);
@@ -150,9 +149,9 @@ struct Cpu {
 
 impl Cpu {
     /// Per alive node: name, PID and CPU share since the last frame.
-    fn sample(&mut self, namespace: &str) -> Vec<(String, i32, f64)> {
+    fn sample(&mut self, namespace: &bus::Namespace) -> Vec<(String, i32, f64)> {
         let mut out = Vec::new();
-        for (name, pid) in topics::alive_nodes(namespace) {
+        for (name, pid) in namespace.alive_nodes() {
             let now = Instant::now();
             let share = match (cpu_s(pid), self.last.get(&pid)) {
                 (Some(c), Some((t, c0))) => {
@@ -232,8 +231,9 @@ fn frame(ns: &str, w: &Window, procs: &[(String, i32, f64)]) -> String {
 }
 
 pub fn run(args: TopArgs) -> anyhow::Result<ExitCode> {
-    let node = topics::create_node("top", &args.namespace)?;
-    let taps = topics::tap(&node, &args.namespace)?;
+    let ns = bus::Namespace::local(&args.namespace);
+    let node = ns.create_node("top")?;
+    let taps = bus::open::tap(&node, &ns)?;
     let mut window = Window::default();
     let mut cpu = Cpu {
         last: BTreeMap::new(),
@@ -267,7 +267,7 @@ pub fn run(args: TopArgs) -> anyhow::Result<ExitCode> {
                 continue;
             }
             next += interval;
-            let procs = cpu.sample(&args.namespace);
+            let procs = cpu.sample(&ns);
             let text = frame(&args.namespace, &window, &procs);
             match &mut terminal {
                 Some(t) => {
@@ -302,7 +302,7 @@ pub fn run(args: TopArgs) -> anyhow::Result<ExitCode> {
     drop(node);
     // The stack may have ended while top held its node: the last one out
     // removes the namespace's files.
-    let _ = topics::clean_namespace(&args.namespace);
+    let _ = ns.clean();
     result?;
     Ok(ExitCode::SUCCESS)
 }

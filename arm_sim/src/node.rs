@@ -7,11 +7,10 @@ use std::time::Duration;
 use anyhow::bail;
 use bus::messages::{CommandHeader, StateHeader, TraceHeader};
 use bus::node::{finish, init_logging, CommonArgs};
+use bus::ports::{SliceInlet, SliceOutlet};
 use bus::runtime::{Due, Flow, RuntimeBuilder, Stage, Wake};
 use bus::time::now_ns;
 use bus::timer::PeriodicTimer;
-use bus::topics;
-use bus::topics::{SliceInlet, SliceOutlet};
 use kinematics::Arm;
 use scene::{Scene, TaskSpec};
 
@@ -67,15 +66,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let sim = SimArm::new(&scene.start_joints, config.arm.actuator_lag_s);
     let dt = config.period_s();
     let config_hash = config.stack_hash();
-    let task_hash = bus::config::fnv1a(task.canonical_toml().as_bytes());
-    let ns = config.namespace.clone();
+    let task_hash = config::fnv1a(task.canonical_toml().as_bytes());
+    let ns = bus::Namespace::of(&config);
     let deadline_cycles = u64::from(config.deadline_cycles());
     let warmup_limit = (config.startup_timeout_s * config.rate_hz).ceil() as u64;
 
-    let node = topics::create_node("arm_sim", &ns)?;
-    let commands = topics::command_inlet(&node, &ns)?;
-    let state = topics::state_outlet(&node, &ns, n)?;
-    let trace = topics::trace_outlet(&node, &ns, n)?;
+    let node = ns.create_node("arm_sim")?;
+    let commands = bus::open::command_inlet(&node, &ns)?;
+    let state = bus::open::state_outlet(&node, &ns, n)?;
+    let trace = bus::open::trace_outlet(&node, &ns, n)?;
     let mut runtime = RuntimeBuilder::new("arm_sim", &config).create()?;
     let timer = PeriodicTimer::new(Duration::from_secs_f64(dt))?;
     tracing::info!(rate_hz = config.rate_hz, links = n, namespace = %ns, "arm_sim up");
@@ -117,8 +116,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         newest_cycle: None,
         answered_cycle: None,
         lead: config.lead_cycles(),
-        defer_notify: config.lead_cycles() > 0
-            && config.node.wait == bus::wait::WaitStrategy::Hybrid,
+        defer_notify: config.lead_cycles() > 0 && config.node.wait == config::WaitStrategy::Hybrid,
         notify_pending: false,
         newest_state_cycle: 0,
         newest_pipeline: false,
@@ -216,7 +214,7 @@ struct ArmSimStage<'a> {
     timer: &'a PeriodicTimer,
     warmup_limit: u64,
     startup_timeout_s: f64,
-    namespace: String,
+    namespace: bus::Namespace,
 }
 
 impl Stage for ArmSimStage<'_> {

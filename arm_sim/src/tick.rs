@@ -6,9 +6,9 @@ use anyhow::bail;
 use bus::messages::{
     flags, phase, state_flags, CommandHeader, Stamps, StateHeader, TraceHeader, SETTLE_CYCLES,
 };
+use bus::ports::{SliceInlet, SliceOutlet};
 use bus::time::now_ns;
 use bus::timer::PeriodicTimer;
-use bus::topics::{SliceInlet, SliceOutlet};
 use kinematics::Arm;
 
 use crate::clearance_monitor::ClearanceMonitor;

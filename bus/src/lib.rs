@@ -1,7 +1,9 @@
-//! Everything the polyarm processes share: message types, topic names and QoS,
-//! the stack configuration, monotonic stamps, and the node helpers.
+//! Everything the polyarm processes share over iceoryx2: message types, topic
+//! names and QoS, monotonic stamps, the node helpers and the runtime. The
+//! configuration they all load is the `config` crate's.
 //!
-//! A stage loans its output sample ([`ports::SliceOutlet::loan`]), computes
+//! A process opens its ports in its [`Namespace`] ([`open`]). A stage loans
+//! its output sample ([`ports::SliceOutlet::loan`]), computes
 //! into it in place and sends it; receivers read each sample in place
 //! ([`ports::SliceInlet::drain`]).
 //!
@@ -11,20 +13,24 @@
 
 #[cfg(feature = "alloc-count")]
 pub mod alloc_count;
-pub mod config;
+pub mod error;
 pub mod half;
 pub mod messages;
+pub mod namespace;
 pub mod node;
+pub mod open;
 pub mod ports;
 pub mod ring;
 pub mod runtime;
 pub mod sched;
+pub mod shm_budget;
 pub mod stats;
 pub mod time;
 pub mod timer;
 pub mod topics;
 pub mod wait;
 
-pub use config::{ConfigError, IkSolver, StackConfig};
+pub use error::BusError;
 pub use iceoryx2;
-pub use topics::BusError;
+pub use namespace::Namespace;
+pub use shm_budget::shm_bound_bytes;

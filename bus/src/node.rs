@@ -4,7 +4,7 @@
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
-use crate::config::{ConfigError, StackConfig};
+use config::{ConfigError, StackConfig};
 
 /// Arguments shared by all four processes (`planner`, `ik`, `safety`, `arm_sim`).
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -24,9 +24,8 @@ pub struct CommonArgs {
 }
 
 impl CommonArgs {
-    /// Loads the config, and sets this process's half of a split stack
-    /// ([`crate::half::set_half`]), so that it opens crossing topics with
-    /// room for the link's ports, as every process of its half does.
+    /// Loads the config and logs its warnings. The process then opens its
+    /// node and ports in `bus::Namespace::of(&config)`.
     ///
     /// # Errors
     /// [`ConfigError`] from the file or an override.
@@ -40,7 +39,6 @@ impl CommonArgs {
         for warning in &config.warnings {
             tracing::warn!("{warning}");
         }
-        crate::half::set_half(&config.link);
         Ok(config)
     }
 }

@@ -10,8 +10,8 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample_mut::SampleMut;
 
+use crate::error::BusError;
 use crate::messages::SetpointMsg;
-use crate::topics::BusError;
 
 /// Publisher + notifier of one slice topic.
 pub struct SliceOutlet<H: std::fmt::Debug + ZeroCopySend + Default + Copy + 'static> {

@@ -23,11 +23,13 @@ use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use serde::Serialize;
 
-use crate::config::StackConfig;
+use crate::error::BusError;
+use crate::namespace::Namespace;
+use crate::ports::Inlet;
 use crate::timer::PeriodicTimer;
-use crate::topics::{self, BusError, Inlet};
 pub use crate::wait::Due;
 use crate::wait::{Waiter, Woken};
+use config::{Role, StackConfig};
 
 /// How long without input before the runtime checks that the clock is alive.
 pub const SILENCE: Duration = Duration::from_millis(100);
@@ -49,7 +51,7 @@ pub fn stranded_check(config: &StackConfig) -> Duration {
 }
 
 /// Role name of the process that owns the clock.
-pub const CLOCK_ROLE: &str = "arm_sim";
+pub const CLOCK_ROLE: Role = Role::ArmSim;
 
 /// Whether the runtime should keep calling the stage.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -149,7 +151,7 @@ impl<'a> RuntimeBuilder<'a> {
         Self {
             role,
             config,
-            watch_clock: role != CLOCK_ROLE,
+            watch_clock: role != CLOCK_ROLE.name(),
         }
     }
 
@@ -160,7 +162,7 @@ impl<'a> RuntimeBuilder<'a> {
         if half.linked() && !half.runs(CLOCK_ROLE) {
             crate::half::LINK_ROLE
         } else {
-            CLOCK_ROLE
+            CLOCK_ROLE.name()
         }
     }
 
@@ -177,7 +179,7 @@ impl<'a> RuntimeBuilder<'a> {
         Ok(Runtime {
             role: self.role,
             clock_node: self.clock_node(),
-            namespace: self.config.namespace.clone(),
+            namespace: Namespace::of(self.config),
             waitset,
             waiter: Waiter::new(self.config),
             stranded_check: stranded_check(self.config),
@@ -193,7 +195,7 @@ pub struct Runtime {
     role: &'static str,
     /// The node whose end means the clock is gone ([`RuntimeBuilder`]).
     clock_node: &'static str,
-    namespace: String,
+    namespace: Namespace,
     waitset: WaitSet<ipc::Service>,
     waiter: Waiter,
     stranded_check: Duration,
@@ -304,12 +306,9 @@ impl Runtime {
                     report.silent_wakes += 1;
                     report.longest_silence_ms =
                         report.longest_silence_ms.max(quiet.as_millis() as u64);
-                    if watch_clock && !clock_seen && topics::node_alive(&namespace, clock_node) {
+                    if watch_clock && !clock_seen && namespace.node_alive(clock_node) {
                         clock_seen = true;
-                    } else if watch_clock
-                        && clock_seen
-                        && !topics::node_alive(&namespace, clock_node)
-                    {
+                    } else if watch_clock && clock_seen && !namespace.node_alive(clock_node) {
                         tracing::warn!("{role}: {clock_node} is gone: exiting");
                         report.clock_gone = true;
                         return CallbackProgression::Stop;

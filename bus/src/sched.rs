@@ -14,8 +14,8 @@
 
 use serde::Serialize;
 
-use crate::config::{RealtimeMode, StackConfig};
-use crate::wait::WaitStrategy;
+use config::WaitStrategy;
+use config::{RealtimeMode, StackConfig};
 
 /// The highest SCHED_FIFO priority a process of the stack asks for (arm_sim).
 pub const TOP_PRIORITY: i32 = 90;

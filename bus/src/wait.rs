@@ -15,25 +15,9 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::{WaitSetAttachmentId, WaitSetRunError, WaitSetRunResult};
-use serde::{Deserialize, Serialize};
 
-use crate::config::StackConfig;
 use crate::timer::PeriodicTimer;
-
-/// The wait strategy of every process of a stack (`node.wait`).
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum, Hash,
-)]
-#[serde(rename_all = "lowercase")]
-pub enum WaitStrategy {
-    /// Block in the WaitSet.
-    Event,
-    /// Poll with yield, for machines with a spare core per process.
-    Spin,
-    /// Poll only where the stage expects an input soon ([`Due`]), for a bounded time.
-    #[default]
-    Hybrid,
-}
+use config::{StackConfig, WaitStrategy};
 
 /// When a stage expects its next input on the sense→act path, for a hybrid
 /// wait. Told by the stage after each wake; the other strategies ignore it.
@@ -48,16 +32,6 @@ pub enum Due {
     /// `wake_early_us` before it, then poll until `spin_budget_us` after it.
     /// A stage fixes it once per input, so that polling ends when it changes.
     At(Instant),
-}
-
-impl WaitStrategy {
-    pub fn name(self) -> &'static str {
-        match self {
-            WaitStrategy::Event => "event",
-            WaitStrategy::Spin => "spin",
-            WaitStrategy::Hybrid => "hybrid",
-        }
-    }
 }
 
 /// How long before its input is due a hybrid wait starts to poll:

@@ -18,15 +18,15 @@ use alloc_count::{count, Counting};
 use bus::messages::{
     CommandHeader, ReferenceHeader, SetpointMsg, StateHeader, TraceHeader, TrackingMsg,
 };
-use bus::topics;
+use bus::Namespace;
 
 #[global_allocator]
 static ALLOC: Counting = Counting;
 
 const LINKS: usize = 24;
 
-fn shm_files(ns: &str) -> usize {
-    let prefix = topics::file_prefix(ns);
+fn shm_files(ns: &Namespace) -> usize {
+    let prefix = ns.file_prefix();
     let count_in = |dir: &str| {
         std::fs::read_dir(dir).map_or(0, |rd| {
             rd.flatten()
@@ -38,32 +38,32 @@ fn shm_files(ns: &str) -> usize {
 }
 
 /// Removes the namespace's files when the test ends, passed or not.
-struct Cleaned(String);
+struct Cleaned(Namespace);
 
 impl Drop for Cleaned {
     fn drop(&mut self) {
-        let _ = topics::clean_namespace(&self.0);
+        let _ = self.0.clean();
     }
 }
 
 #[test]
 fn receiving_allocates_nothing_and_sending_only_in_iceoryx2s_loan() {
-    let ns = format!("alloc{}", std::process::id());
+    let ns = Namespace::local(format!("alloc{}", std::process::id()));
     let _cleaned = Cleaned(ns.clone());
     let n = LINKS;
     {
-        let node = topics::create_node("alloc", &ns).unwrap();
-        let state_out = topics::state_outlet(&node, &ns, n).unwrap();
-        let state_in = topics::state_inlet(&node, &ns).unwrap();
-        let setpoint_out = topics::setpoint_outlet(&node, &ns).unwrap();
-        let setpoint_in = topics::setpoint_inlet(&node, &ns).unwrap();
-        let reference_out = topics::reference_outlet(&node, &ns, n).unwrap();
-        let reference_in = topics::reference_inlet(&node, &ns).unwrap();
-        let command_out = topics::command_outlet(&node, &ns, n).unwrap();
-        let command_in = topics::command_inlet(&node, &ns).unwrap();
-        let trace_out = topics::trace_outlet(&node, &ns, n).unwrap();
-        let tracking_out = topics::tracking_outlet(&node, &ns).unwrap();
-        let taps = topics::tap(&node, &ns).unwrap();
+        let node = ns.create_node("alloc").unwrap();
+        let state_out = bus::open::state_outlet(&node, &ns, n).unwrap();
+        let state_in = bus::open::state_inlet(&node, &ns).unwrap();
+        let setpoint_out = bus::open::setpoint_outlet(&node, &ns).unwrap();
+        let setpoint_in = bus::open::setpoint_inlet(&node, &ns).unwrap();
+        let reference_out = bus::open::reference_outlet(&node, &ns, n).unwrap();
+        let reference_in = bus::open::reference_inlet(&node, &ns).unwrap();
+        let command_out = bus::open::command_outlet(&node, &ns, n).unwrap();
+        let command_in = bus::open::command_inlet(&node, &ns).unwrap();
+        let trace_out = bus::open::trace_outlet(&node, &ns, n).unwrap();
+        let tracking_out = bus::open::tracking_outlet(&node, &ns).unwrap();
+        let taps = bus::open::tap(&node, &ns).unwrap();
         let mut kept = vec![0.0; n];
         let mut received = [0usize; 4];
         let mut observed = [0usize; 6];
@@ -198,7 +198,7 @@ fn receiving_allocates_nothing_and_sending_only_in_iceoryx2s_loan() {
             "{sending} allocations in 60 000 sends: one per loan is iceoryx2's"
         );
     }
-    let cleaned = topics::clean_namespace(&ns).unwrap();
+    let cleaned = ns.clean().unwrap();
     assert_eq!(cleaned.alive, 0);
     assert_eq!(shm_files(&ns), 0, "files of {ns} left in /dev/shm");
 }

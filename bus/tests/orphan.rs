@@ -4,10 +4,10 @@
 
 use std::path::PathBuf;
 
-use bus::topics;
+use bus::Namespace;
 
-fn service_configs(ns: &str) -> Vec<PathBuf> {
-    let prefix = topics::file_prefix(ns);
+fn service_configs(ns: &Namespace) -> Vec<PathBuf> {
+    let prefix = ns.file_prefix();
     std::fs::read_dir("/tmp/iceoryx2/services")
         .map(|d| {
             d.flatten()
@@ -23,11 +23,11 @@ fn service_configs(ns: &str) -> Vec<PathBuf> {
 
 #[test]
 fn an_orphaned_service_config_is_cleaned_when_no_node_is_alive() {
-    let ns = format!("orphan{}", std::process::id());
+    let ns = Namespace::local(format!("orphan{}", std::process::id()));
     // A real service's static config, kept aside.
     let saved: Vec<(PathBuf, Vec<u8>)> = {
-        let node = topics::create_node("maker", &ns).unwrap();
-        let _outlet = topics::setpoint_outlet(&node, &ns).unwrap();
+        let node = ns.create_node("maker").unwrap();
+        let _outlet = bus::open::setpoint_outlet(&node, &ns).unwrap();
         let files = service_configs(&ns);
         assert!(!files.is_empty(), "no static config written");
         files
@@ -47,24 +47,24 @@ fn an_orphaned_service_config_is_cleaned_when_no_node_is_alive() {
         std::fs::write(p, bytes).unwrap();
     }
     {
-        let node = topics::create_node("opener", &ns).unwrap();
-        let err = topics::setpoint_inlet(&node, &ns)
+        let node = ns.create_node("opener").unwrap();
+        let err = bus::open::setpoint_inlet(&node, &ns)
             .err()
             .expect("the orphan blocks the open");
         assert!(err.to_string().contains("HangsInCreation"), "{err}");
     }
-    let cleaned = topics::clean_namespace(&ns).unwrap();
+    let cleaned = ns.clean().unwrap();
     assert_eq!(cleaned.alive, 0);
     assert_eq!(cleaned.orphaned_services, saved.len());
     assert!(service_configs(&ns).is_empty());
     {
-        let node = topics::create_node("opener", &ns).unwrap();
+        let node = ns.create_node("opener").unwrap();
         assert!(
-            topics::setpoint_inlet(&node, &ns).is_ok(),
+            bus::open::setpoint_inlet(&node, &ns).is_ok(),
             "opens after the clean"
         );
     }
-    topics::clean_namespace(&ns).unwrap();
+    ns.clean().unwrap();
     assert!(service_configs(&ns).is_empty());
     let shm_left = std::fs::read_dir("/dev/shm")
         .unwrap()
@@ -72,7 +72,7 @@ fn an_orphaned_service_config_is_cleaned_when_no_node_is_alive() {
         .filter(|e| {
             e.file_name()
                 .to_string_lossy()
-                .starts_with(&topics::file_prefix(&ns))
+                .starts_with(&ns.file_prefix())
         })
         .count();
     assert_eq!(shm_left, 0, "files of {ns} left in /dev/shm");

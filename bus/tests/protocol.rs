@@ -220,7 +220,7 @@ fn every_topic_is_documented_with_its_qos() {
         } else {
             format!("[f64], {} × n", t.values_per_link)
         };
-        assert_eq!(r[1], t.publisher_role, "{}", t.path);
+        assert_eq!(r[1], t.publisher_role.name(), "{}", t.path);
         assert_eq!(r[2], payload, "{}", t.path);
         assert_eq!(r[4], "1", "{}: max publishers", t.path);
         assert_eq!(

@@ -8,9 +8,10 @@
 use std::time::Duration;
 
 use bus::messages::{phase, StateHeader};
+use bus::ports::SliceInlet;
 use bus::runtime::{Due, Flow, RuntimeBuilder, Stage, Wake};
-use bus::topics::{self, SliceInlet};
-use bus::StackConfig;
+use bus::Namespace;
+use config::StackConfig;
 
 /// How long no input comes: about 150 stranded-input checks of 1 ms.
 const QUIET: Duration = Duration::from_millis(150);
@@ -35,9 +36,9 @@ impl Stage for Waiting<'_> {
 
 #[test]
 fn a_spent_polling_window_stays_closed_until_the_stage_is_called() {
-    let ns = format!("spentwindow{}", std::process::id());
+    let ns = Namespace::local(format!("spentwindow{}", std::process::id()));
     let config = StackConfig {
-        namespace: ns.clone(),
+        namespace: ns.name().to_string(),
         ..StackConfig::default()
     };
     assert_eq!(
@@ -45,12 +46,12 @@ fn a_spent_polling_window_stays_closed_until_the_stage_is_called() {
         Duration::from_millis(1)
     );
     let n = 2;
-    let node = topics::create_node("safety", &ns).unwrap();
-    let states = topics::state_inlet(&node, &ns).unwrap();
+    let node = ns.create_node("safety").unwrap();
+    let states = bus::open::state_inlet(&node, &ns).unwrap();
     let report = std::thread::scope(|scope| {
         scope.spawn(|| {
-            let clock = topics::create_node("arm_sim", &ns).unwrap();
-            let out = topics::state_outlet(&clock, &ns, n).unwrap();
+            let clock = ns.create_node("arm_sim").unwrap();
+            let out = bus::open::state_outlet(&clock, &ns, n).unwrap();
             let send = |cycle, phase| {
                 out.send(2 * n, |p| {
                     p.fill(0.0);
@@ -74,7 +75,7 @@ fn a_spent_polling_window_stays_closed_until_the_stage_is_called() {
     });
     drop(states);
     drop(node);
-    let _ = topics::clean_namespace(&ns);
+    let _ = ns.clean();
     let report = report.unwrap();
     // The window at start, the one after the first input, and one more if
     // the DONE sample came during a window: at most 3 ran out. Reopened at

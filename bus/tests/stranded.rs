@@ -9,9 +9,10 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use bus::messages::{phase, StateHeader};
+use bus::ports::{SliceInlet, SliceOutlet};
 use bus::runtime::{Flow, RuntimeBuilder, Stage, Wake};
-use bus::topics::{self, SliceInlet, SliceOutlet};
-use bus::StackConfig;
+use bus::Namespace;
+use config::StackConfig;
 
 /// Samples sent without a notification, 5 ms apart (so that each one is
 /// unannounced for more than two periods of the 1 kHz config).
@@ -61,20 +62,20 @@ fn send_state(out: &SliceOutlet<StateHeader>, n: usize, cycle: u64, phase: u32, 
 
 #[test]
 fn samples_without_a_notification_reach_the_stage_and_are_counted() {
-    let ns = format!("stranded{}", std::process::id());
+    let ns = Namespace::local(format!("stranded{}", std::process::id()));
     let config = StackConfig {
-        namespace: ns.clone(),
+        namespace: ns.name().to_string(),
         ..StackConfig::default()
     };
     let n = 2;
-    let node = topics::create_node("safety", &ns).unwrap();
-    let states = topics::state_inlet(&node, &ns).unwrap();
+    let node = ns.create_node("safety").unwrap();
+    let states = bus::open::state_inlet(&node, &ns).unwrap();
     let sent = AtomicBool::new(false);
     let (running, newest) = (AtomicU64::new(0), AtomicU64::new(0));
     let report = std::thread::scope(|scope| {
         scope.spawn(|| {
-            let clock = topics::create_node("arm_sim", &ns).unwrap();
-            let out = topics::state_outlet(&clock, &ns, n).unwrap();
+            let clock = ns.create_node("arm_sim").unwrap();
+            let out = bus::open::state_outlet(&clock, &ns, n).unwrap();
             for cycle in 0..QUIET_SAMPLES {
                 send_state(&out, n, cycle, phase::RUNNING, false);
                 std::thread::sleep(Duration::from_millis(5));
@@ -107,7 +108,7 @@ fn samples_without_a_notification_reach_the_stage_and_are_counted() {
     );
     drop(states);
     drop(node);
-    let _ = topics::clean_namespace(&ns);
+    let _ = ns.clean();
 }
 
 /// Pairs of a notified sample, then one sent quietly once the stage has
@@ -123,22 +124,22 @@ const PAIRS: u64 = 20;
 /// time).
 #[test]
 fn a_wake_lost_right_after_a_wake_waits_at_most_one_check() {
-    let ns = format!("strandedpair{}", std::process::id());
+    let ns = Namespace::local(format!("strandedpair{}", std::process::id()));
     let config = StackConfig {
-        namespace: ns.clone(),
+        namespace: ns.name().to_string(),
         lead_ms: 20.0,
         ..StackConfig::default()
     };
     let interval = bus::runtime::stranded_check(&config);
     assert_eq!(interval, Duration::from_millis(10));
     let n = 2;
-    let node = topics::create_node("safety", &ns).unwrap();
-    let states = topics::state_inlet(&node, &ns).unwrap();
+    let node = ns.create_node("safety").unwrap();
+    let states = bus::open::state_inlet(&node, &ns).unwrap();
     let (running, seen) = (AtomicU64::new(0), AtomicU64::new(0));
     let in_time = std::thread::scope(|scope| {
         let sender = scope.spawn(|| {
-            let clock = topics::create_node("arm_sim", &ns).unwrap();
-            let out = topics::state_outlet(&clock, &ns, n).unwrap();
+            let clock = ns.create_node("arm_sim").unwrap();
+            let out = bus::open::state_outlet(&clock, &ns, n).unwrap();
             let wait_for = |cycle: u64, limit: Duration| {
                 let start = Instant::now();
                 while seen.load(Ordering::SeqCst) < cycle + 1 {
@@ -182,7 +183,7 @@ fn a_wake_lost_right_after_a_wake_waits_at_most_one_check() {
     });
     drop(states);
     drop(node);
-    let _ = topics::clean_namespace(&ns);
+    let _ = ns.clean();
     let in_time = in_time.unwrap();
     // A stall of the machine can make one late; a runtime that waits two
     // checks makes every one late.

@@ -7,11 +7,17 @@
 //! only module that talks to the bus, makes a process of any plugin. The IK never commands the arm: its output goes
 //! through `safety`, so a wrong or dead IK can at worst make the arm stop.
 
+pub mod calculator;
+pub mod error;
 pub mod nn;
 pub mod node;
 pub mod plugin;
 pub mod solver;
+pub mod weights;
 
-pub use nn::{Network, NnError, NnIk};
+pub use calculator::Setpoint;
+pub use error::IkError;
+pub use nn::{Network, NnIk};
 pub use plugin::IkPlugin;
-pub use solver::{solve_once, IkError, PinvIk, PolygonIk, Setpoint, Solution, SolverKind};
+pub use solver::{solve_once, PinvIk, PolygonIk, Solution};
+pub use weights::NnError;

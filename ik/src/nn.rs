@@ -15,64 +15,11 @@ use std::path::Path;
 
 use kinematics::{Arm, ShapeError, ShapeParams, Structure};
 use nalgebra::Vector2;
-use serde::Deserialize;
 use sha2::{Digest, Sha256};
-use thiserror::Error;
 
-use crate::solver::{IkError, Setpoint};
-
-/// `format` of a weights file this build reads.
-pub const FORMAT: &str = "polyarm-vsrp-nn/1";
-
-/// The built-in networks, smallest first: (largest m trained, file).
-const BUILT_IN: [(usize, &str); 3] = [
-    (3, include_str!("../nn/vsrp-nn-n3.json")),
-    (6, include_str!("../nn/vsrp-nn-n6.json")),
-    (24, include_str!("../nn/vsrp-nn-n24.json")),
-];
-
-/// Why a weights file was refused.
-#[derive(Debug, Clone, PartialEq, Error)]
-#[non_exhaustive]
-pub enum NnError {
-    #[error("weights file {path}: {reason}")]
-    Read { path: String, reason: String },
-    #[error("weights file is not valid JSON for {FORMAT}: {reason}")]
-    Parse { reason: String },
-    #[error("weights file has format '{got}', this build reads '{FORMAT}'")]
-    Format { got: String },
-    #[error("weights file: {what}")]
-    Shape { what: String },
-    #[error("weights file's numbers hash to {computed}, the file says {stated}: it was changed after training")]
-    Hash { stated: String, computed: String },
-    #[error("no network covers an arc of {links} links (built in: up to m = {largest}); train one with tools/nn-train and set ik.nn_weights")]
-    NotCovered { links: usize, largest: usize },
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct WeightsFile {
-    format: String,
-    min_arc_links: usize,
-    max_arc_links: usize,
-    hidden: usize,
-    activation: String,
-    inputs: Vec<String>,
-    outputs: Vec<String>,
-    input_shift: Vec<f64>,
-    input_scale: Vec<f64>,
-    w1: Vec<Vec<f64>>,
-    b1: Vec<f64>,
-    w2: Vec<Vec<f64>>,
-    b2: Vec<f64>,
-    sha256: String,
-    /// How the network was trained: for people, not read here.
-    #[serde(default, rename = "training")]
-    _training: serde::de::IgnoredAny,
-}
-
-const INPUTS: [&str; 3] = ["x_m/l", "y_m/l", "m"];
-const OUTPUTS: [&str; 3] = ["alpha", "cos_theta_rm", "sin_theta_rm"];
+use crate::calculator::{calculator, fits, Setpoint};
+use crate::error::IkError;
+use crate::weights::{NnError, WeightsFile, BUILT_IN, FORMAT, INPUTS, OUTPUTS};
 
 /// A trained network: `out = W2·tanh(W1·z + b1) + b2`, `z = (in − shift)/scale`.
 #[derive(Debug, Clone, PartialEq)]
@@ -385,8 +332,8 @@ impl NnIk {
         qdd: &mut [f64],
     ) -> Result<(), IkError> {
         let s = &sp.structure;
-        crate::solver::fits(s, q.len())?;
+        fits(s, q.len())?;
         let p = self.shape(s, sp.position, sp.line.line_angle, sp.line.bend)?;
-        crate::solver::calculator(sp, self.link_length, &p, &mut self.previous, q, qd, qdd)
+        calculator(sp, self.link_length, &p, &mut self.previous, q, qd, qdd)
     }
 }

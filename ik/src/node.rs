@@ -8,18 +8,19 @@
 
 use bus::messages::{flags, state_flags, ReferenceHeader, SetpointMsg, StateHeader};
 use bus::node::{finish, init_logging, CommonArgs};
+use bus::ports::{SetpointInlet, SliceInlet, SliceOutlet};
 use bus::ring::KeyedRing;
 use bus::runtime::{Flow, RuntimeBuilder, Stage, Wake};
 use bus::time::now_ns;
-use bus::topics::{SetpointInlet, SliceInlet, SliceOutlet};
-use bus::{topics, IkSolver};
+use config::IkSolver;
 use kinematics::{Arm, Order, ShapeParams, Structure};
 use nalgebra::Vector2;
 use serde::Serialize;
 
+use crate::calculator::Setpoint;
 use crate::nn::{Network, NnIk};
 use crate::plugin::IkPlugin;
-use crate::solver::{PinvIk, PolygonIk, Setpoint};
+use crate::solver::{PinvIk, PolygonIk};
 
 /// `ik [--solver polygon|pinv|nn]` + the common arguments.
 #[derive(Debug, clap::Parser)]
@@ -29,7 +30,7 @@ pub struct Args {
     pub common: CommonArgs,
     /// Overrides `ik.solver` of the config.
     #[arg(long, value_enum)]
-    pub solver: Option<crate::SolverKind>,
+    pub solver: Option<IkSolver>,
     /// The bench's copy-forward floor (set by `polyarm bench` alone): refuses
     /// to run beside an arm_sim that is not the floor's.
     #[arg(long, hide = true)]
@@ -62,12 +63,7 @@ struct Report {
 /// # Errors
 /// Bad configuration, a bus failure (e.g. another IK already publishes), or a config mismatch.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let solver = match args.solver {
-        Some(crate::SolverKind::Polygon) => Some(IkSolver::Polygon),
-        Some(crate::SolverKind::Pinv) => Some(IkSolver::Pinv),
-        Some(crate::SolverKind::Nn) => Some(IkSolver::Nn),
-        None => None,
-    };
+    let solver = args.solver;
     let config = args.common.load_config(&[])?;
     match solver.unwrap_or(config.ik.solver) {
         IkSolver::Polygon => run_plugin(args.common, args.floor, PolygonIk::new),
@@ -100,13 +96,13 @@ pub fn run_plugin<P: IkPlugin>(
     let n = arm.links();
     let dt = config.period_s();
     let config_hash = config.stack_hash();
-    let ns = config.namespace.clone();
+    let ns = bus::Namespace::of(&config);
     let gap_cycles = u64::from(config.deadline_cycles());
 
-    let node = topics::create_node("ik", &ns)?;
-    let setpoints = topics::setpoint_inlet(&node, &ns)?;
-    let state = topics::state_inlet(&node, &ns)?;
-    let reference = topics::reference_outlet(&node, &ns, n)?;
+    let node = ns.create_node("ik")?;
+    let setpoints = bus::open::setpoint_inlet(&node, &ns)?;
+    let state = bus::open::state_inlet(&node, &ns)?;
+    let reference = bus::open::reference_outlet(&node, &ns, n)?;
     let mut runtime = RuntimeBuilder::new("ik", &config).create()?;
     tracing::info!(solver = P::NAME, namespace = %ns, "ik up");
 
@@ -123,9 +119,9 @@ pub fn run_plugin<P: IkPlugin>(
         measured_joints: vec![0.0; n],
         have_state: false,
         last_run_cycle: None,
-        sent: KeyedRing::new(3 * n, topics::BUFFER),
+        sent: KeyedRing::new(3 * n, bus::topics::BUFFER),
         failing: false,
-        pending: Vec::with_capacity(topics::BUFFER),
+        pending: Vec::with_capacity(bus::topics::BUFFER),
         hist: bus::stats::latency_histogram(),
         report: Report {
             solver: P::NAME,

@@ -6,8 +6,10 @@
 //! The built-in IKs ([`crate::PolygonIk`], [`crate::PinvIk`], [`crate::NnIk`]) are plugins;
 //! `examples/custom_ik.rs` is a minimal one.
 
+use crate::calculator::Setpoint;
+use crate::error::IkError;
 use crate::nn::NnIk;
-use crate::solver::{IkError, PinvIk, PolygonIk, Setpoint};
+use crate::solver::{PinvIk, PolygonIk};
 
 /// An inverse kinematics the stack can run.
 ///

@@ -1,56 +1,13 @@
 //! The two IK solvers, with no transport: the exact polygon inverse and the
 //! pseudo-inverse baseline. Both write caller-owned buffers sized once in `new`.
 
-use kinematics::{
-    unwrap_angle, Arm, Damping, PinvError, PositionSettings, PseudoInverse, ShapeError,
-    ShapeParams, Structure,
-};
+use config::IkSolver;
+use kinematics::{Arm, Damping, PositionSettings, PseudoInverse, ShapeParams, Structure};
 use nalgebra::Vector2;
-use serde::{Deserialize, Serialize};
-use thiserror::Error;
+use serde::Serialize;
 
-/// Which inverse kinematics runs.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default, clap::ValueEnum,
-)]
-#[serde(rename_all = "lowercase")]
-pub enum SolverKind {
-    /// Exact VSRP inverse (safeguarded Newton on the chord, paper-notes §3).
-    #[default]
-    Polygon,
-    /// Damped Jacobian pseudo-inverse (eqs 3–4).
-    Pinv,
-    /// The paper's neural network (eq 23) and its calculator (`ik::nn`).
-    Nn,
-}
-
-impl SolverKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            SolverKind::Polygon => "polygon",
-            SolverKind::Pinv => "pinv",
-            SolverKind::Nn => "nn",
-        }
-    }
-}
-
-/// Why an IK request failed.
-#[derive(Debug, Clone, PartialEq, Error)]
-#[non_exhaustive]
-pub enum IkError {
-    #[error(transparent)]
-    Shape(#[from] ShapeError),
-    #[error(transparent)]
-    Pinv(#[from] PinvError),
-    #[error(transparent)]
-    Nn(#[from] crate::nn::NnError),
-    #[error("structure {structure} has {links} links, the arm has {arm_links}")]
-    StructureMismatch {
-        structure: String,
-        links: usize,
-        arm_links: usize,
-    },
-}
+use crate::calculator::{calculator, fits, Setpoint};
+use crate::error::IkError;
 
 /// One solved target.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -84,7 +41,7 @@ pub struct Solution {
 /// [`IkError`] on unreachable or non-finite targets or a structure that does not fit.
 pub fn solve_once(
     arm: &Arm,
-    kind: SolverKind,
+    kind: IkSolver,
     structure: &Structure,
     target: Vector2<f64>,
     line_angle: f64,
@@ -99,20 +56,20 @@ pub fn solve_once(
         })
     };
     let (solution_shape, iterations, converged) = match kind {
-        SolverKind::Polygon => {
+        IkSolver::Polygon => {
             fit(structure)?;
             let p = structure.inverse(arm.link_length(), target, line_angle)?;
             structure.joint_angles_into(&p, &mut joints)?;
             (Some(p), 0, true)
         }
-        SolverKind::Nn => {
+        IkSolver::Nn => {
             fit(structure)?;
             let nn = crate::nn::NnIk::new(arm, crate::nn::Network::built_in(n)?)?;
             let p = nn.shape(structure, target, line_angle, 0.0)?;
             structure.joint_angles_into(&p, &mut joints)?;
             (Some(p), 0, true)
         }
-        SolverKind::Pinv => {
+        IkSolver::Pinv => {
             let start = Structure::arc(n, false).map_err(|_| IkError::StructureMismatch {
                 structure: format!("P{n}"),
                 links: n,
@@ -145,27 +102,6 @@ pub fn solve_once(
         iterations,
         converged,
     })
-}
-
-/// A tip setpoint with its shape hint, as the planner sends it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Setpoint {
-    pub position: Vector2<f64>,
-    pub velocity: Vector2<f64>,
-    pub acceleration: Vector2<f64>,
-    pub structure: Structure,
-    /// θ_rk and bend (`line_angle`, `bend`), with their rates and accelerations.
-    pub line: ShapeParams,
-    pub line_rates: ShapeParams,
-    pub line_accelerations: ShapeParams,
-}
-
-/// Keeps each joint within π of its previous value: the inverse returns θ_rm in
-/// (−π, π], and a 2π jump would be a full turn of a real joint.
-fn unwrap_against(q: &mut [f64], previous: &[f64]) {
-    for (a, &b) in q.iter_mut().zip(previous) {
-        *a = unwrap_angle(*a, b);
-    }
 }
 
 /// The polygon IK at one cycle: tip setpoint (+ shape hint) → q, q̇, q̈.
@@ -210,56 +146,6 @@ impl PolygonIk {
         )?;
         calculator(sp, self.link_length, &p, &mut self.previous, q, qd, qdd)
     }
-}
-
-/// [`IkError::StructureMismatch`] unless `structure` has `links` links.
-pub(crate) fn fits(structure: &Structure, links: usize) -> Result<(), IkError> {
-    if structure.links() != links {
-        return Err(IkError::StructureMismatch {
-            structure: structure.to_string(),
-            links: structure.links(),
-            arm_links: links,
-        });
-    }
-    Ok(())
-}
-
-/// The calculator after an inverse (eqs 6–7, 34–35): joints of shape `p`
-/// kept within π of `previous`, and rates and accelerations from the tip's
-/// velocity and acceleration at that shape (zero at a velocity singularity);
-/// `previous` becomes q.
-pub(crate) fn calculator(
-    sp: &Setpoint,
-    link_length: f64,
-    p: &ShapeParams,
-    previous: &mut [f64],
-    q: &mut [f64],
-    qd: &mut [f64],
-    qdd: &mut [f64],
-) -> Result<(), IkError> {
-    let s = &sp.structure;
-    s.joint_angles_into(p, q)?;
-    unwrap_against(q, previous);
-    match s.inverse_rates(
-        link_length,
-        p,
-        sp.velocity,
-        sp.acceleration,
-        &sp.line_rates,
-        &sp.line_accelerations,
-    ) {
-        Ok((rates, accs)) => {
-            s.joint_rates_into(&rates, qd)?;
-            s.joint_rates_into(&accs, qdd)?;
-        }
-        Err(ShapeError::Singular { .. }) => {
-            qd.fill(0.0);
-            qdd.fill(0.0);
-        }
-        Err(e) => return Err(e.into()),
-    }
-    previous.copy_from_slice(q);
-    Ok(())
 }
 
 /// The pseudo-inverse IK at one cycle. It keeps its own reference q_ref and moves

@@ -1,8 +1,8 @@
 //! The IKs' cycle (`solve_into`: polygon, pinv, nn) makes no heap allocation after warm-up.
 
 use bus::alloc_count::{count, Counting};
-use ik::solver::{PinvIk, PolygonIk, Setpoint};
 use ik::{Network, NnIk};
+use ik::{PinvIk, PolygonIk, Setpoint};
 use kinematics::{Arm, ShapeParams, Structure};
 use nalgebra::Vector2;
 

@@ -9,8 +9,9 @@
 
 use std::collections::BTreeMap;
 
+use bus::open::CrossingPorts;
 use bus::stats::{latency_histogram, Histogram, Percentiles};
-use bus::topics::{CrossingPorts, Topic};
+use bus::topics::Topic;
 use serde::Serialize;
 
 /// One topic the link carries in from the other half.

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, bail, Context};
 use bus::half::LINK_ROLE;
 use bus::node::CommonArgs;
-use bus::topics::{self, Topic};
+use bus::topics::Topic;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use iceoryx2_integrations_zenoh_link_carrier::ZenohCarrier;
@@ -34,7 +34,7 @@ pub struct LinkArgs {
 /// What the link saw, written to `--report` at exit.
 #[derive(Debug, Default, Serialize)]
 pub struct LinkReport {
-    pub roles: Vec<String>,
+    pub roles: Vec<config::Role>,
     /// Service names the link carries, both ways (the allowlist).
     pub crossing: Vec<String>,
     pub listen: Vec<String>,
@@ -67,8 +67,8 @@ pub fn run(args: LinkArgs) -> anyhow::Result<()> {
             "link.carrier is \"none\": the whole stack runs on this host, there is nothing to link"
         );
     }
-    let ns = config.namespace.clone();
-    let crossing = half.crossing();
+    let ns = bus::Namespace::of(&config);
+    let crossing = bus::half::crossing(half);
     let inbound: Vec<Topic> = crossing
         .iter()
         .filter(|t| !half.runs(t.publisher_role))
@@ -76,10 +76,7 @@ pub fn run(args: LinkArgs) -> anyhow::Result<()> {
         .collect();
     let mut report = LinkReport {
         roles: half.roles.clone(),
-        crossing: crossing
-            .iter()
-            .map(|t| topics::service_name(&ns, t))
-            .collect(),
+        crossing: crossing.iter().map(|t| ns.service_name(t)).collect(),
         listen: half.listen.clone(),
         connect: half.connect.clone(),
         ..LinkReport::default()
@@ -93,18 +90,18 @@ pub fn run(args: LinkArgs) -> anyhow::Result<()> {
 }
 
 fn relay(
-    config: &bus::StackConfig,
+    config: &config::StackConfig,
     crossing: &[Topic],
     inbound: &[Topic],
     report: &mut LinkReport,
 ) -> anyhow::Result<()> {
     let half = &config.link;
-    let ns = &config.namespace;
+    let ns = &bus::Namespace::of(config);
     // The tunnel counts a service as local only when another node holds a
     // port on it, so the link's taps and listeners live on a node of their own.
-    let probe_node = topics::create_node("link-probe", ns)?;
-    let ports = topics::crossing_ports(&probe_node, ns, crossing)?;
-    let node = topics::create_node(LINK_ROLE, ns)?;
+    let probe_node = ns.create_node("link-probe")?;
+    let ports = bus::open::crossing_ports(&probe_node, ns, crossing)?;
+    let node = ns.create_node(LINK_ROLE)?;
     let session = zenoh::open(crate::zenoh_config::zenoh_config(half)?)
         .wait()
         .map_err(|e| anyhow!("{e}"))
@@ -113,10 +110,7 @@ fn relay(
         .map_err(|e| anyhow!("{e}"))
         .context("creating the Zenoh carrier")?;
     let iceoryx_config = node.config().clone();
-    let allowed: Vec<String> = crossing
-        .iter()
-        .map(|t| topics::service_name(ns, t))
-        .collect();
+    let allowed: Vec<String> = crossing.iter().map(|t| ns.service_name(t)).collect();
     let mut link = Link::new(node, Tunnel::new(carrier, &iceoryx_config))
         .with_filter(move |name: &ServiceName| allowed.iter().any(|a| a == name.as_str()));
     let wake = link
@@ -138,7 +132,7 @@ fn relay(
     }
     let _interval = waitset.attach_interval(DISCOVERY).map_err(attach)?;
 
-    let mut measure = Measure::new(inbound, half.runs("arm_sim"));
+    let mut measure = Measure::new(inbound, half.runs(config::Role::ArmSim));
     let started = Instant::now();
     let mut last_discovery: Option<Instant> = None;
     let mut peer_since: Option<Instant> = None;

@@ -1,7 +1,7 @@
 //! The Zenoh session a half opens: peer mode, only the endpoints given.
 
 use anyhow::{anyhow, Context};
-use bus::half::LinkConfig;
+use config::LinkConfig;
 
 /// The Zenoh config of a half: `link.zenoh_config` (if any), then peer mode,
 /// `link.listen` and `link.connect`, and no scouting: a half reaches exactly

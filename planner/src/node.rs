@@ -8,10 +8,9 @@
 use anyhow::bail;
 use bus::messages::{flags, phase, state_flags, SetpointMsg, Stamps, StateHeader, TrackingMsg};
 use bus::node::{finish, init_logging, CommonArgs};
+use bus::ports::{SetpointOutlet, SliceInlet, StructOutlet};
 use bus::runtime::{Flow, RuntimeBuilder, Stage, Wake};
 use bus::time::now_ns;
-use bus::topics;
-use bus::topics::{SetpointOutlet, SliceInlet, StructOutlet};
 use kinematics::{Arm, Order};
 use serde::Serialize;
 
@@ -121,14 +120,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("task {} repeats forever: give --duration", task.name);
     }
     let config_hash = config.stack_hash();
-    let task_hash = bus::config::fnv1a(task.canonical_toml().as_bytes());
+    let task_hash = config::fnv1a(task.canonical_toml().as_bytes());
     let dt = config.period_s();
-    let ns = config.namespace.clone();
+    let ns = bus::Namespace::of(&config);
 
-    let node = topics::create_node("planner", &ns)?;
-    let state = topics::state_inlet(&node, &ns)?;
-    let setpoint = topics::setpoint_outlet(&node, &ns)?;
-    let tracking = topics::tracking_outlet(&node, &ns)?;
+    let node = ns.create_node("planner")?;
+    let state = bus::open::state_inlet(&node, &ns)?;
+    let setpoint = bus::open::setpoint_outlet(&node, &ns)?;
+    let tracking = bus::open::tracking_outlet(&node, &ns)?;
     let mut runtime = RuntimeBuilder::new("planner", &config).create()?;
     tracing::info!(task = %task.name, stages = plan.stages.len(), planned_s = plan.motion_s, namespace = %ns, "planner up");
 

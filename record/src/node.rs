@@ -16,7 +16,6 @@ use anyhow::Context;
 use bus::messages::phase;
 use bus::node::{finish, init_logging, CommonArgs};
 use bus::time::now_ns;
-use bus::topics;
 use serde::Serialize;
 
 use crate::channels::{
@@ -107,7 +106,7 @@ impl WallClock {
 pub fn run(args: Args) -> anyhow::Result<()> {
     init_logging("recorder");
     let config = args.common.load_config(&[])?;
-    let ns = config.namespace.clone();
+    let ns = bus::Namespace::of(&config);
     let (qmin, qmax) = config.position_limits()?;
     let started = Instant::now();
     let param = libc::sched_param { sched_priority: 0 };
@@ -121,12 +120,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .then_some(NICE),
         ..Default::default()
     };
-    let node = topics::create_node("recorder", &ns)?;
-    let taps = topics::tap(&node, &ns)?;
+    let node = ns.create_node("recorder")?;
+    let taps = bus::open::tap(&node, &ns)?;
     let clock = WallClock::new();
     let mut sink = McapSink::create(&args.out, args.limit_mib << 20)?;
     let mut meta = BTreeMap::new();
-    meta.insert("namespace".to_string(), ns.clone());
+    meta.insert("namespace".to_string(), ns.name().to_string());
     meta.insert("links".to_string(), config.links.to_string());
     meta.insert("rate_hz".to_string(), config.rate_hz.to_string());
     meta.insert(
@@ -170,7 +169,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         if checked_at.elapsed() > Duration::from_millis(500) {
             checked_at = Instant::now();
-            if topics::find_node(&ns, "arm_sim") != Some(false) {
+            if ns.find_node(config::Role::ArmSim.name()) != Some(false) {
                 arm_seen_at = Some(checked_at);
             }
         }
@@ -222,7 +221,7 @@ impl Recorder<'_> {
     }
 
     /// Writes everything pending; whether a DONE state was among it.
-    fn drain(&mut self, taps: &topics::Taps, deriver: &Deriver) -> bool {
+    fn drain(&mut self, taps: &bus::open::Taps, deriver: &Deriver) -> bool {
         let mut done = false;
         taps.setpoint.drain(|m| {
             self.running(Channel::Setpoint, m.run_cycle);

@@ -11,8 +11,8 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use bus::config::PerJoint;
-use bus::StackConfig;
+use config::PerJoint;
+use config::StackConfig;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use kinematics::{Arm, Drive};
 use nalgebra::Vector2;

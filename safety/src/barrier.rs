@@ -12,7 +12,7 @@
 //! matters most. The rows shape the command; the guarantee is the
 //! certificate ([`crate::certify`]) every command must pass after them.
 
-use bus::config::SafetyConfig;
+use config::SafetyConfig;
 use kinematics::collision::closest_points;
 use kinematics::Arm;
 use nalgebra::Vector2;

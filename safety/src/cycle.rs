@@ -3,7 +3,7 @@
 //! rows built from the stack's configuration, and the certificate its answer
 //! must pass. The `safety` process and `polyarm replay` run the same code.
 
-use bus::StackConfig;
+use config::StackConfig;
 use kinematics::Arm;
 use nalgebra::Vector2;
 

@@ -10,11 +10,11 @@ use bus::messages::{
     flags, phase, state_flags, CommandHeader, ReferenceHeader, Stamps, StateHeader,
 };
 use bus::node::{finish, init_logging, CommonArgs};
+use bus::ports::{SliceInlet, SliceLoan, SliceOutlet};
 use bus::ring::KeyedRing;
 use bus::runtime::{Due, Flow, RuntimeBuilder, Stage, Wake};
 use bus::time::now_ns;
 use bus::topics;
-use bus::topics::{SliceInlet, SliceLoan, SliceOutlet};
 use kinematics::polygon::max_extension_rate;
 use kinematics::Arm;
 use serde::Serialize;
@@ -145,7 +145,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let n = arm.links();
     let dt = config.period_s();
     let config_hash = config.stack_hash();
-    let ns = config.namespace.clone();
+    let ns = bus::Namespace::of(&config);
     let vmax = config.velocity_limits();
     let Some(task) = &args.task else {
         anyhow::bail!(
@@ -154,14 +154,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let task = scene::TaskSpec::load(task)?;
     let scene = scene::Scene::new(&task, arm)?;
-    let task_hash = bus::config::fnv1a(task.canonical_toml().as_bytes());
+    let task_hash = config::fnv1a(task.canonical_toml().as_bytes());
     let rehearsal = FilterCycle::new(&config, arm, scene.obstacles.clone())?;
     let filter = FilterCycle::new(&config, arm, scene.obstacles)?;
 
-    let node = topics::create_node("safety", &ns)?;
-    let references = topics::reference_inlet(&node, &ns)?;
-    let state = topics::state_inlet(&node, &ns)?;
-    let command = topics::command_outlet(&node, &ns, n)?;
+    let node = ns.create_node("safety")?;
+    let references = bus::open::reference_inlet(&node, &ns)?;
+    let state = bus::open::state_inlet(&node, &ns)?;
+    let command = bus::open::command_outlet(&node, &ns, n)?;
     let mut runtime = RuntimeBuilder::new("safety", &config).create()?;
     tracing::info!(namespace = %ns, "safety up");
 
@@ -403,7 +403,7 @@ impl Stage for SafetyStage<'_> {
 /// At most 20 µs, a quarter of the time a polling window opens before its
 /// state (`node.wake_early_us`, at most 40 % of the period), and 2 % of the
 /// period: a rehearsal takes CPU from the planner, which shares safety's CPU.
-fn rehearse_below_ns(config: &bus::StackConfig) -> u64 {
+fn rehearse_below_ns(config: &config::StackConfig) -> u64 {
     let period_ns = config.period_s() * 1e9;
     let early_ns = bus::wait::wake_early(config).as_nanos() as f64;
     (0.25 * early_ns).min(0.02 * period_ns).min(20_000.0) as u64

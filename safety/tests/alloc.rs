@@ -8,7 +8,7 @@
 
 use bus::alloc_count::{count, Counting};
 use bus::ring::KeyedRing;
-use bus::StackConfig;
+use config::StackConfig;
 use kinematics::Arm;
 use nalgebra::Vector2;
 use safety::barrier::Barriers;

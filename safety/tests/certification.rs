@@ -24,8 +24,8 @@
 //! certificate removed (the QP's answer straight to the drive) and requires
 //! breaches: the harness can see what the certificate prevents.
 
-use bus::config::PerJoint;
-use bus::StackConfig;
+use config::PerJoint;
+use config::StackConfig;
 use kinematics::{Arm, Drive};
 use nalgebra::Vector2;
 use safety::cycle::FilterCycle;

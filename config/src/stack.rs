@@ -1,20 +1,22 @@
-//! The stack configuration: one TOML file, compiled-in defaults, `key=value` overrides.
-
-use std::path::Path;
+//! The configuration's types: every section, its keys, their defaults, and
+//! what the processes derive from them (cycles, limits, the stack hash).
 
 use serde::{Deserialize, Serialize};
-use thiserror::Error;
+
+use crate::link::LinkConfig;
+use crate::ConfigError;
 
 /// Which IK process drives the arm.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum IkSolver {
-    /// Exact VSRP polygon inverse.
+    /// Exact VSRP inverse (safeguarded Newton on the chord, paper-notes §3).
     #[default]
     Polygon,
     /// Damped Jacobian pseudo-inverse (eqs 3–4).
     Pinv,
-    /// The paper's neural network (eq 23) and its calculator.
+    /// The paper's neural network (eq 23) and its calculator (`ik::nn`).
     Nn,
 }
 
@@ -186,7 +188,7 @@ pub struct ArmConfig {
 pub struct NodeConfig {
     /// `event` (block), `spin` (poll with yield) or `hybrid` (block until the
     /// input is nearly due, then poll); see `bus::wait`.
-    pub wait: crate::wait::WaitStrategy,
+    pub wait: crate::WaitStrategy,
     /// hybrid: start polling this long before an input is due, µs: more than
     /// the machine's wake-up latency (typical 50–300; at most 40 % of the
     /// period is used).
@@ -249,7 +251,7 @@ impl<'de> Deserialize<'de> for RealtimeMode {
 impl Default for NodeConfig {
     fn default() -> Self {
         Self {
-            wait: crate::wait::WaitStrategy::Hybrid,
+            wait: crate::WaitStrategy::Hybrid,
             wake_early_us: 100,
             spin_budget_us: 100,
             realtime: RealtimeMode::Auto,
@@ -313,8 +315,8 @@ pub struct StackConfig {
     pub safety: SafetyConfig,
     pub arm: ArmConfig,
     pub node: NodeConfig,
-    /// The half of a stack split over two hosts (see [`crate::half`]).
-    pub link: crate::half::LinkConfig,
+    /// The half of a stack split over two hosts (see [`crate::link`]).
+    pub link: LinkConfig,
     /// One line each for what `load` read in an older form (printed by the
     /// launcher and by each process that loads the file); never serialised.
     #[serde(skip)]
@@ -337,90 +339,13 @@ impl Default for StackConfig {
             safety: SafetyConfig::default(),
             arm: ArmConfig::default(),
             node: NodeConfig::default(),
-            link: crate::half::LinkConfig::default(),
+            link: LinkConfig::default(),
             warnings: Vec::new(),
         }
     }
 }
 
-/// Why a configuration was refused.
-#[derive(Debug, Clone, PartialEq, Error)]
-#[non_exhaustive]
-pub enum ConfigError {
-    #[error("cannot read config {path}: {reason}")]
-    Read { path: String, reason: String },
-    #[error("config {source_name}: {reason}")]
-    Parse { source_name: String, reason: String },
-    #[error("--set '{text}': expected key=value")]
-    SetSyntax { text: String },
-    #[error("config key '{key}' {reason}")]
-    Invalid { key: String, reason: String },
-}
-
 impl StackConfig {
-    /// Defaults, then the file (if any), then each `key=value` override in order, validated.
-    ///
-    /// # Errors
-    /// [`ConfigError`] naming the file, the key or the override at fault.
-    pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<Self, ConfigError> {
-        let mut value =
-            toml::Value::try_from(StackConfig::default()).map_err(|e| ConfigError::Parse {
-                source_name: "defaults".into(),
-                reason: e.to_string(),
-            })?;
-        let mut user_keys: Vec<String> = Vec::new();
-        if let Some(path) = path {
-            let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
-                path: path.display().to_string(),
-                reason: e.to_string(),
-            })?;
-            let file: toml::Table = toml::from_str(&text).map_err(|e| ConfigError::Parse {
-                source_name: path.display().to_string(),
-                reason: one_line(&e.to_string()),
-            })?;
-            user_keys.extend(file.keys().cloned());
-            merge(&mut value, toml::Value::Table(file));
-        }
-        for text in overrides {
-            apply_override(&mut value, text)?;
-            if let Some((key, _)) = text.split_once('=') {
-                user_keys.push(key.trim().to_string());
-            }
-        }
-        let warnings = read_counts_of_cycles(&mut value, &user_keys)?;
-        let mut config: StackConfig =
-            value
-                .try_into()
-                .map_err(|e: toml::de::Error| ConfigError::Parse {
-                    source_name: path.map_or("overrides".to_string(), |p| p.display().to_string()),
-                    reason: one_line(&e.to_string()),
-                })?;
-        config.warnings = warnings;
-        config.validate()?;
-        Ok(config)
-    }
-
-    /// Parses a complete TOML document (e.g. the compiled-in defaults).
-    ///
-    /// # Errors
-    /// [`ConfigError::Parse`] or a validation error.
-    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
-        let parse = |e: String| ConfigError::Parse {
-            source_name: "text".into(),
-            reason: one_line(&e),
-        };
-        let table: toml::Table = toml::from_str(text).map_err(|e| parse(e.to_string()))?;
-        let user_keys: Vec<String> = table.keys().cloned().collect();
-        let mut value = toml::Value::Table(table);
-        let warnings = read_counts_of_cycles(&mut value, &user_keys)?;
-        let mut config: StackConfig = value
-            .try_into()
-            .map_err(|e: toml::de::Error| parse(e.to_string()))?;
-        config.warnings = warnings;
-        config.validate()?;
-        Ok(config)
-    }
-
     /// The deadline in cycles: `deadline_ms` rounded up to whole periods
     /// (at least 1). What safety, arm_sim and the certificate count (H).
     pub fn deadline_cycles(&self) -> u32 {
@@ -432,157 +357,9 @@ impl StackConfig {
         ms_to_cycles(self.lead_ms, self.rate_hz)
     }
 
+    /// The config as TOML (what `polyarm --show-default-config` prints).
     pub fn to_toml(&self) -> String {
         toml::to_string(self).unwrap_or_default()
-    }
-
-    /// # Errors
-    /// [`ConfigError::Invalid`] naming the first key out of range.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        let bad = |key: &str, reason: String| {
-            Err(ConfigError::Invalid {
-                key: key.into(),
-                reason,
-            })
-        };
-        if !(2..=1024).contains(&self.links) {
-            return bad("links", format!("= {} is outside 2..=1024", self.links));
-        }
-        if !(self.link_length.is_finite() && self.link_length > 0.0) {
-            return bad(
-                "link_length",
-                format!("= {} must be finite and > 0", self.link_length),
-            );
-        }
-        if !(self.rate_hz.is_finite() && (1.0..=20000.0).contains(&self.rate_hz)) {
-            return bad(
-                "rate_hz",
-                format!("= {} is outside 1..=20000", self.rate_hz),
-            );
-        }
-        if !crate::half::valid_name(&self.namespace) {
-            return bad(
-                "namespace",
-                format!("'{}' must be {}", self.namespace, crate::half::NAME_RULE),
-            );
-        }
-        if !(self.deadline_ms.is_finite() && self.deadline_ms > 0.0) {
-            return bad(
-                "deadline_ms",
-                format!("= {} must be finite and > 0", self.deadline_ms),
-            );
-        }
-        if self.deadline_cycles() > MAX_DEADLINE_CYCLES {
-            return bad(
-                "deadline_ms",
-                format!(
-                    "= {} is {} cycles at rate_hz = {}: at most {MAX_DEADLINE_CYCLES} (the certificate checks a plan per cycle of it)",
-                    self.deadline_ms,
-                    self.deadline_cycles(),
-                    self.rate_hz
-                ),
-            );
-        }
-        if !(self.lead_ms.is_finite() && self.lead_ms >= 0.0) {
-            return bad(
-                "lead_ms",
-                format!("= {} must be finite and >= 0", self.lead_ms),
-            );
-        }
-        if self.lead_cycles() > MAX_LEAD_CYCLES {
-            return bad(
-                "lead_ms",
-                format!(
-                    "= {} is {} cycles at rate_hz = {}: at most {MAX_LEAD_CYCLES} (the references ahead must fit a subscriber's buffer)",
-                    self.lead_ms,
-                    self.lead_cycles(),
-                    self.rate_hz
-                ),
-            );
-        }
-        for (key, us) in [
-            ("node.wake_early_us", self.node.wake_early_us),
-            ("node.spin_budget_us", self.node.spin_budget_us),
-        ] {
-            if us > 1_000_000 {
-                return bad(key, format!("= {us} is above 1 s"));
-            }
-        }
-        if let Some(m) = self.shm_limit_mib {
-            if !(m.is_finite() && m >= 0.0) {
-                return bad("shm_limit_mib", format!("= {m} must be ≥ 0"));
-            }
-        }
-        if !(self.startup_timeout_s.is_finite() && self.startup_timeout_s > 0.0) {
-            return bad(
-                "startup_timeout_s",
-                format!("= {} must be > 0", self.startup_timeout_s),
-            );
-        }
-        self.limits
-            .joint_velocity
-            .resolve("limits.joint_velocity", self.links)?;
-        self.limits
-            .joint_acceleration
-            .resolve("limits.joint_acceleration", self.links)?;
-        let g = self.safety.feedback_gain;
-        if self.safety.barrier_rows > 64 {
-            return bad(
-                "safety.barrier_rows",
-                format!("= {} is outside 0..=64", self.safety.barrier_rows),
-            );
-        }
-        if self.safety.certificate_budget == 0 {
-            return bad(
-                "safety.certificate_budget",
-                "= 0 would refuse every command that needs a plan; give at least 1".to_string(),
-            );
-        }
-        let (lo, hi) = self.position_limits()?;
-        let margin = self.limits.position_margin;
-        if !(margin.is_finite() && margin >= 0.0) {
-            return bad("limits.position_margin", format!("= {margin} must be >= 0"));
-        }
-        if let Some(i) = (0..self.links).find(|&i| lo[i] + 2.0 * margin >= hi[i]) {
-            return bad(
-                "limits.joint_position_min",
-                format!(
-                    "joint {i}: [{}, {}] leaves no room inside the {margin} rad margin",
-                    lo[i], hi[i]
-                ),
-            );
-        }
-        for (key, v) in [
-            ("safety.singular_sigma", self.safety.singular_sigma),
-            (
-                "safety.max_tip_speed",
-                self.safety.max_tip_speed.unwrap_or(0.0),
-            ),
-            ("safety.barrier_rate", self.safety.barrier_rate),
-            ("safety.clearance_m", self.safety.clearance_m),
-            ("safety.self_clearance_m", self.safety.self_clearance_m),
-            ("safety.activation_m", self.safety.activation_m),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return bad(key, format!("= {v} must be finite and >= 0"));
-            }
-        }
-        if !(g.is_finite() && g > 0.0 && g <= 1.0) {
-            return bad("safety.feedback_gain", format!("= {g} is outside (0, 1]"));
-        }
-        if !(self.safety.tip_weight.is_finite() && self.safety.tip_weight >= 0.0) {
-            return bad(
-                "safety.tip_weight",
-                format!("= {} must be >= 0", self.safety.tip_weight),
-            );
-        }
-        if !(self.arm.actuator_lag_s.is_finite() && self.arm.actuator_lag_s >= 0.0) {
-            return bad(
-                "arm.actuator_lag_s",
-                format!("= {} must be >= 0", self.arm.actuator_lag_s),
-            );
-        }
-        self.link.validate()
     }
 
     /// Cycle period, seconds.
@@ -633,7 +410,7 @@ impl StackConfig {
         shared.ik = IkConfig::default();
         shared.startup_timeout_s = Self::default().startup_timeout_s;
         // The two halves of a split stack differ in it, and only in it.
-        shared.link = crate::half::LinkConfig::default();
+        shared.link = LinkConfig::default();
         fnv1a(shared.to_toml().as_bytes())
     }
 }
@@ -648,10 +425,6 @@ pub fn fnv1a(bytes: &[u8]) -> u64 {
     h
 }
 
-fn one_line(text: &str) -> String {
-    text.split_whitespace().collect::<Vec<_>>().join(" ")
-}
-
 /// `ms` at `rate_hz` in whole periods, rounded up (a hair of rounding below
 /// a whole number of periods counts as that number).
 fn ms_to_cycles(ms: f64, rate_hz: f64) -> u32 {
@@ -661,98 +434,4 @@ fn ms_to_cycles(ms: f64, rate_hz: f64) -> u32 {
     } else {
         0
     }
-}
-
-/// The old keys `deadline_cycles` and `lead_cycles` (counts of cycles,
-/// which shrink in time as the rate grows) are read as that many periods at
-/// the configured rate, into `deadline_ms` and `lead_ms`, with one warning
-/// line each; given beside the new key they are refused.
-fn read_counts_of_cycles(
-    value: &mut toml::Value,
-    user_keys: &[String],
-) -> Result<Vec<String>, ConfigError> {
-    let mut warnings = Vec::new();
-    let Some(root) = value.as_table_mut() else {
-        return Ok(warnings);
-    };
-    let rate = match root.get("rate_hz") {
-        Some(toml::Value::Float(r)) => *r,
-        Some(toml::Value::Integer(r)) => *r as f64,
-        _ => StackConfig::default().rate_hz,
-    };
-    for (old, new) in [
-        ("deadline_cycles", "deadline_ms"),
-        ("lead_cycles", "lead_ms"),
-    ] {
-        let Some(count) = root.remove(old) else {
-            continue;
-        };
-        let invalid = |reason: String| ConfigError::Invalid {
-            key: old.into(),
-            reason,
-        };
-        if user_keys.iter().any(|k| k == new) {
-            return Err(invalid(format!(
-                "and {new} are both set: {new} alone says the same at every rate"
-            )));
-        }
-        let cycles = count
-            .as_integer()
-            .filter(|c| *c >= 0)
-            .ok_or_else(|| invalid(format!("= {count} must be a whole number >= 0")))?;
-        let ms = cycles as f64 * 1e3 / rate;
-        warnings.push(format!(
-            "config: {old} = {cycles} counts cycles, which shrink as the rate grows; read as {new} = {ms} (at rate_hz = {rate}): set {new} instead"
-        ));
-        root.insert(new.into(), toml::Value::Float(ms));
-    }
-    Ok(warnings)
-}
-
-fn merge(base: &mut toml::Value, over: toml::Value) {
-    match (base, over) {
-        (toml::Value::Table(b), toml::Value::Table(o)) => {
-            for (k, v) in o {
-                match b.get_mut(&k) {
-                    Some(slot @ toml::Value::Table(_)) if v.is_table() => merge(slot, v),
-                    _ => {
-                        b.insert(k, v);
-                    }
-                }
-            }
-        }
-        (b, o) => *b = o,
-    }
-}
-
-/// `a.b.c=value`: the value is read as TOML (number, bool, array, quoted string),
-/// or else taken as a bare string.
-fn apply_override(root: &mut toml::Value, text: &str) -> Result<(), ConfigError> {
-    let (key, raw) = text
-        .split_once('=')
-        .ok_or_else(|| ConfigError::SetSyntax { text: text.into() })?;
-    let key = key.trim();
-    if key.is_empty() {
-        return Err(ConfigError::SetSyntax { text: text.into() });
-    }
-    let value = toml::from_str::<toml::Table>(&format!("v = {}", raw.trim()))
-        .ok()
-        .and_then(|mut t| t.remove("v"))
-        .unwrap_or_else(|| toml::Value::String(raw.trim().to_string()));
-    let mut slot = root;
-    let parts: Vec<&str> = key.split('.').collect();
-    for (i, part) in parts.iter().enumerate() {
-        let table = slot.as_table_mut().ok_or_else(|| ConfigError::Invalid {
-            key: key.into(),
-            reason: "is not a table path".into(),
-        })?;
-        if i + 1 == parts.len() {
-            table.insert(part.to_string(), value);
-            return Ok(());
-        }
-        slot = table
-            .entry(part.to_string())
-            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-    }
-    Ok(())
 }

@@ -1,6 +1,6 @@
 //! The stack configuration: defaults, files, overrides and their errors.
 
-use bus::config::{PerJoint, StackConfig};
+use config::{PerJoint, StackConfig};
 
 #[test]
 fn defaults_round_trip_and_validate() {
@@ -26,7 +26,7 @@ fn overrides_apply_in_order_and_reach_nested_keys() {
     .unwrap();
     assert_eq!(c.links, 4);
     assert_eq!(c.velocity_limits(), vec![1.0, 2.0, 3.0, 4.0]);
-    assert_eq!(c.ik.solver, bus::IkSolver::Pinv);
+    assert_eq!(c.ik.solver, config::IkSolver::Pinv);
     assert_eq!(c.namespace, "abc");
     assert_eq!(c.period_s(), 0.002);
     assert_eq!(
@@ -90,27 +90,10 @@ fn file_errors_name_the_file() {
 fn stack_hash_ignores_only_the_ik_choice() {
     let a = StackConfig::default();
     let mut b = a.clone();
-    b.ik.solver = bus::IkSolver::Pinv;
+    b.ik.solver = config::IkSolver::Pinv;
     assert_eq!(a.stack_hash(), b.stack_hash());
     b.rate_hz = 999.0;
     assert_ne!(a.stack_hash(), b.stack_hash());
-}
-
-/// The shared-memory bound grows with n through the slices only, and a 64 MiB
-/// /dev/shm holds the bound at n = 1024.
-#[test]
-fn shm_bound_is_linear_in_links_and_fits_64_mib_at_1024() {
-    let b = bus::topics::shm_bound_bytes;
-    let per_link = (b(1024) - b(6)) as f64 / 1018.0;
-    // 6 STATE subscribers × 130 samples × 2 values + 4 × 130 × 3 (reference)
-    // + 4 × 130 × 1 (command) + 3 × 130 × 4 (trace), × 8 bytes.
-    let expected =
-        ((6 * 130 + 2) * 2 + (4 * 130 + 2) * 3 + (4 * 130 + 2) + (3 * 130 + 2) * 4) as f64 * 8.0;
-    assert!(
-        (per_link - expected).abs() < 1e-9,
-        "{per_link} vs {expected}"
-    );
-    assert!(b(1024) < 64 << 20, "{}", b(1024));
 }
 
 /// `node.realtime` is `auto` by default, takes `"auto"`, `true` and `false`
@@ -118,7 +101,7 @@ fn shm_bound_is_linear_in_links_and_fits_64_mib_at_1024() {
 /// line that names the key.
 #[test]
 fn realtime_is_auto_by_default_and_takes_true_false_or_auto() {
-    use bus::config::RealtimeMode;
+    use config::RealtimeMode;
     assert_eq!(StackConfig::default().node.realtime, RealtimeMode::Auto);
     for (text, want) in [
         ("auto", RealtimeMode::Auto),
