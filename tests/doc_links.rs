@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 /// The Markdown files a reader follows links in.
 fn documents(root: &Path) -> Vec<PathBuf> {
     let mut files = vec![root.join("README.md")];
-    for dir in ["docs", "examples/python-ik"] {
+    for dir in ["docs", "docs/results", "examples/python-ik"] {
         let mut found: Vec<PathBuf> = std::fs::read_dir(root.join(dir))
             .unwrap_or_else(|e| panic!("{dir}: {e}"))
             .flatten()
