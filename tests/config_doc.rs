@@ -77,7 +77,7 @@ fn the_configuration_page_holds_the_default_config_verbatim() {
     if documented == printed {
         return;
     }
-    if std::env::var_os("POLYARM_BLESS").is_some_and(|v| v == "1") {
+    if std::env::var("POLYARM_BLESS").is_ok_and(|v| v == "1") {
         let blessed = format!("{}{printed}{}", &page[..block.start], &page[block.end..]);
         std::fs::write(&path, blessed).unwrap_or_else(|e| panic!("{PAGE}: {e}"));
         eprintln!("config_doc: rewrote the ```toml block of {PAGE} from the binary");
