@@ -20,7 +20,7 @@
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
+use iceoryx2::waitset::{WaitSetRunError, WaitSetRunResult};
 use serde::Serialize;
 
 use crate::error::BusError;
@@ -233,15 +233,15 @@ impl Runtime {
         let stranded_guard = ws
             .attach_interval(self.stranded_check)
             .map_err(attach_err)?;
-        let period = self.period;
-        // An input wake since the last stranded-input check.
-        let mut woken_since_check = false;
         let mut failure: Option<anyhow::Error> = None;
-        let mut last_input = Instant::now();
-        // Every input starts at the clock, so one proves the clock was there.
-        let mut clock_seen = false;
-        let (role, namespace, watch_clock) = (self.role, self.namespace.clone(), self.watch_clock);
-        let clock_node = self.clock_node;
+        let mut watch = InputWatch::new(self.period);
+        let clock = ClockWatch {
+            role: self.role,
+            namespace: self.namespace.clone(),
+            node: self.clock_node,
+            watched: self.watch_clock,
+        };
+        let role = self.role;
         let report = &mut self.report;
         let due = std::cell::Cell::new(Due::Idle);
         let stage_ran = std::cell::Cell::new(false);
@@ -258,10 +258,10 @@ impl Runtime {
                         return CallbackProgression::Continue;
                     }
                 };
-                let wake = if tick_guard
-                    .as_ref()
-                    .is_some_and(|g| id.as_ref().is_some_and(|id| id.has_event_from(g)))
-                {
+                let from = |guard: &WaitSetGuard<'_, '_, ipc::Service>| {
+                    id.as_ref().is_some_and(|id| id.has_event_from(guard))
+                };
+                let wake = if tick_guard.as_ref().is_some_and(from) {
                     let expired = timer.map_or(0, PeriodicTimer::expirations);
                     if expired == 0 {
                         return CallbackProgression::Continue;
@@ -269,76 +269,24 @@ impl Runtime {
                     Wake::Tick(expired)
                 } else if id.is_none() {
                     // A polling wait saw a sample before its notification.
-                    last_input = Instant::now();
-                    clock_seen = true;
-                    woken_since_check = true;
+                    watch.input();
                     Wake::Polled
-                } else if id
-                    .as_ref()
-                    .is_some_and(|id| id.has_event_from(&stranded_guard))
-                {
-                    let announced = woken_since_check;
-                    woken_since_check = false;
-                    if !ready() {
-                        return CallbackProgression::Continue;
+                } else if from(&stranded_guard) {
+                    match watch.stranded_check(ready(), report) {
+                        Some(wake) => wake,
+                        None => return CallbackProgression::Continue,
                     }
-                    // Waiting input is taken up at every check, even after a
-                    // wake since the last one: a wake lost after that wake
-                    // would otherwise wait two intervals, the whole lead. A
-                    // sample whose notify is still to come (arm_sim notifies
-                    // its state once the command is back) costs one empty
-                    // wake when it comes (`check_wakes` counts them all).
-                    // Otherwise a notify follows its send within
-                    // microseconds: one unannounced for two periods was lost.
-                    report.check_wakes += 1;
-                    report.stranded_inputs +=
-                        u64::from(!announced && last_input.elapsed() >= 2 * period);
-                    last_input = Instant::now();
-                    Wake::Input
-                } else if id
-                    .as_ref()
-                    .is_some_and(|id| id.has_event_from(&silence_guard))
-                {
-                    let quiet = last_input.elapsed();
-                    if quiet < SILENCE {
-                        return CallbackProgression::Continue;
-                    }
-                    report.silent_wakes += 1;
-                    report.longest_silence_ms =
-                        report.longest_silence_ms.max(quiet.as_millis() as u64);
-                    if watch_clock && !clock_seen && namespace.node_alive(clock_node) {
-                        clock_seen = true;
-                    } else if watch_clock && clock_seen && !namespace.node_alive(clock_node) {
-                        tracing::warn!("{role}: {clock_node} is gone: exiting");
-                        report.clock_gone = true;
-                        return CallbackProgression::Stop;
-                    }
+                } else if from(&silence_guard) {
                     // Silence is the runtime's business alone: no stage acts on it.
-                    return CallbackProgression::Continue;
+                    return watch.silence(&clock, report);
                 } else {
-                    last_input = Instant::now();
-                    clock_seen = true;
-                    woken_since_check = true;
+                    watch.input();
                     Wake::Input
                 };
                 step(stage, &due, &stage_ran, &mut failure, wake)
             });
-            match result {
-                Ok(WaitSetRunResult::Interrupt) => {
-                    report.interrupted_waits += 1;
-                }
-                Ok(WaitSetRunResult::TerminationRequest) => {
-                    report.termination_requests += 1;
-                    if stage.terminate() == Flow::Stop {
-                        break;
-                    }
-                }
-                Ok(WaitSetRunResult::AllEventsHandled) => {}
-                Ok(WaitSetRunResult::StopRequest) => break,
-                Err(e) => {
-                    failure.get_or_insert(anyhow::anyhow!("{role}: waitset: {e:?}"));
-                    break;
-                }
+            if end_of_wait(result, stage, report, &mut failure, role) {
+                break;
             }
         }
         report.polls = self.waiter.polls;
@@ -351,6 +299,115 @@ impl Runtime {
     /// What the runtime saw so far (also after a failed `run`).
     pub fn report(&self) -> &RuntimeReport {
         &self.report
+    }
+}
+
+/// What the loop knows between wakes: when input last came, whether the
+/// clock was seen, and whether input woke it since the last stranded-input
+/// check.
+struct InputWatch {
+    period: Duration,
+    last_input: Instant,
+    /// Every input starts at the clock, so one proves the clock was there.
+    clock_seen: bool,
+    woken_since_check: bool,
+}
+
+impl InputWatch {
+    fn new(period: Duration) -> Self {
+        Self {
+            period,
+            last_input: Instant::now(),
+            clock_seen: false,
+            woken_since_check: false,
+        }
+    }
+
+    /// An input woke the loop.
+    fn input(&mut self) {
+        self.last_input = Instant::now();
+        self.clock_seen = true;
+        self.woken_since_check = true;
+    }
+
+    /// The stranded-input check: an input wake when input waits.
+    ///
+    /// Waiting input is taken up at every check, even after a wake since the
+    /// last one: a wake lost after that wake would otherwise wait two
+    /// intervals, the whole lead. A sample whose notify is still to come
+    /// (arm_sim notifies its state once the command is back) costs one empty
+    /// wake when it comes (`check_wakes` counts them all). Otherwise a notify
+    /// follows its send within microseconds: one unannounced for two periods
+    /// was lost.
+    fn stranded_check(&mut self, ready: bool, report: &mut RuntimeReport) -> Option<Wake> {
+        let announced = self.woken_since_check;
+        self.woken_since_check = false;
+        if !ready {
+            return None;
+        }
+        report.check_wakes += 1;
+        report.stranded_inputs +=
+            u64::from(!announced && self.last_input.elapsed() >= 2 * self.period);
+        self.last_input = Instant::now();
+        Some(Wake::Input)
+    }
+
+    /// The silence check: counts a silence of [`SILENCE`] or more, and stops
+    /// the loop once a clock that was seen is gone.
+    fn silence(&mut self, clock: &ClockWatch, report: &mut RuntimeReport) -> CallbackProgression {
+        let quiet = self.last_input.elapsed();
+        if quiet < SILENCE {
+            return CallbackProgression::Continue;
+        }
+        report.silent_wakes += 1;
+        report.longest_silence_ms = report.longest_silence_ms.max(quiet.as_millis() as u64);
+        if !clock.watched {
+            return CallbackProgression::Continue;
+        }
+        let alive = clock.namespace.node_alive(clock.node);
+        if !self.clock_seen && alive {
+            self.clock_seen = true;
+        } else if self.clock_seen && !alive {
+            tracing::warn!("{}: {} is gone: exiting", clock.role, clock.node);
+            report.clock_gone = true;
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    }
+}
+
+/// Which node's end means the clock is gone, for a process that watches it.
+struct ClockWatch {
+    role: &'static str,
+    namespace: Namespace,
+    node: &'static str,
+    watched: bool,
+}
+
+/// Counts how one WaitSet run ended; true when the loop ends (a stop, a
+/// termination the stage accepts, or a WaitSet failure kept in `failure`).
+fn end_of_wait<S: Stage>(
+    result: Result<WaitSetRunResult, WaitSetRunError>,
+    stage: &mut S,
+    report: &mut RuntimeReport,
+    failure: &mut Option<anyhow::Error>,
+    role: &str,
+) -> bool {
+    match result {
+        Ok(WaitSetRunResult::Interrupt) => {
+            report.interrupted_waits += 1;
+            false
+        }
+        Ok(WaitSetRunResult::TerminationRequest) => {
+            report.termination_requests += 1;
+            stage.terminate() == Flow::Stop
+        }
+        Ok(WaitSetRunResult::AllEventsHandled) => false,
+        Ok(WaitSetRunResult::StopRequest) => true,
+        Err(e) => {
+            failure.get_or_insert(anyhow::anyhow!("{role}: waitset: {e:?}"));
+            true
+        }
     }
 }
 

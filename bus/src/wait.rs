@@ -208,53 +208,86 @@ impl Waiter {
                 Due::At(t) => t.max(now),
                 _ => now,
             } + budget;
-            let mut next_check = Instant::now();
-            let mut next_yield = next_check;
-            loop {
-                // The queue, without a syscall: a sample is there before its
-                // notification, which costs the publisher one syscall per listener.
-                if ready() && handle(Woken::Polled) == CallbackProgression::Stop {
-                    return Ok(WaitSetRunResult::StopRequest);
-                }
-                let now = Instant::now();
-                if now >= next_check || due.get() != d {
-                    // The WaitSet now and then: signals, timers, drained notifications.
-                    let r = ws.wait_and_process_once_with_timeout(
-                        |id| handle(Woken::Attachment(id)),
-                        Duration::ZERO,
-                    )?;
-                    if r != WaitSetRunResult::AllEventsHandled {
-                        return Ok(r);
-                    }
-                    next_check = now + WAITSET_CHECK;
-                }
-                if due.get() != d {
-                    break;
-                }
-                if now >= end {
-                    spent = Some(d);
-                    self.polls.windows_spent += 1;
-                    if handle(Woken::Spent) == CallbackProgression::Stop {
-                        return Ok(WaitSetRunResult::StopRequest);
-                    }
-                    // The stage's answer to its spent budget does not reopen it.
-                    stage_ran.set(false);
-                    break;
-                }
-                // Yield now and then (every 20 µs): a process woken on this
-                // CPU (arm_sim on its timer) would otherwise wait for this
-                // one's time slice to end, which is milliseconds. Yielding at
-                // every poll costs a syscall each, which a sample then waits out.
-                if now >= next_yield {
-                    std::thread::yield_now();
-                    next_yield = now + YIELD_EVERY;
-                } else {
-                    std::hint::spin_loop();
-                }
+            match self.poll_window(ws, due, d, end, ready, stage_ran, &mut handle)? {
+                WindowEnd::Return(r) => return Ok(r),
+                WindowEnd::Spent => spent = Some(d),
+                WindowEnd::Served => {}
             }
             self.polls.polled_us += opened.elapsed().as_micros() as u64;
         }
     }
+
+    /// One polling window for due `d`, until `end`: polls the queues without a
+    /// syscall and the WaitSet every [`WAITSET_CHECK`], and yields the CPU
+    /// every [`YIELD_EVERY`].
+    #[allow(clippy::too_many_arguments)]
+    fn poll_window<H>(
+        &mut self,
+        ws: &WaitSet<ipc::Service>,
+        due: &Cell<Due>,
+        d: Due,
+        end: Instant,
+        ready: &dyn Fn() -> bool,
+        stage_ran: &Cell<bool>,
+        handle: &mut H,
+    ) -> Result<WindowEnd, WaitSetRunError>
+    where
+        H: FnMut(Woken) -> CallbackProgression,
+    {
+        let mut next_check = Instant::now();
+        let mut next_yield = next_check;
+        loop {
+            // The queue, without a syscall: a sample is there before its
+            // notification, which costs the publisher one syscall per listener.
+            if ready() && handle(Woken::Polled) == CallbackProgression::Stop {
+                return Ok(WindowEnd::Return(WaitSetRunResult::StopRequest));
+            }
+            let now = Instant::now();
+            if now >= next_check || due.get() != d {
+                // The WaitSet now and then: signals, timers, drained notifications.
+                let r = ws.wait_and_process_once_with_timeout(
+                    |id| handle(Woken::Attachment(id)),
+                    Duration::ZERO,
+                )?;
+                if r != WaitSetRunResult::AllEventsHandled {
+                    return Ok(WindowEnd::Return(r));
+                }
+                next_check = now + WAITSET_CHECK;
+            }
+            if due.get() != d {
+                return Ok(WindowEnd::Served);
+            }
+            if now >= end {
+                self.polls.windows_spent += 1;
+                if handle(Woken::Spent) == CallbackProgression::Stop {
+                    return Ok(WindowEnd::Return(WaitSetRunResult::StopRequest));
+                }
+                // The stage's answer to its spent budget does not reopen it.
+                stage_ran.set(false);
+                return Ok(WindowEnd::Spent);
+            }
+            // Yield now and then (every 20 µs): a process woken on this
+            // CPU (arm_sim on its timer) would otherwise wait for this
+            // one's time slice to end, which is milliseconds. Yielding at
+            // every poll costs a syscall each, which a sample then waits out.
+            if now >= next_yield {
+                std::thread::yield_now();
+                next_yield = now + YIELD_EVERY;
+            } else {
+                std::hint::spin_loop();
+            }
+        }
+    }
+}
+
+/// How a polling window ended.
+enum WindowEnd {
+    /// The stage's due changed: it got what it waited for.
+    Served,
+    /// Its budget ran out before that.
+    Spent,
+    /// The WaitSet or the stage ends the run.
+    Return(WaitSetRunResult),
 }
 
 /// How often a polling wait yields the CPU.
