@@ -10,6 +10,10 @@
 
 use crate::rows::{BarrierRows, BoxQp, TIP_ROWS};
 
+/// How far a candidate may cross a bound, or fall short of a row, and still
+/// count as meeting it.
+const TOL: f64 = 1e-12;
+
 /// Which bound each joint is held at, and the loop's candidate.
 #[derive(Debug, Clone)]
 pub struct BoxActiveSet {
@@ -76,104 +80,163 @@ impl BoxActiveSet {
         out: &mut [f64],
     ) -> bool {
         let n = self.active.len();
-        let (u, jx, jy, target) = (qp.u, qp.jx, qp.jy, qp.target);
-        let w = qp.weight;
-        let tol = 1e-12;
-        let grad_tol = 1e-10 * (1.0 + w);
         for _ in 0..(8 + n) {
-            let (mut rx, mut ry) = target;
-            let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
-            let (mut jux, mut juy) = (0.0, 0.0);
-            for j in 0..n {
-                match self.active[j] {
-                    1 | -1 => {
-                        let v = if self.active[j] == 1 {
-                            qp.hi[j]
-                        } else {
-                            qp.lo[j]
-                        };
-                        rx -= jx[j] * v;
-                        ry -= jy[j] * v;
-                    }
-                    _ => {
-                        a += jx[j] * jx[j];
-                        b += jx[j] * jy[j];
-                        c += jy[j] * jy[j];
-                        jux += jx[j] * u[j];
-                        juy += jy[j] * u[j];
-                    }
-                }
-            }
-            // M = I + w·J_F·J_Fᵀ is symmetric positive definite; solve M·m = J_F·u_F − r.
-            let (m11, m12, m22) = (1.0 + w * a, w * b, 1.0 + w * c);
-            let det = m11 * m22 - m12 * m12;
-            if !(det.is_finite() && det > 0.0) {
+            let Some(multiplier) = self.free_joint_multiplier(qp) else {
                 return false;
+            };
+            match self.set_candidate(qp, multiplier) {
+                Candidate::NotFinite => return false,
+                Candidate::FixedSome => continue,
+                Candidate::InsideBox => {}
             }
-            let (ex, ey) = (jux - rx, juy - ry);
-            let mx = (m22 * ex - m12 * ey) / det;
-            let my = (m11 * ey - m12 * ex) / det;
-            let mut changed = false;
-            for j in 0..n {
-                self.candidate[j] = match self.active[j] {
-                    1 => qp.hi[j],
-                    -1 => qp.lo[j],
-                    _ => u[j] - w * (jx[j] * mx + jy[j] * my),
-                };
-                if !self.candidate[j].is_finite() {
-                    return false;
-                }
-                if self.active[j] == 0 {
-                    if self.candidate[j] > qp.hi[j] + tol {
-                        self.active[j] = 1;
-                        changed = true;
-                    } else if self.candidate[j] < qp.lo[j] - tol {
-                        self.active[j] = -1;
-                        changed = true;
-                    }
-                }
-            }
-            if changed {
+            let residual = self.tip_residual(qp);
+            if self.release_joints_pushing_inward(qp, residual) {
                 continue;
             }
-            // Gradient at the candidate: a fixed joint must push outward, else release it.
-            let (mut vx, mut vy) = (-target.0, -target.1);
-            for j in 0..n {
-                vx += jx[j] * self.candidate[j];
-                vy += jy[j] * self.candidate[j];
+            // The closed form ignored the tip and barrier rows: keep it only if
+            // it meets them.
+            if !self.candidate_meets_rows(qp, barriers, tip_bound, residual) {
+                return false;
             }
             for j in 0..n {
-                let g = (self.candidate[j] - u[j]) + w * (jx[j] * vx + jy[j] * vy);
-                if (self.active[j] == 1 && g > grad_tol) || (self.active[j] == -1 && g < -grad_tol)
-                {
-                    self.active[j] = 0;
-                    changed = true;
-                }
+                out[j] = self.candidate[j].clamp(qp.lo[j], qp.hi[j]);
             }
-            if !changed {
-                // The closed form ignored the tip and barrier rows: keep it only if
-                // it meets them.
-                let meets_barriers = barriers.lower.iter().enumerate().all(|(r, &lower)| {
-                    let row = &barriers.coeffs[r * n..(r + 1) * n];
-                    lower == f64::NEG_INFINITY
-                        || row
-                            .iter()
-                            .zip(&self.candidate)
-                            .map(|(c, v)| c * v)
-                            .sum::<f64>()
-                            >= lower - tol
-                });
-                let meets_tip = (vx + target.0).abs() <= tip_bound + tol
-                    && (vy + target.1).abs() <= tip_bound + tol;
-                if !(meets_barriers && meets_tip) {
-                    return false;
-                }
-                for j in 0..n {
-                    out[j] = self.candidate[j].clamp(qp.lo[j], qp.hi[j]);
-                }
-                return true;
-            }
+            return true;
         }
         false
     }
+
+    /// m = M⁻¹·(J_F·u_F − r) for the present active set, M = I + w·J_F·J_Fᵀ
+    /// and r = ẋ_ref − J_A·q̇_A; None when M is not numerically positive
+    /// definite.
+    fn free_joint_multiplier(&self, qp: &BoxQp<'_>) -> Option<(f64, f64)> {
+        let (u, jx, jy, w) = (qp.u, qp.jx, qp.jy, qp.weight);
+        let (mut rx, mut ry) = qp.target;
+        let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
+        let (mut jux, mut juy) = (0.0, 0.0);
+        for j in 0..self.active.len() {
+            match self.active[j] {
+                1 | -1 => {
+                    let v = if self.active[j] == 1 {
+                        qp.hi[j]
+                    } else {
+                        qp.lo[j]
+                    };
+                    rx -= jx[j] * v;
+                    ry -= jy[j] * v;
+                }
+                _ => {
+                    a += jx[j] * jx[j];
+                    b += jx[j] * jy[j];
+                    c += jy[j] * jy[j];
+                    jux += jx[j] * u[j];
+                    juy += jy[j] * u[j];
+                }
+            }
+        }
+        // M = I + w·J_F·J_Fᵀ is symmetric positive definite; solve M·m = J_F·u_F − r.
+        let (m11, m12, m22) = (1.0 + w * a, w * b, 1.0 + w * c);
+        let det = m11 * m22 - m12 * m12;
+        if !(det.is_finite() && det > 0.0) {
+            return None;
+        }
+        let (ex, ey) = (jux - rx, juy - ry);
+        let mx = (m22 * ex - m12 * ey) / det;
+        let my = (m11 * ey - m12 * ex) / det;
+        Some((mx, my))
+    }
+
+    /// The candidate of the present active set: fixed joints at their
+    /// bound, free ones `u − w·Jᵀ·m`; a free joint that leaves its box (by
+    /// more than `TOL`) is fixed at the bound it crossed.
+    fn set_candidate(&mut self, qp: &BoxQp<'_>, (mx, my): (f64, f64)) -> Candidate {
+        let (u, jx, jy, w) = (qp.u, qp.jx, qp.jy, qp.weight);
+        let mut fixed = false;
+        for j in 0..self.active.len() {
+            self.candidate[j] = match self.active[j] {
+                1 => qp.hi[j],
+                -1 => qp.lo[j],
+                _ => u[j] - w * (jx[j] * mx + jy[j] * my),
+            };
+            if !self.candidate[j].is_finite() {
+                return Candidate::NotFinite;
+            }
+            if self.active[j] == 0 {
+                if self.candidate[j] > qp.hi[j] + TOL {
+                    self.active[j] = 1;
+                    fixed = true;
+                } else if self.candidate[j] < qp.lo[j] - TOL {
+                    self.active[j] = -1;
+                    fixed = true;
+                }
+            }
+        }
+        if fixed {
+            Candidate::FixedSome
+        } else {
+            Candidate::InsideBox
+        }
+    }
+
+    /// J·candidate − ẋ_ref: the tip velocity's miss, which the gradient and
+    /// the tip-speed rows read.
+    fn tip_residual(&self, qp: &BoxQp<'_>) -> (f64, f64) {
+        let (mut vx, mut vy) = (-qp.target.0, -qp.target.1);
+        for j in 0..self.active.len() {
+            vx += qp.jx[j] * self.candidate[j];
+            vy += qp.jy[j] * self.candidate[j];
+        }
+        (vx, vy)
+    }
+
+    /// Gradient at the candidate: a fixed joint must push outward, else it is
+    /// released. Whether any was.
+    fn release_joints_pushing_inward(&mut self, qp: &BoxQp<'_>, (vx, vy): (f64, f64)) -> bool {
+        let (u, jx, jy, w) = (qp.u, qp.jx, qp.jy, qp.weight);
+        let grad_tol = 1e-10 * (1.0 + w);
+        let mut released = false;
+        for j in 0..self.active.len() {
+            let g = (self.candidate[j] - u[j]) + w * (jx[j] * vx + jy[j] * vy);
+            if (self.active[j] == 1 && g > grad_tol) || (self.active[j] == -1 && g < -grad_tol) {
+                self.active[j] = 0;
+                released = true;
+            }
+        }
+        released
+    }
+
+    /// Whether the candidate meets every barrier row in use and the
+    /// tip-speed bound, to `TOL`; `residual` is its [`Self::tip_residual`].
+    fn candidate_meets_rows(
+        &self,
+        qp: &BoxQp<'_>,
+        barriers: &BarrierRows<'_>,
+        tip_bound: f64,
+        (vx, vy): (f64, f64),
+    ) -> bool {
+        let n = self.active.len();
+        let meets_barriers = barriers.lower.iter().enumerate().all(|(r, &lower)| {
+            let row = &barriers.coeffs[r * n..(r + 1) * n];
+            lower == f64::NEG_INFINITY
+                || row
+                    .iter()
+                    .zip(&self.candidate)
+                    .map(|(c, v)| c * v)
+                    .sum::<f64>()
+                    >= lower - TOL
+        });
+        let meets_tip = (vx + qp.target.0).abs() <= tip_bound + TOL
+            && (vy + qp.target.1).abs() <= tip_bound + TOL;
+        meets_barriers && meets_tip
+    }
+}
+
+/// What one candidate step of the loop found.
+enum Candidate {
+    /// A candidate joint is not finite: the loop gives up.
+    NotFinite,
+    /// Free joints left the box and were fixed: solve again.
+    FixedSome,
+    /// Every free joint is inside its box.
+    InsideBox,
 }

@@ -26,7 +26,8 @@
 //! The parts: [`crate::rows`] (the box, the brake and the other rows),
 //! [`crate::active_set`] (the box-only closed form), [`crate::dual`] (the dual
 //! with binding rows), [`crate::clarabel_qp`] (the interior-point backend) and
-//! [`crate::settings`]. This module decides, per cycle, which of them runs.
+//! [`crate::settings`]. This module decides, per cycle, which of them runs:
+//! the fast path here, the rest in `solve`.
 //!
 //! Clarabel runs only when it must. When the nominal command leaves the box, the
 //! box-only QP is first solved exactly by the active-set loop
@@ -37,22 +38,15 @@
 //! refuse: at n = 100 an interior-point solve costs about a millisecond, the
 //! cycle period at 1 kHz.
 
+mod solve;
+
 use clarabel::solver::SolverStatus;
 
 use crate::active_set::BoxActiveSet;
 use crate::clarabel_qp::ClarabelQp;
 use crate::dual::RowDual;
-use crate::rows::{BarrierRows, BoxQp, JointBox};
+use crate::rows::{BarrierRows, JointBox};
 pub use crate::settings::{FastPathMisses, FilterError, FilterSettings, Outcome};
-
-/// κ of the elastic QP ([`RowDual::solve_elastic`]): a row falls short by
-/// κ·scale²·μ. Large enough that its dual converges in a few dozen steps;
-/// its rows then fall short by about 1 % of 1 + |h| at the median in the
-/// certified bench at n = 100 (they steer; the certificate decides).
-const ELASTIC_SOFTNESS: f64 = 1e-6;
-/// An elastic answer whose rows all hold to this share of 1 + |h| (the
-/// tolerance Clarabel's answers are re-checked with) solved the QP itself.
-const ROWS_MET: f64 = 1e-9;
 
 /// The QP filter for one arm.
 pub struct SafetyFilter {
@@ -221,6 +215,38 @@ impl SafetyFilter {
         arm_velocity: &[f64],
         out: &mut [f64],
     ) -> Outcome {
+        if self.brakes_on_bad_input(nominal, jac_x, jac_y, joints, arm_velocity, out) {
+            return Outcome::BadInput;
+        }
+        self.joint_box.update(&self.settings, arm_velocity, joints);
+        self.clip_barriers_to_box();
+        let tip = TipTerms::of(nominal, jac_x, jac_y, &self.joint_box);
+        self.tip_bound = self.settings.tip_speed_bound(tip.sigma_min, tip.reachable);
+        if self.fast_path_holds(nominal, tip.target) {
+            out.copy_from_slice(nominal);
+            return Outcome::FastPath;
+        }
+        self.polished = false;
+        if self.settings.active_set {
+            if let Some(outcome) = self.solve_exactly(nominal, jac_x, jac_y, tip.target, out) {
+                return outcome;
+            }
+        }
+        self.solve_by_clarabel(nominal, jac_x, jac_y, &tip, out)
+    }
+
+    /// Whether the input cannot be filtered (a slice of the wrong length, or
+    /// a non-finite value in it or in a barrier row in use); then `out` holds
+    /// the brake, or zeros when even `out` or `arm_velocity` is mis-sized.
+    fn brakes_on_bad_input(
+        &self,
+        nominal: &[f64],
+        jac_x: &[f64],
+        jac_y: &[f64],
+        joints: &[f64],
+        arm_velocity: &[f64],
+        out: &mut [f64],
+    ) -> bool {
         let n = self.links;
         let sizes_ok = [
             nominal.len(),
@@ -239,7 +265,7 @@ impl SafetyFilter {
             } else {
                 out.fill(0.0);
             }
-            return Outcome::BadInput;
+            return true;
         }
         let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
         let barriers_ok = (0..self.barrier_lower.len()).all(|r| {
@@ -255,28 +281,16 @@ impl SafetyFilter {
             && barriers_ok)
         {
             self.brake_into(arm_velocity, out);
-            return Outcome::BadInput;
+            return true;
         }
-        self.joint_box.update(&self.settings, arm_velocity, joints);
-        self.clip_barriers_to_box();
-        let (lo, hi) = (&self.joint_box.lo, &self.joint_box.hi);
-        let (mut tx, mut ty) = (0.0, 0.0);
-        let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
-        for j in 0..n {
-            tx += jac_x[j] * nominal[j];
-            ty += jac_y[j] * nominal[j];
-            a += jac_x[j] * jac_x[j];
-            b += jac_x[j] * jac_y[j];
-            c += jac_y[j] * jac_y[j];
-        }
-        // σ_min² is the smaller eigenvalue of J·Jᵀ = [[a, b], [b, c]].
-        let sigma_min = (0.5 * (a + c) - (0.25 * (a - c) * (a - c) + b * b).sqrt())
-            .max(0.0)
-            .sqrt();
-        let reachable: f64 = (0..n)
-            .map(|j| (jac_x[j].abs() + jac_y[j].abs()) * lo[j].abs().max(hi[j].abs()))
-            .sum();
-        self.tip_bound = self.settings.tip_speed_bound(sigma_min, reachable);
+        false
+    }
+
+    /// Whether `nominal` (whose tip velocity is `target`) meets every row as
+    /// it is: the tip-speed bound of this cycle, the barrier rows and the
+    /// joint box. If not, counts which of them turned it down.
+    fn fast_path_holds(&mut self, nominal: &[f64], target: (f64, f64)) -> bool {
+        let (tx, ty) = target;
         let tip_ok = tx.abs() <= self.tip_bound && ty.abs() <= self.tip_bound;
         let barriers = BarrierRows {
             coeffs: &self.barrier_coeffs,
@@ -288,110 +302,12 @@ impl SafetyFilter {
         });
         let box_ok = self.joint_box.contains(nominal);
         if tip_ok && barrier_ok && box_ok {
-            out.copy_from_slice(nominal);
-            return Outcome::FastPath;
+            return true;
         }
         self.misses.joint_box += u64::from(!box_ok);
         self.misses.tip_speed += u64::from(!tip_ok);
         self.misses.barrier += u64::from(!barrier_ok);
-        self.polished = false;
-        let qp = BoxQp {
-            u: nominal,
-            jx: jac_x,
-            jy: jac_y,
-            target: (tx, ty),
-            lo,
-            hi,
-            weight: self.settings.tip_weight.max(0.0),
-        };
-        if self.settings.active_set {
-            // λ of the box-only dual (warm: last cycle's) names the active set.
-            self.row_dual.clear();
-            if qp.weight == 0.0
-                || !self
-                    .row_dual
-                    .solve(&qp, &mut self.lambda, &mut self.dual_scratch)
-            {
-                self.lambda = [0.0; 2];
-            }
-            self.box_active_set.start_from_lambda(&qp, self.lambda);
-            if self
-                .box_active_set
-                .solve(&qp, &barriers, self.tip_bound, out)
-            {
-                return Outcome::BoxActiveSet;
-            }
-            let hard_steps = if self.went_elastic {
-                crate::dual::HARD_STEPS_AFTER_ELASTIC
-            } else {
-                u32::MAX
-            };
-            self.went_elastic = false;
-            self.row_dual.set_hard_steps(hard_steps);
-            if self
-                .row_dual
-                .solve_with_rows(&qp, &barriers, self.tip_bound, &mut self.lambda, out)
-            {
-                return Outcome::RowDual;
-            }
-            if self.row_dual.proved_infeasible() {
-                // No command meets the rows: Clarabel would only say so, slowly.
-                return relaxed_into(&mut self.box_active_set, &qp, self.tip_bound, out);
-            }
-            // Multipliers that ran away without a proof: rows met only at a
-            // corner of the box, or not at all. The elastic QP is bounded
-            // either way, and its answer keeps as much of each row as the
-            // box allows; the certificate judges it like any other.
-            let mut lambda = [0.0; 2];
-            if self.settings.elastic
-                && self
-                    .row_dual
-                    .solve_elastic(&qp, ELASTIC_SOFTNESS, &mut lambda, out)
-            {
-                let shortfall = self.row_dual.worst_shortfall(out);
-                self.misses.elastic += 1;
-                self.went_elastic = true;
-                return if shortfall <= ROWS_MET {
-                    Outcome::RowDual
-                } else {
-                    Outcome::Relaxed
-                };
-            }
-        }
-        // A bound the box cannot reach keeps the rows slack without huge data.
-        let clarabel_tip_bound = self.tip_bound.min(reachable + 1.0);
-        if self
-            .clarabel
-            .solve(&qp, &barriers, clarabel_tip_bound, out)
-            .is_err()
-        {
-            return relaxed_into(&mut self.box_active_set, &qp, self.tip_bound, out);
-        }
-        // An interior-point iterate stops short of a binding bound by μ/z,
-        // which is large where the reference only just crosses it (small dual
-        // z): polish it exactly from the active set its duals suggest.
-        let (z, s) = self.clarabel.duals();
-        if self.box_active_set.start_from_duals(z, s, barriers.len()) {
-            self.polished = self
-                .box_active_set
-                .solve(&qp, &barriers, self.tip_bound, out);
-        }
-        // Whatever Clarabel said, its answer must meet every row.
-        let tip = |jr: &[f64]| jr.iter().zip(out.iter()).map(|(j, u)| j * u).sum::<f64>();
-        let tip_slack = 1e-9 * (1.0 + self.tip_bound.min(reachable));
-        let rows_hold = (0..barriers.len()).all(|r| {
-            let row = barriers.row(r);
-            let lower = barriers.lower[r];
-            row.iter().zip(out.iter()).map(|(c, u)| c * u).sum::<f64>()
-                >= lower - 1e-9 * (1.0 + lower.abs())
-        }) && self.joint_box.contains(out)
-            && tip(jac_x).abs() <= self.tip_bound + tip_slack
-            && tip(jac_y).abs() <= self.tip_bound + tip_slack;
-        if !rows_hold {
-            self.misses.row_recheck += 1;
-            return relaxed_into(&mut self.box_active_set, &qp, self.tip_bound, out);
-        }
-        Outcome::Qp
+        false
     }
 
     /// A row asking more than this cycle's box can give (a link inside its
@@ -438,25 +354,39 @@ impl SafetyFilter {
     }
 }
 
-/// The QP without its barrier rows, when with them it has no answer
-/// (rows that ask more slowing than the acceleration window gives): the
-/// box-only optimum, or the nominal clamped into the box. The
-/// certificate judges it like any answer; the rows only steer.
-fn relaxed_into(
-    active_set: &mut BoxActiveSet,
-    qp: &BoxQp<'_>,
-    tip_bound: f64,
-    out: &mut [f64],
-) -> Outcome {
-    let none = BarrierRows {
-        coeffs: &[],
-        lower: &[],
-    };
-    active_set.start_from_lambda(qp, [0.0; 2]);
-    if !active_set.solve(qp, &none, tip_bound, out) {
-        for j in 0..out.len() {
-            out[j] = qp.u[j].clamp(qp.lo[j], qp.hi[j]);
+/// What the tip term of one cycle needs from the nominal command and the
+/// Jacobian: the tip velocity t = J·u the nominal asks for, σ_min(J), and the
+/// largest tip speed per axis the joint box allows (S in the module doc).
+struct TipTerms {
+    target: (f64, f64),
+    sigma_min: f64,
+    reachable: f64,
+}
+
+impl TipTerms {
+    fn of(nominal: &[f64], jac_x: &[f64], jac_y: &[f64], joint_box: &JointBox) -> Self {
+        let n = nominal.len();
+        let (lo, hi) = (&joint_box.lo, &joint_box.hi);
+        let (mut tx, mut ty) = (0.0, 0.0);
+        let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
+        for j in 0..n {
+            tx += jac_x[j] * nominal[j];
+            ty += jac_y[j] * nominal[j];
+            a += jac_x[j] * jac_x[j];
+            b += jac_x[j] * jac_y[j];
+            c += jac_y[j] * jac_y[j];
+        }
+        // σ_min² is the smaller eigenvalue of J·Jᵀ = [[a, b], [b, c]].
+        let sigma_min = (0.5 * (a + c) - (0.25 * (a - c) * (a - c) + b * b).sqrt())
+            .max(0.0)
+            .sqrt();
+        let reachable: f64 = (0..n)
+            .map(|j| (jac_x[j].abs() + jac_y[j].abs()) * lo[j].abs().max(hi[j].abs()))
+            .sum();
+        Self {
+            target: (tx, ty),
+            sigma_min,
+            reachable,
         }
     }
-    Outcome::Relaxed
 }
