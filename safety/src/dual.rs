@@ -107,6 +107,11 @@ impl RowDual {
         }
     }
 
+    /// Room for the K barrier rows and the tip-speed rows of a filter.
+    pub fn for_filter(links: usize, barrier_rows: usize) -> Self {
+        Self::new(links, barrier_rows + TIP_ROWS)
+    }
+
     /// Forgets every row.
     pub fn clear(&mut self) {
         self.used = 0;
@@ -178,6 +183,7 @@ impl RowDual {
         let scale = self.row_scale(r, qp);
         self.softness * scale * scale
     }
+
     /// The QP with the used barrier rows and, when the tip speed is bounded,
     /// its four rows (|J_x·q̇|, |J_y·q̇| ≤ s as G·q̇ ≥ −s): for cycles where
     /// one of those binds. As [`RowDual::solve`].
@@ -204,11 +210,6 @@ impl RowDual {
             self.push(qp.jy.iter().copied(), -s);
         }
         self.solve(qp, lambda, out)
-    }
-
-    /// Room for the K barrier rows and the tip-speed rows of a filter.
-    pub fn for_filter(links: usize, barrier_rows: usize) -> Self {
-        Self::new(links, barrier_rows + TIP_ROWS)
     }
 
     /// Solves the QP with the rows pushed, from λ = `lambda` (updated). On

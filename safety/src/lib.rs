@@ -8,10 +8,14 @@
 //! every link d_safe from every obstacle, and every joint in its bounds, under
 //! whatever the drive may do next (hold it up to H ticks, then brake). On
 //! stale, malformed, unsolvable or refused input it sends the drive's brake
-//! (`flags::BRAKE`), which that certificate already covers. [`cycle`] holds the tracking law and the filter for one cycle, shared
-//! by the process and `polyarm replay`; [`filter`] orchestrates it over [`rows`] (the box and the other
-//! rows), [`active_set`], [`dual`] and [`clarabel_qp`]; none of them touches
-//! transport. [`node`] is the only module that talks to the bus.
+//! (`flags::BRAKE`), which that certificate already covers.
+//!
+//! [`cycle`] holds the tracking law and the filter for one cycle, shared by
+//! the process and `polyarm replay`; [`filter`] orchestrates it over [`rows`]
+//! (the box and the other rows), [`active_set`], [`dual`] and
+//! [`clarabel_qp`], built with [`settings`]; [`barrier`] builds the barrier
+//! rows from the scene. None of them touches transport. [`node`] is the only
+//! module that talks to the bus; [`lead`] explains its lead misses.
 
 pub mod active_set;
 pub mod barrier;

@@ -18,7 +18,7 @@ impl Certifier {
         }
     }
 
-    /// The joint positions at `self.q`, as [`Arm::joint_positions_into`]
+    /// The joint positions at `self.q`, as [`kinematics::Arm::joint_positions_into`]
     /// gives them, but each link's direction turned from the plan's start by
     /// Δψ_j = ψ_j − ψ_j(0) (a few hundredths of a radian a tick), with
     /// Taylor polynomials exact to rounding for |Δψ| ≤ 0.5 (the first term

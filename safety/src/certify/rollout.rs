@@ -110,24 +110,46 @@ impl Certifier {
     }
 
     /// The exact checks one plan tick needs: each watched link, pair and
-    /// joint whose bound since its last exact check reaches its room.
+    /// joint whose bound since its last exact check reaches its room. The
+    /// joint positions at the tick are computed once, by the first check
+    /// that needs them.
     fn check_tick(
         &mut self,
         m: u32,
         tick: usize,
         self_then: &mut (f64, f64),
     ) -> Result<(), Breach> {
-        let n = self.arm.links();
         let mut have_points = false;
+        self.check_watched_links(m, tick, &mut have_points)?;
+        if !self.pairs.is_empty() {
+            self.check_watched_pairs(m, tick, &mut have_points)?;
+        }
+        if self.check_self {
+            self.check_whole_arm(m, tick, have_points, self_then)?;
+        }
+        if self.check_position {
+            self.check_positions(m, tick)?;
+        }
+        Ok(())
+    }
+
+    /// Each watched link whose bound since its last exact check reaches its
+    /// margin, checked exactly against every segment.
+    fn check_watched_links(
+        &mut self,
+        m: u32,
+        tick: usize,
+        have_points: &mut bool,
+    ) -> Result<(), Breach> {
         for k in 0..self.watched.len() {
             let j = self.watched[k];
             let moved = self.bound[j] - self.link_bound_then[j];
             if self.link_clearance[j] - moved >= self.margin {
                 continue;
             }
-            if !have_points {
+            if !*have_points {
                 self.points_at_q();
-                have_points = true;
+                *have_points = true;
             }
             let d = self.link_clearance_now(j);
             self.counts.link_checks += 1;
@@ -142,63 +164,88 @@ impl Certifier {
             self.link_clearance[j] = d;
             self.link_bound_then[j] = self.bound[j];
         }
-        if !self.pairs.is_empty() {
-            for k in 0..self.pairs.len() {
-                let pair = self.pairs[k];
-                let (i, j) = (pair.i as usize, pair.j as usize);
-                let bound = self.pair_bound(i, j);
-                if pair.clearance - (bound - pair.bound_then) >= self.self_margin {
-                    continue;
-                }
-                if !have_points {
-                    self.points_at_q();
-                    have_points = true;
-                }
-                let d = kinematics::collision::segment_distance(
-                    self.points[i],
-                    self.points[i + 1],
-                    self.points[j],
-                    self.points[j + 1],
-                );
-                self.counts.link_checks += 1;
-                if d < self.self_margin {
-                    return Err(Breach::SelfContact {
-                        hold: m - 1,
-                        tick,
-                        clearance: d,
-                    });
-                }
-                self.pairs[k].clearance = d;
-                self.pairs[k].bound_then = bound;
+        Ok(())
+    }
+
+    /// Each watched pair whose relative bound since its last exact check
+    /// reaches the self margin, checked exactly.
+    fn check_watched_pairs(
+        &mut self,
+        m: u32,
+        tick: usize,
+        have_points: &mut bool,
+    ) -> Result<(), Breach> {
+        for k in 0..self.pairs.len() {
+            let pair = self.pairs[k];
+            let (i, j) = (pair.i as usize, pair.j as usize);
+            let bound = self.pair_bound(i, j);
+            if pair.clearance - (bound - pair.bound_then) >= self.self_margin {
+                continue;
             }
-        }
-        if self.check_self {
-            let widest = self.bound.iter().copied().fold(0.0, f64::max);
-            if self_then.0 - 2.0 * (widest - self_then.1) < self.self_margin {
-                if !have_points {
-                    self.points_at_q();
-                }
-                let s = self_clearance(&self.points, f64::INFINITY);
-                if s < self.self_margin {
-                    return Err(Breach::SelfContact {
-                        hold: m - 1,
-                        tick,
-                        clearance: s,
-                    });
-                }
-                *self_then = (s, widest);
+            if !*have_points {
+                self.points_at_q();
+                *have_points = true;
             }
-        }
-        if self.check_position {
-            if let Some(joint) = (0..n)
-                .find(|&i| self.q[i] < self.position_min[i] || self.q[i] > self.position_max[i])
-            {
-                return Err(Breach::Position {
+            let d = kinematics::collision::segment_distance(
+                self.points[i],
+                self.points[i + 1],
+                self.points[j],
+                self.points[j + 1],
+            );
+            self.counts.link_checks += 1;
+            if d < self.self_margin {
+                return Err(Breach::SelfContact {
                     hold: m - 1,
                     tick,
-                    joint,
+                    clearance: d,
                 });
             }
+            self.pairs[k].clearance = d;
+            self.pairs[k].bound_then = bound;
+        }
+        Ok(())
+    }
+
+    /// The whole-arm self check (too many pairs to watch one by one): every
+    /// pair at once when twice the widest bound since the last one
+    /// (`self_then`: its clearance, and the widest bound then) reaches the
+    /// self margin.
+    fn check_whole_arm(
+        &mut self,
+        m: u32,
+        tick: usize,
+        have_points: bool,
+        self_then: &mut (f64, f64),
+    ) -> Result<(), Breach> {
+        let widest = self.bound.iter().copied().fold(0.0, f64::max);
+        if self_then.0 - 2.0 * (widest - self_then.1) < self.self_margin {
+            if !have_points {
+                self.points_at_q();
+            }
+            let s = self_clearance(&self.points, f64::INFINITY);
+            if s < self.self_margin {
+                return Err(Breach::SelfContact {
+                    hold: m - 1,
+                    tick,
+                    clearance: s,
+                });
+            }
+            *self_then = (s, widest);
+        }
+        Ok(())
+    }
+
+    /// The first joint outside its hard position bounds at this tick.
+    fn check_positions(&self, m: u32, tick: usize) -> Result<(), Breach> {
+        let n = self.arm.links();
+        if let Some(joint) =
+            (0..n).find(|&i| self.q[i] < self.position_min[i] || self.q[i] > self.position_max[i])
+        {
+            return Err(Breach::Position {
+                hold: m - 1,
+                tick,
+                joint,
+            });
         }
         Ok(())
     }
