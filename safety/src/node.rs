@@ -87,15 +87,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut runtime = RuntimeBuilder::new("safety", &config).create()?;
     tracing::info!(namespace = %ns, "safety up");
 
-    // Eq 30 (corrected) bounds α̇ by joint 1, eq 31 by the slowest of joints 2..n.
-    let inner = vmax[1..].iter().copied().fold(f64::INFINITY, f64::min);
-    let by_first = max_extension_rate(n, vmax[0], f64::INFINITY);
-    let by_inner = max_extension_rate(n, f64::INFINITY, inner);
-    let alpha_bound = if by_first <= by_inner {
-        (by_first, "joint 1")
-    } else {
-        (by_inner, "joints 2..n")
-    };
+    let alpha_bound = alpha_rate_bound(n, &vmax);
     let mut stage = SafetyStage {
         state: &state,
         reference_inlet: &references,
@@ -141,7 +133,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
     };
     let result = runtime.run(&mut stage, &[&state, &references], None);
-    let mut report = stage.report;
+    let report = final_report(&mut stage, runtime.report().clone());
+    finish(args.common.report.as_deref(), &report, result.err())
+}
+
+/// α̇_max of the arc P_n and which joints set it: eq 30 (corrected) bounds
+/// α̇ by joint 1, eq 31 by the slowest of joints 2..n.
+fn alpha_rate_bound(n: usize, vmax: &[f64]) -> (f64, &'static str) {
+    let inner = vmax[1..].iter().copied().fold(f64::INFINITY, f64::min);
+    let by_first = max_extension_rate(n, vmax[0], f64::INFINITY);
+    let by_inner = max_extension_rate(n, f64::INFINITY, inner);
+    if by_first <= by_inner {
+        (by_first, "joint 1")
+    } else {
+        (by_inner, "joints 2..n")
+    }
+}
+
+/// The stage's report (taken from it) with what its filter, certificate,
+/// lead-miss record and histograms counted, and the runtime's own report.
+fn final_report(stage: &mut SafetyStage<'_>, runtime: bus::runtime::RuntimeReport) -> Report {
+    let mut report = std::mem::take(&mut stage.report);
     report.filter_time_ns = bus::stats::Percentiles::of(&stage.hist);
     if !stage.margins.is_empty() {
         let m = &stage.margins;
@@ -155,8 +167,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     report.lead_misses_after_clock_stall = stage.misses.after_clock_stall();
     report.fast_path_misses = stage.filter.filter.fast_path_misses();
     report.certificate = stage.filter.certifier.counts();
-    report.runtime = runtime.report().clone();
-    finish(args.common.report.as_deref(), &report, result.err())
+    report.runtime = runtime;
+    report
 }
 
 /// Safety's per-wake step: the states in (kept by cycle), the references in
