@@ -23,6 +23,7 @@ pub struct BoxActiveSet {
 }
 
 impl BoxActiveSet {
+    /// Every joint free, for an arm of `links` joints.
     pub fn new(links: usize) -> Self {
         Self {
             active: vec![0; links],

@@ -231,10 +231,12 @@ impl Certifier {
         self.spent <= self.budget
     }
 
+    /// What the checks have cost since `new`.
     pub fn counts(&self) -> CertifyCounts {
         self.counts
     }
 
+    /// The drive the plans are rolled out against.
     pub fn drive(&self) -> &Drive {
         &self.drive
     }
@@ -287,6 +289,10 @@ impl Certifier {
         result
     }
 
+    /// The check of a finite command: one bound over every plan, the screen
+    /// it needs (reused while the state is the same and the travel no
+    /// larger), a look where the last refusal breached, then every plan,
+    /// the longest hold first.
     fn check(&mut self, joints: &[f64], velocity: &[f64], command: &[f64]) -> Result<(), Breach> {
         let n = self.arm.links();
         let hold = self.drive.hold_ticks;

@@ -88,6 +88,7 @@ pub struct RowDual {
 }
 
 impl RowDual {
+    /// Room for `rows` general rows over `links` joints.
     pub fn new(links: usize, rows: usize) -> Self {
         Self {
             links,
