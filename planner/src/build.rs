@@ -1,12 +1,12 @@
-//! Stage specs turned into timed [`Stage`]s, one spec at a time, from the
+//! Stage specs turned into timed [`MotionStage`]s, one spec at a time, from the
 //! scene's start pose: each stage starts where the one before ended.
 
 use kinematics::{shortest_duration, Order, Profile, ShapeParams, Structure, StructureChange};
 use nalgebra::Vector2;
 use scene::{ProfileName, Scene, StageSpec};
 
-use crate::plan::{stage_err, PlanError};
-use crate::stage::{Motion, Stage};
+use crate::error::{stage_err, PlanError};
+use crate::motion_stage::{Motion, MotionStage};
 
 /// Fraction of the joint velocity limit a stage without a given duration may use.
 pub const SPEED_MARGIN: f64 = 0.9;
@@ -61,10 +61,10 @@ impl Builder<'_> {
         i: usize,
         spec: &StageSpec,
         at: &mut Cursor,
-    ) -> Result<Stage, PlanError> {
+    ) -> Result<MotionStage, PlanError> {
         let (motion, given, profile, end_structure, end_params) = self.motion(i, spec, at)?;
         let kind = motion.kind();
-        let mut stage = Stage {
+        let mut stage = MotionStage {
             start_s: at.t,
             duration_s: 1.0,
             profile,
@@ -103,15 +103,8 @@ impl Builder<'_> {
     }
 
     /// The motion of `spec` from `at`: with its given duration, profile, and end.
-    #[allow(clippy::type_complexity)]
-    fn motion(
-        &self,
-        i: usize,
-        spec: &StageSpec,
-        at: &Cursor,
-    ) -> Result<(Motion, Option<f64>, Profile, Structure, ShapeParams), PlanError> {
+    fn motion(&self, i: usize, spec: &StageSpec, at: &Cursor) -> Result<PlannedMotion, PlanError> {
         let (structure, params) = (at.structure, at.params);
-        let l = self.scene.arm.link_length();
         Ok(match spec {
             StageSpec::Shape {
                 extension,
@@ -125,62 +118,14 @@ impl Builder<'_> {
                     rotation.unwrap_or(params.rotation),
                     line_angle.unwrap_or(params.line_angle),
                 );
-                structure
-                    .check_params(&to)
-                    .map_err(|e| stage_err(i, "shape", e))?;
-                let delta = ShapeParams::new(
-                    to.extension - params.extension,
-                    to.rotation - params.rotation,
-                    to.line_angle - params.line_angle,
-                );
-                let motion = Motion::Shape {
-                    structure,
-                    from: params,
-                    delta,
-                };
+                let motion = shape_to(i, at, to)?;
                 (motion, *duration, self.pick(profile), structure, to)
             }
             StageSpec::Grow { duration, profile }
             | StageSpec::Shrink {
                 duration, profile, ..
             } => {
-                let grow = matches!(spec, StageSpec::Grow { .. });
-                let kind = if grow { "grow" } else { "shrink" };
-                let mut from = params;
-                let mut order = Order::ArcFirst;
-                if let StageSpec::Shrink {
-                    line_angle,
-                    line_first,
-                    ..
-                } = spec
-                {
-                    if structure.line_links() > 0 && (line_angle.is_some() || *line_first) {
-                        return Err(stage_err(
-                            i,
-                            kind,
-                            format!("line_angle and line_first are only for shrinking a pure arc; {structure} has its own"),
-                        ));
-                    }
-                    if let Some(a) = line_angle {
-                        if !a.is_finite() {
-                            return Err(stage_err(
-                                i,
-                                kind,
-                                format!("line_angle {a} is not finite"),
-                            ));
-                        }
-                        from.line_angle = *a;
-                    }
-                    if *line_first {
-                        order = Order::LineFirst;
-                    }
-                }
-                let change = if grow {
-                    StructureChange::grow(l, structure, from)
-                } else {
-                    StructureChange::shrink_to(l, structure, from, order)
-                }
-                .map_err(|e| stage_err(i, kind, e))?;
+                let change = self.structure_change(i, spec, at)?;
                 let (s, p_end) = (change.to_structure(), change.to_params());
                 (
                     Motion::Change { change },
@@ -214,33 +159,7 @@ impl Builder<'_> {
                 duration,
                 profile,
             } => {
-                let centre = self.scene.point(*centre);
-                let radius = radius * self.scene.metres_per_unit;
-                let begin = centre + radius * Vector2::new(start_angle.cos(), start_angle.sin());
-                let here = structure.tip(l, &params);
-                if (begin - here).norm() > 1e-9 * self.scene.arm.reach() {
-                    return Err(stage_err(
-                        i,
-                        "circle",
-                        format!(
-                            "starts at ({:.6}, {:.6}) but the tip is at ({:.6}, {:.6})",
-                            begin.x, begin.y, here.x, here.y
-                        ),
-                    ));
-                }
-                let a = start_angle + turn;
-                let end_tip = centre + radius * Vector2::new(a.cos(), a.sin());
-                let end = structure
-                    .inverse(l, end_tip, params.line_angle)
-                    .map_err(|e| stage_err(i, "circle", e))?;
-                let motion = Motion::Circle {
-                    structure,
-                    line_angle: params.line_angle,
-                    centre,
-                    radius,
-                    start_angle: *start_angle,
-                    turn: *turn,
-                };
+                let (motion, end) = self.circle(i, at, *centre, *radius, *start_angle, *turn)?;
                 (motion, *duration, self.pick(profile), structure, end)
             }
             StageSpec::Hold { duration } => (
@@ -252,4 +171,114 @@ impl Builder<'_> {
             ),
         })
     }
+
+    /// The structure change of a grow or shrink `spec` from `at`; a shrink's
+    /// `line_angle` and `line_first` are only for a pure arc.
+    fn structure_change(
+        &self,
+        i: usize,
+        spec: &StageSpec,
+        at: &Cursor,
+    ) -> Result<StructureChange, PlanError> {
+        let (structure, params) = (at.structure, at.params);
+        let l = self.scene.arm.link_length();
+        let grow = matches!(spec, StageSpec::Grow { .. });
+        let kind = if grow { "grow" } else { "shrink" };
+        let mut from = params;
+        let mut order = Order::ArcFirst;
+        if let StageSpec::Shrink {
+            line_angle,
+            line_first,
+            ..
+        } = spec
+        {
+            if structure.line_links() > 0 && (line_angle.is_some() || *line_first) {
+                return Err(stage_err(
+                    i,
+                    kind,
+                    format!("line_angle and line_first are only for shrinking a pure arc; {structure} has its own"),
+                ));
+            }
+            if let Some(a) = line_angle {
+                if !a.is_finite() {
+                    return Err(stage_err(i, kind, format!("line_angle {a} is not finite")));
+                }
+                from.line_angle = *a;
+            }
+            if *line_first {
+                order = Order::LineFirst;
+            }
+        }
+        if grow {
+            StructureChange::grow(l, structure, from)
+        } else {
+            StructureChange::shrink_to(l, structure, from, order)
+        }
+        .map_err(|e| stage_err(i, kind, e))
+    }
+
+    /// The tip's circle about `centre` (task units) from `start_angle`
+    /// through `turn`, which must start where the tip is; and its end shape.
+    fn circle(
+        &self,
+        i: usize,
+        at: &Cursor,
+        centre: [f64; 2],
+        radius: f64,
+        start_angle: f64,
+        turn: f64,
+    ) -> Result<(Motion, ShapeParams), PlanError> {
+        let (structure, params) = (at.structure, at.params);
+        let l = self.scene.arm.link_length();
+        let centre = self.scene.point(centre);
+        let radius = radius * self.scene.metres_per_unit;
+        let begin = centre + radius * Vector2::new(start_angle.cos(), start_angle.sin());
+        let here = structure.tip(l, &params);
+        if (begin - here).norm() > 1e-9 * self.scene.arm.reach() {
+            return Err(stage_err(
+                i,
+                "circle",
+                format!(
+                    "starts at ({:.6}, {:.6}) but the tip is at ({:.6}, {:.6})",
+                    begin.x, begin.y, here.x, here.y
+                ),
+            ));
+        }
+        let a = start_angle + turn;
+        let end_tip = centre + radius * Vector2::new(a.cos(), a.sin());
+        let end = structure
+            .inverse(l, end_tip, params.line_angle)
+            .map_err(|e| stage_err(i, "circle", e))?;
+        let motion = Motion::Circle {
+            structure,
+            line_angle: params.line_angle,
+            centre,
+            radius,
+            start_angle,
+            turn,
+        };
+        Ok((motion, end))
+    }
+}
+
+/// A spec's motion from a cursor: the motion, the duration the spec gives
+/// (if any), its profile, and the structure and shape it ends in.
+type PlannedMotion = (Motion, Option<f64>, Profile, Structure, ShapeParams);
+
+/// The shape stage from `at` to the shape parameters `to`, if `at`'s structure allows them.
+fn shape_to(i: usize, at: &Cursor, to: ShapeParams) -> Result<Motion, PlanError> {
+    let (structure, params) = (at.structure, at.params);
+    structure
+        .check_params(&to)
+        .map_err(|e| stage_err(i, "shape", e))?;
+    let delta = ShapeParams::new(
+        to.extension - params.extension,
+        to.rotation - params.rotation,
+        to.line_angle - params.line_angle,
+    );
+    Ok(Motion::Shape {
+        structure,
+        from: params,
+        delta,
+    })
 }

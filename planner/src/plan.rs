@@ -3,71 +3,17 @@
 
 use kinematics::{Arm, ShapeParams, Structure};
 use nalgebra::Vector2;
-use scene::{ProfileName, Scene, SceneError, StageSpec, TaskSpec};
-use thiserror::Error;
+use scene::{ProfileName, Scene, StageSpec, TaskSpec};
 
 pub use crate::build::SPEED_MARGIN;
 use crate::build::{Builder, Cursor};
-pub use crate::stage::Stage;
-
-/// Why a plan could not be made or would not be safe to run.
-#[derive(Debug, Clone, PartialEq, Error)]
-#[non_exhaustive]
-pub enum PlanError {
-    #[error(transparent)]
-    Scene(#[from] SceneError),
-    #[error("stage {stage} ({kind}): {reason}")]
-    Stage {
-        stage: usize,
-        kind: &'static str,
-        reason: String,
-    },
-    #[error("task repeats, but its last stage ends {gap:.3e} rad away from its start")]
-    NotPeriodic { gap: f64 },
-    #[error(
-        "the plan hits an obstacle at t = {t:.3} s (stage {stage}): clearance {clearance:.4} m"
-    )]
-    Collision {
-        t: f64,
-        stage: usize,
-        clearance: f64,
-    },
-    #[error("the plan folds the arm onto itself at t = {t:.3} s (stage {stage}): links {first} and {second} are {clearance:.4} m apart")]
-    SelfCollision {
-        t: f64,
-        stage: usize,
-        first: usize,
-        second: usize,
-        clearance: f64,
-    },
-    #[error("the stages never bring the tip within {tolerance:.0e} m of inspection point {index} ({x:.3}, {y:.3}): nearest {nearest:.4} m")]
-    MissesInspection {
-        index: usize,
-        x: f64,
-        y: f64,
-        nearest: f64,
-        tolerance: f64,
-    },
-    #[error(transparent)]
-    Search(#[from] crate::search::SearchError),
-}
+use crate::error::stage_err;
+pub use crate::error::PlanError;
+pub use crate::motion_stage::MotionStage;
+pub use crate::sample::PlanSample;
 
 /// How close the planned tip must pass each inspection point, m.
 pub const INSPECT_TOLERANCE_M: f64 = 1e-4;
-
-/// One planned instant: what the planner publishes.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PlanSample {
-    pub position: Vector2<f64>,
-    pub velocity: Vector2<f64>,
-    pub acceleration: Vector2<f64>,
-    pub structure: Structure,
-    /// Exact shape parameters, rates and accelerations (incl. θ_rk and bend).
-    pub params: ShapeParams,
-    pub rates: ShapeParams,
-    pub accelerations: ShapeParams,
-    pub stage: usize,
-}
 
 /// The whole plan.
 #[derive(Debug, Clone)]
@@ -75,7 +21,7 @@ pub struct Plan {
     pub task: String,
     /// The world it was planned in: arm, obstacles, start pose, inspection points.
     pub scene: Scene,
-    pub stages: Vec<Stage>,
+    pub stages: Vec<MotionStage>,
     /// End of the last stage, seconds.
     pub motion_s: f64,
     pub settle_s: f64,
@@ -87,14 +33,6 @@ pub struct Plan {
     pub stage_specs: Vec<StageSpec>,
     /// What the search did, when the stages were found by it.
     pub search: Option<crate::search::SearchReport>,
-}
-
-pub(crate) fn stage_err(stage: usize, kind: &'static str, reason: impl ToString) -> PlanError {
-    PlanError::Stage {
-        stage,
-        kind,
-        reason: reason.to_string(),
-    }
 }
 
 impl Plan {

@@ -4,7 +4,8 @@
 use kinematics::{Arm, Profile, ShapeParams, Structure, StructureChange};
 use nalgebra::Vector2;
 
-use crate::plan::{stage_err, PlanError, PlanSample};
+use crate::error::{stage_err, PlanError};
+use crate::sample::PlanSample;
 
 #[derive(Debug, Clone)]
 pub(crate) enum Motion {
@@ -48,9 +49,9 @@ impl Motion {
     }
 }
 
-/// A stage with its timing.
+/// One stage of the motion, with its timing.
 #[derive(Debug, Clone)]
-pub struct Stage {
+pub struct MotionStage {
     pub start_s: f64,
     pub duration_s: f64,
     pub profile: Profile,
@@ -59,7 +60,7 @@ pub struct Stage {
     pub(crate) motion: Motion,
 }
 
-impl Stage {
+impl MotionStage {
     pub fn kind(&self) -> &'static str {
         self.motion.kind()
     }
@@ -92,7 +93,7 @@ impl Stage {
     }
 }
 
-impl Stage {
+impl MotionStage {
     pub(crate) fn sample(
         &self,
         arm: &Arm,
@@ -105,44 +106,7 @@ impl Stage {
             ds / self.duration_s,
             dds / (self.duration_s * self.duration_s),
         );
-        let scaled = |d: &ShapeParams, k: f64| {
-            ShapeParams::new(d.extension * k, d.rotation * k, d.line_angle * k)
-                .with_bend(d.bend * k)
-        };
         let zero = ShapeParams::default();
-        // The tip's motion and the shape that makes it, in this stage.
-        let sample = |structure: Structure,
-                      (x, v, a): (Vector2<f64>, Vector2<f64>, Vector2<f64>),
-                      params: ShapeParams,
-                      (rates, accs): (ShapeParams, ShapeParams)| PlanSample {
-            position: x,
-            velocity: v,
-            acceleration: a,
-            structure,
-            params,
-            rates,
-            accelerations: accs,
-            stage: index,
-        };
-        let shaped =
-            |structure: Structure, params: ShapeParams, rates: ShapeParams, accs: ShapeParams| {
-                let tip = structure.tip_motion(l, &params, &rates, &accs);
-                sample(structure, tip, params, (rates, accs))
-            };
-        // Tip-driven stages get their shape from the exact inverse, as the IK will.
-        let tip_driven = |structure: Structure,
-                          line_angle: f64,
-                          x: Vector2<f64>,
-                          v: Vector2<f64>,
-                          a: Vector2<f64>| {
-            let params = structure
-                .inverse(l, x, line_angle)
-                .map_err(|e| stage_err(index, self.kind(), e))?;
-            let motion = structure
-                .inverse_rates(l, &params, v, a, &zero, &zero)
-                .unwrap_or((zero, zero));
-            Ok(sample(structure, (x, v, a), params, motion))
-        };
         match &self.motion {
             Motion::Shape {
                 structure,
@@ -155,6 +119,8 @@ impl Stage {
                     from.line_angle + delta.line_angle * s,
                 );
                 Ok(shaped(
+                    l,
+                    index,
                     *structure,
                     params,
                     scaled(delta, ds),
@@ -166,6 +132,8 @@ impl Stage {
                     .sample(s, ds, dds)
                     .map_err(|e| stage_err(index, "change", e))?;
                 Ok(shaped(
+                    l,
+                    index,
                     change.sampled_structure(),
                     c.params,
                     c.rates,
@@ -177,12 +145,12 @@ impl Stage {
                 line_angle,
                 from,
                 delta,
-            } => tip_driven(
+            } => self.tip_driven(
+                l,
+                index,
                 *structure,
                 *line_angle,
-                from + delta * s,
-                delta * ds,
-                delta * dds,
+                (from + delta * s, delta * ds, delta * dds),
             ),
             Motion::Circle {
                 structure,
@@ -191,23 +159,37 @@ impl Stage {
                 radius,
                 start_angle,
                 turn,
-            } => {
-                let phi = start_angle + turn * s;
-                let (dphi, ddphi) = (turn * ds, turn * dds);
-                let (sn, cs) = phi.sin_cos();
-                let radial = Vector2::new(cs, sn);
-                let tangent = Vector2::new(-sn, cs);
-                let radius = *radius;
-                tip_driven(
-                    *structure,
-                    *line_angle,
-                    centre + radius * radial,
-                    radius * dphi * tangent,
-                    radius * ddphi * tangent - radius * dphi * dphi * radial,
-                )
+            } => self.tip_driven(
+                l,
+                index,
+                *structure,
+                *line_angle,
+                circle_tip(*centre, *radius, *start_angle, *turn, (s, ds, dds)),
+            ),
+            Motion::Hold { structure, params } => {
+                Ok(shaped(l, index, *structure, *params, zero, zero))
             }
-            Motion::Hold { structure, params } => Ok(shaped(*structure, *params, zero, zero)),
         }
+    }
+
+    /// A tip-driven sample: its shape comes from the exact inverse, as the IK's will.
+    fn tip_driven(
+        &self,
+        l: f64,
+        index: usize,
+        structure: Structure,
+        line_angle: f64,
+        tip: TipMotion,
+    ) -> Result<PlanSample, PlanError> {
+        let zero = ShapeParams::default();
+        let (x, v, a) = tip;
+        let params = structure
+            .inverse(l, x, line_angle)
+            .map_err(|e| stage_err(index, self.kind(), e))?;
+        let motion = structure
+            .inverse_rates(l, &params, v, a, &zero, &zero)
+            .unwrap_or((zero, zero));
+        Ok(assembled(index, structure, tip, params, motion))
     }
 
     /// Largest |q̇_i| / v_i over the stage run with duration 1 s (velocity scales as 1/T).
@@ -231,4 +213,65 @@ impl Stage {
         }
         Ok(worst)
     }
+}
+
+/// The tip's position, velocity and acceleration.
+type TipMotion = (Vector2<f64>, Vector2<f64>, Vector2<f64>);
+
+/// `d` with every component (bend too) times `k`.
+fn scaled(d: &ShapeParams, k: f64) -> ShapeParams {
+    ShapeParams::new(d.extension * k, d.rotation * k, d.line_angle * k).with_bend(d.bend * k)
+}
+
+/// The sample of stage `index`: the tip's motion and the shape that makes it.
+fn assembled(
+    index: usize,
+    structure: Structure,
+    (x, v, a): TipMotion,
+    params: ShapeParams,
+    (rates, accs): (ShapeParams, ShapeParams),
+) -> PlanSample {
+    PlanSample {
+        position: x,
+        velocity: v,
+        acceleration: a,
+        structure,
+        params,
+        rates,
+        accelerations: accs,
+        stage: index,
+    }
+}
+
+/// A shape-driven sample: the tip's motion follows from the shape.
+fn shaped(
+    l: f64,
+    index: usize,
+    structure: Structure,
+    params: ShapeParams,
+    rates: ShapeParams,
+    accs: ShapeParams,
+) -> PlanSample {
+    let tip = structure.tip_motion(l, &params, &rates, &accs);
+    assembled(index, structure, tip, params, (rates, accs))
+}
+
+/// The tip on a circle at progress (s, ṡ, s̈): φ = `start_angle` + `turn`·s.
+fn circle_tip(
+    centre: Vector2<f64>,
+    radius: f64,
+    start_angle: f64,
+    turn: f64,
+    (s, ds, dds): (f64, f64, f64),
+) -> TipMotion {
+    let phi = start_angle + turn * s;
+    let (dphi, ddphi) = (turn * ds, turn * dds);
+    let (sn, cs) = phi.sin_cos();
+    let radial = Vector2::new(cs, sn);
+    let tangent = Vector2::new(-sn, cs);
+    (
+        centre + radius * radial,
+        radius * dphi * tangent,
+        radius * ddphi * tangent - radius * dphi * dphi * radial,
+    )
 }
