@@ -95,6 +95,48 @@ struct StageReport {
     end_structure: String,
 }
 
+impl Report {
+    /// The report before the run: the plan's stages and inspection points,
+    /// and the realtime settings applied to this thread now.
+    fn new(
+        task: &str,
+        profile: Option<ProfileName>,
+        plan: &Plan,
+        planned_ratio: f64,
+        config: &config::StackConfig,
+    ) -> Self {
+        Report {
+            task: task.to_owned(),
+            profile,
+            planned_s: plan.motion_s,
+            planned_max_joint_speed_ratio: planned_ratio,
+            search: plan.search.clone(),
+            inspection: plan
+                .scene
+                .inspect
+                .iter()
+                .map(|p| InspectionReport {
+                    point: [p.x, p.y],
+                    nearest_m: f64::INFINITY,
+                })
+                .collect(),
+            stages: plan
+                .stages
+                .iter()
+                .map(|s| StageReport {
+                    kind: s.label(),
+                    start_s: s.start_s,
+                    duration_s: s.duration_s,
+                    end_structure: s.end_structure.to_string(),
+                })
+                .collect(),
+            realtime: bus::node::apply_realtime(config, 1, 80),
+            lead_cycles: config.lead_cycles(),
+            ..Default::default()
+        }
+    }
+}
+
 /// Runs the planner until the arm reports the run done or a signal arrives.
 ///
 /// # Errors
@@ -132,35 +174,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     tracing::info!(task = %task.name, stages = plan.stages.len(), planned_s = plan.motion_s, namespace = %ns, "planner up");
 
     let n = arm.links();
-    let report = Report {
-        task: task.name.clone(),
-        profile: args.profile,
-        planned_s: plan.motion_s,
-        planned_max_joint_speed_ratio: planned_ratio,
-        search: plan.search.clone(),
-        inspection: plan
-            .scene
-            .inspect
-            .iter()
-            .map(|p| InspectionReport {
-                point: [p.x, p.y],
-                nearest_m: f64::INFINITY,
-            })
-            .collect(),
-        stages: plan
-            .stages
-            .iter()
-            .map(|s| StageReport {
-                kind: s.label(),
-                start_s: s.start_s,
-                duration_s: s.duration_s,
-                end_structure: s.end_structure.to_string(),
-            })
-            .collect(),
-        realtime: bus::node::apply_realtime(&config, 1, 80),
-        lead_cycles: config.lead_cycles(),
-        ..Default::default()
-    };
+    let report = Report::new(&task.name, args.profile, &plan, planned_ratio, &config);
     // The floor copies its input forward: this sample, with the state's first joints.
     let floor_sample = plan.sample(0.0)?;
     let mut stage = PlannerStage {
@@ -188,17 +202,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         report,
     };
     let result = runtime.run(&mut stage, &[&state], None);
-    let PlannerStage {
-        mut report,
-        sum_sq,
-        hist,
-        ..
-    } = stage;
-    report.runtime = runtime.report().clone();
-    if report.tracked_cycles > 0 {
-        report.rms_tip_error_m = (sum_sq / report.tracked_cycles as f64).sqrt();
-    }
-    report.compute_ns = bus::stats::Percentiles::of(&hist);
+    let report = stage.into_report(runtime.report());
     finish(args.common.report.as_deref(), &report, result.err())
 }
 
@@ -215,7 +219,11 @@ struct PlannerStage<'a> {
     task_hash: u64,
     dt: f64,
     end_s: f64,
+    /// This is the bench's copy-forward floor (`--floor`): it sends
+    /// `floor_sample` with the state's first two joints as the tip, tracks
+    /// nothing, and refuses a state without `state_flags::FLOOR`.
     floor: bool,
+    /// The floor's setpoint: the plan at t = 0 (only the position changes).
     floor_sample: crate::PlanSample,
     joints: Vec<f64>,
     sum_sq: f64,
@@ -285,6 +293,18 @@ impl Stage for PlannerStage<'_> {
 }
 
 impl PlannerStage<'_> {
+    /// The report after the run: with the runtime's report, the RMS tip
+    /// error and the compute-time percentiles.
+    fn into_report(self, runtime: &bus::runtime::RuntimeReport) -> Report {
+        let mut report = self.report;
+        report.runtime = runtime.clone();
+        if report.tracked_cycles > 0 {
+            report.rms_tip_error_m = (self.sum_sq / report.tracked_cycles as f64).sqrt();
+        }
+        report.compute_ns = bus::stats::Percentiles::of(&self.hist);
+        report
+    }
+
     /// Tracks the state's tip against the plan, and sends the setpoints up to
     /// task cycle r + lead. Task time comes from the clock (`run_cycle`),
     /// which holds it while the arm brakes; then the window goes out again.
