@@ -89,6 +89,8 @@ pub fn run(args: LinkArgs) -> anyhow::Result<()> {
     bus::node::finish(args.common.report.as_deref(), &report, result.err())
 }
 
+/// Opens the tunnel over Zenoh for the `crossing` topics and relays until a
+/// termination request or a failure; measures what comes `inbound`.
 fn relay(
     config: &config::StackConfig,
     crossing: &[Topic],
@@ -102,13 +104,7 @@ fn relay(
     let probe_node = ns.create_node("link-probe")?;
     let ports = bus::open::crossing_ports(&probe_node, ns, crossing)?;
     let node = ns.create_node(LINK_ROLE)?;
-    let session = zenoh::open(crate::zenoh_config::zenoh_config(half)?)
-        .wait()
-        .map_err(|e| anyhow!("{e}"))
-        .context("opening the Zenoh session")?;
-    let carrier = ZenohCarrier::open(session.clone())
-        .map_err(|e| anyhow!("{e}"))
-        .context("creating the Zenoh carrier")?;
+    let (session, carrier) = open_carrier(half)?;
     let iceoryx_config = node.config().clone();
     let allowed: Vec<String> = crossing.iter().map(|t| ns.service_name(t)).collect();
     let mut link = Link::new(node, Tunnel::new(carrier, &iceoryx_config))
@@ -133,12 +129,8 @@ fn relay(
     let _interval = waitset.attach_interval(DISCOVERY).map_err(attach)?;
 
     let mut measure = Measure::new(inbound, half.runs(config::Role::ArmSim));
-    let started = Instant::now();
     let mut last_discovery: Option<Instant> = None;
-    let mut peer_since: Option<Instant> = None;
-    let mut peer_gone_since: Option<Instant> = None;
-    let startup = Duration::from_secs_f64(config.startup_timeout_s);
-    let peer_timeout = Duration::from_secs_f64(half.peer_timeout_s);
+    let mut peer = PeerWatch::new(config);
     let mut failure: Option<anyhow::Error> = None;
     let ended = loop {
         let result = waitset.wait_and_process(|_| {
@@ -156,40 +148,9 @@ fn relay(
                     tracing::warn!("link: discovery failed: {e}");
                 }
                 let peers = session.info().peers_zid().wait().count();
-                match (peers > 0, peer_since) {
-                    (true, None) => {
-                        peer_since = Some(now);
-                        report.peer_connected_after_s = Some(started.elapsed().as_secs_f64());
-                        tracing::info!("link: the other half connected");
-                    }
-                    (true, Some(_)) => {
-                        if peer_gone_since.take().is_some() {
-                            tracing::info!("link: the other half is back");
-                        }
-                    }
-                    (false, Some(_)) => {
-                        let gone = *peer_gone_since.get_or_insert_with(|| {
-                            report.peer_losses += 1;
-                            tracing::warn!("link: the other half is gone");
-                            now
-                        });
-                        if now - gone > peer_timeout {
-                            failure = Some(anyhow!(
-                                "the other half has been gone for {:.1} s (link.peer_timeout_s)",
-                                half.peer_timeout_s
-                            ));
-                            return CallbackProgression::Stop;
-                        }
-                    }
-                    (false, None) if now - started > startup => {
-                        failure = Some(anyhow!(
-                            "the other half did not connect within {:.0} s (startup_timeout_s) at {}",
-                            config.startup_timeout_s,
-                            half.listen.iter().chain(&half.connect).cloned().collect::<Vec<_>>().join(", ")
-                        ));
-                        return CallbackProgression::Stop;
-                    }
-                    (false, None) => {}
+                if let Err(e) = peer.check(now, peers > 0, config, report) {
+                    failure = Some(e);
+                    return CallbackProgression::Stop;
                 }
             }
             if let Err(e) = link.propagate() {
@@ -221,5 +182,93 @@ fn relay(
     match failure {
         Some(e) => Err(e),
         None => ended,
+    }
+}
+
+/// The Zenoh session of this half (as `link` configures it) and the tunnel's
+/// carrier on it.
+fn open_carrier(half: &config::LinkConfig) -> anyhow::Result<(zenoh::Session, ZenohCarrier)> {
+    let session = zenoh::open(crate::zenoh_config::zenoh_config(half)?)
+        .wait()
+        .map_err(|e| anyhow!("{e}"))
+        .context("opening the Zenoh session")?;
+    let carrier = ZenohCarrier::open(session.clone())
+        .map_err(|e| anyhow!("{e}"))
+        .context("creating the Zenoh carrier")?;
+    Ok((session, carrier))
+}
+
+/// Whether the other half's Zenoh peer is there, checked at each discovery.
+struct PeerWatch {
+    started: Instant,
+    startup: Duration,
+    peer_timeout: Duration,
+    /// When the peer first connected.
+    since: Option<Instant>,
+    /// While the peer is gone: since when.
+    gone_since: Option<Instant>,
+}
+
+impl PeerWatch {
+    fn new(config: &config::StackConfig) -> Self {
+        PeerWatch {
+            started: Instant::now(),
+            startup: Duration::from_secs_f64(config.startup_timeout_s),
+            peer_timeout: Duration::from_secs_f64(config.link.peer_timeout_s),
+            since: None,
+            gone_since: None,
+        }
+    }
+
+    /// Books whether the peer is `connected` at `now`; an error once it has
+    /// been gone for `link.peer_timeout_s`, or has not come within
+    /// `startup_timeout_s`.
+    fn check(
+        &mut self,
+        now: Instant,
+        connected: bool,
+        config: &config::StackConfig,
+        report: &mut LinkReport,
+    ) -> anyhow::Result<()> {
+        let half = &config.link;
+        match (connected, self.since) {
+            (true, None) => {
+                self.since = Some(now);
+                report.peer_connected_after_s = Some(self.started.elapsed().as_secs_f64());
+                tracing::info!("link: the other half connected");
+            }
+            (true, Some(_)) => {
+                if self.gone_since.take().is_some() {
+                    tracing::info!("link: the other half is back");
+                }
+            }
+            (false, Some(_)) => {
+                let gone = *self.gone_since.get_or_insert_with(|| {
+                    report.peer_losses += 1;
+                    tracing::warn!("link: the other half is gone");
+                    now
+                });
+                if now - gone > self.peer_timeout {
+                    bail!(
+                        "the other half has been gone for {:.1} s (link.peer_timeout_s)",
+                        half.peer_timeout_s
+                    );
+                }
+            }
+            (false, None) if now - self.started > self.startup => {
+                bail!(
+                    "the other half did not connect within {:.0} s (startup_timeout_s) at {}",
+                    config.startup_timeout_s,
+                    half.listen
+                        .iter()
+                        .chain(&half.connect)
+                        .cloned()
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
+            }
+            (false, None) => {}
+        }
+        Ok(())
     }
 }
