@@ -14,13 +14,9 @@ use bus::timer::PeriodicTimer;
 use kinematics::Arm;
 use scene::{Scene, TaskSpec};
 
-use crate::clearance_monitor::ClearanceMonitor;
-use crate::clock::CycleBook;
-use crate::monitor::LimitMonitor;
-use crate::report::{Report, EPISODES_KEPT};
 use crate::sim::{ArmDriver, SimArm};
-use crate::tick::Clock;
 pub use crate::tick::REST_SPEED;
+use crate::tick_state::{TickSettings, TickState};
 
 /// `arm_sim [--task NAME|FILE]` + the common arguments.
 #[derive(Debug, clap::Parser)]
@@ -59,16 +55,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let task = TaskSpec::load(&args.task)?;
     let arm = Arm::new(config.links, config.link_length)?;
     let n = arm.links();
-    let vmax = config.velocity_limits();
-    let amax = config.acceleration_limits();
     let (qmin, qmax) = config.position_limits()?;
     let scene = Scene::new(&task, arm)?;
     let sim = SimArm::new(&scene.start_joints, config.arm.actuator_lag_s);
     let dt = config.period_s();
-    let config_hash = config.stack_hash();
     let task_hash = config::fnv1a(task.canonical_toml().as_bytes());
     let ns = bus::Namespace::of(&config);
-    let deadline_cycles = u64::from(config.deadline_cycles());
     let warmup_limit = (config.startup_timeout_s * config.rate_hz).ceil() as u64;
 
     let node = ns.create_node("arm_sim")?;
@@ -79,89 +71,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let timer = PeriodicTimer::new(Duration::from_secs_f64(dt))?;
     tracing::info!(rate_hz = config.rate_hz, links = n, namespace = %ns, "arm_sim up");
 
-    // The drive's brake from the fastest allowed speed of the slowest joint
-    // (with lag, the velocity follows the brake late), plus the hold.
-    let drive = kinematics::Drive::new(
-        &amax,
-        dt,
-        config.arm.actuator_lag_s,
-        config.deadline_cycles(),
-    );
-    let rest_bound_s = (0..n)
-        .map(|i| {
-            let (mut v, mut ticks) = (vmax[i], 0u64);
-            while v.abs() > REST_SPEED && ticks < 10_000_000 {
-                let u = kinematics::braked(v, drive.brake_step[i]);
-                v = kinematics::drive::lagged(v, u, drive.blend);
-                ticks += 1;
-            }
-            ticks as f64 * dt
-        })
-        .fold(0.0, f64::max)
-        + (deadline_cycles + 1) as f64 * dt;
-    let mut clock = Clock {
-        n,
-        dt,
-        config_hash,
-        task_hash,
-        deadline_cycles,
-        vmax: vmax.clone(),
-        amax_step: amax.iter().map(|a| a * dt).collect(),
-        book: CycleBook::default(),
-        cycle: 0,
-        run_start: None,
-        run_start_ns: 0,
-        task_cycle: 0,
-        newest_command: vec![0.0; n],
-        newest_cycle: None,
-        answered_cycle: None,
-        lead: config.lead_cycles(),
-        defer_notify: config.lead_cycles() > 0 && config.node.wait == config::WaitStrategy::Hybrid,
-        notify_pending: false,
-        newest_state_cycle: 0,
-        newest_pipeline: false,
-        newest_flags: 0,
-        applied_for: None,
-        hold_age: 0,
-        consecutive: 0,
-        timed_out: false,
-        braking: false,
-        advanced: false,
-        prev_velocity: vec![0.0; n],
-        done: false,
-        report: Report {
-            rate_hz: config.rate_hz,
-            links: n,
-            rest_bound_s,
-            // Allocated once: a tick never grows it.
-            episodes: Vec::with_capacity(EPISODES_KEPT),
-            ..Default::default()
-        },
-        launch_ns: args.launch_ns,
-        since_disturbance: u32::MAX,
-        done_cycle: None,
-        arm,
-        clearance: ClearanceMonitor::new(
-            &scene.obstacles,
-            config.safety.clearance_m,
-            config.safety.self_clearance_m,
-            n,
-        ),
-        points: Vec::with_capacity(n + 1),
-        accelerations: vec![0.0; n],
-        applied: vec![0.0; n],
-        newest_e2e_ns: 0,
-        pending_row: None,
-        last_state_ns: 0,
-        accel_ratio: 0.0,
-        speed_ratio: 0.0,
-        monitor: LimitMonitor::new(&vmax, &amax, &qmin, &qmax, dt),
-        episode: None,
-        stop_requested_ns: None,
-        rest_bound_s,
-        floor: args.floor,
-    };
-    clock.book.period_ns = (dt * 1e9).round() as u64;
+    let settings = TickSettings::new(&config, arm, task_hash, args.launch_ns, args.floor);
+    let mut clock = TickState::new(settings, &config, &scene, (&qmin, &qmax));
     clock.report.realtime = bus::node::apply_realtime(&config, 0, 90);
     clock.publish(&state, &sim, &timer)?;
 
@@ -178,27 +89,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let result = runtime.run(&mut stage, &[&commands], Some(&timer));
     let ArmSimStage { clock, sim, .. } = stage;
-    let Clock {
-        mut book,
-        cycle,
-        run_start,
-        run_start_ns,
-        mut report,
-        done_cycle,
-        monitor,
-        clearance,
-        ..
-    } = clock;
-    report.runtime = runtime.report().clone();
-    report.limit_violations = monitor.seen;
-    report.clearance_violations = clearance.report();
-    report.min_clearance_m = report.clearance_violations.obstacles.min_m;
-    report.min_self_clearance_m = report.clearance_violations.self_links.min_m;
-    report.max_joint_accel_ratio = monitor.seen.acceleration.worst_ratio;
-    if run_start.is_some() {
-        let end_cycle = done_cycle.map_or(cycle, |c| c + 1);
-        report.close_cycles(&mut book, end_cycle, run_start_ns, args.hgrm_dir.as_deref());
-    }
+    let mut report = clock.into_report(runtime.report(), args.hgrm_dir.as_deref());
     report.final_joints = sim.joints().to_vec();
     report.final_velocities = sim.velocities().to_vec();
     finish(args.common.report.as_deref(), &report, result.err())
@@ -206,7 +97,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 /// The clock's per-wake step: commands in, and on each timer expiry one tick.
 struct ArmSimStage<'a> {
-    clock: Clock,
+    clock: TickState,
     sim: SimArm,
     commands: &'a SliceInlet<CommandHeader>,
     state: &'a SliceOutlet<StateHeader>,
@@ -222,10 +113,12 @@ impl Stage for ArmSimStage<'_> {
         // Commands first, so one that is already here counts for the tick below.
         self.clock
             .take_commands(self.commands, wake == Wake::Polled)?;
-        let answered = self.clock.answered_cycle == Some(self.clock.cycle);
+        let answered = self.clock.newest.answered_cycle == Some(self.clock.run.cycle);
         let tick = matches!(wake, Wake::Tick(_));
         // The stages that work ahead wake once the command is back, or once
-        // arm_sim stops polling for it (a late one), or at the next tick.
+        // arm_sim stops polling for it, or at the next tick. `Wake::Spent`:
+        // the hybrid wait polled its whole budget for the command `due`
+        // announced, in vain (it is late), and now blocks until an input.
         if self.clock.notify_pending && (answered || tick || wake == Wake::Spent) {
             self.clock.notify_pending = false;
             self.state.notify()?;
@@ -238,7 +131,7 @@ impl Stage for ArmSimStage<'_> {
         // command held, then the brake) and judged by the monitors.
         let clock = &mut self.clock;
         clock.report.missed_ticks += expired - 1;
-        if clock.cycle >= self.warmup_limit && clock.run_start.is_none() {
+        if clock.run.cycle >= self.warmup_limit && clock.run.run_start.is_none() {
             bail!(
                 "no command came back through planner, ik and safety within {} s (namespace '{}'): is every node running?",
                 self.startup_timeout_s,
@@ -246,7 +139,7 @@ impl Stage for ArmSimStage<'_> {
             );
         }
         for _ in 1..expired {
-            if clock.done {
+            if clock.run.done {
                 break;
             }
             // Each missed period happened: its state and trace go out too,
@@ -256,26 +149,26 @@ impl Stage for ArmSimStage<'_> {
             clock.trace(self.trace, &self.sim);
         }
         clock.tick(&mut self.sim);
-        let at_rest = clock.stop_requested_ns.is_some() && clock.at_rest(&self.sim);
+        let at_rest = clock.run.stop_requested_ns.is_some() && clock.at_rest(&self.sim);
         if at_rest {
-            clock.done = true;
+            clock.run.done = true;
         }
         clock.publish(self.state, &self.sim, self.timer)?;
         clock.trace(self.trace, &self.sim);
-        if clock.done && clock.notify_pending {
+        if clock.run.done && clock.notify_pending {
             // The last state says DONE: wake its readers now, not at a tick
             // that never comes (a link to another host relays on the wake).
             clock.notify_pending = false;
             self.state.notify()?;
         }
         if at_rest {
-            let (since, now) = (clock.stop_requested_ns.unwrap_or(0), now_ns());
+            let (since, now) = (clock.run.stop_requested_ns.unwrap_or(0), now_ns());
             clock.report.time_to_rest_s = Some(now.saturating_sub(since) as f64 * 1e-9);
             clock.report.rest_at_ns = Some(now);
             tracing::info!("arm at rest after the stop request: exiting");
             return Ok(Flow::Stop);
         }
-        if clock.done {
+        if clock.run.done {
             clock.report.completed = true;
             return Ok(Flow::Stop);
         }
@@ -287,9 +180,9 @@ impl Stage for ArmSimStage<'_> {
     /// lockstep it is four hops away, and polling would hold a core the
     /// pipeline needs. The tick itself comes on the timerfd.
     fn due(&self) -> Due {
-        let (published, answered) = (self.clock.cycle, self.clock.answered_cycle);
+        let (published, answered) = (self.clock.run.cycle, self.clock.newest.answered_cycle);
         match answered {
-            Some(a) if a + 1 == published && self.clock.lead > 0 => Due::Now,
+            Some(a) if a + 1 == published && self.clock.settings.lead > 0 => Due::Now,
             _ => Due::Idle,
         }
     }
@@ -297,20 +190,19 @@ impl Stage for ArmSimStage<'_> {
     /// A controlled stop: brake to rest within the limits, then exit.
     fn terminate(&mut self) -> Flow {
         let clock = &mut self.clock;
-        if clock.run_start.is_none() || clock.at_rest(&self.sim) {
+        if clock.run.run_start.is_none() || clock.at_rest(&self.sim) {
             clock.report.stop_requested = true;
             clock.report.time_to_rest_s = Some(0.0);
             clock.report.rest_at_ns = Some(now_ns());
             return Flow::Stop;
         }
-        if clock.stop_requested_ns.is_none() {
+        if clock.run.stop_requested_ns.is_none() {
             tracing::info!("stop requested: braking the arm to rest");
-            clock.stop_requested_ns = Some(now_ns());
+            clock.run.stop_requested_ns = Some(now_ns());
             clock.report.stop_requested = true;
-        } else if clock
-            .stop_requested_ns
-            .is_some_and(|t| now_ns().saturating_sub(t) as f64 * 1e-9 > clock.rest_bound_s + 1.0)
-        {
+        } else if clock.run.stop_requested_ns.is_some_and(|t| {
+            now_ns().saturating_sub(t) as f64 * 1e-9 > clock.settings.rest_bound_s + 1.0
+        }) {
             // A second request after the arm should long have stopped: give up.
             return Flow::Stop;
         }

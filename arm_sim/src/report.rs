@@ -6,7 +6,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use crate::clock::{CycleBook, Percentiles, HOPS};
+use crate::cycle_book::{CycleBook, Percentiles, HOPS};
 use crate::monitor::LimitViolations;
 
 #[derive(Debug, Default, Serialize)]

@@ -4,7 +4,7 @@
 //! makes no heap allocation after warm-up.
 
 use arm_sim::clearance_monitor::ClearanceMonitor;
-use arm_sim::clock::{CycleBook, Returned};
+use arm_sim::cycle_book::{CycleBook, Returned};
 use arm_sim::monitor::LimitMonitor;
 use arm_sim::{ArmDriver, SimArm};
 use bus::alloc_count::{count, Counting};
