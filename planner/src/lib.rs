@@ -9,6 +9,7 @@
 
 mod build;
 mod error;
+mod from_task;
 pub mod motion_stage;
 pub mod node;
 pub mod plan;

@@ -4,6 +4,7 @@
 use kinematics::{Arm, ShapeParams, Structure};
 use nalgebra::Vector2;
 use scene::{ProfileName, Scene, StageSpec, TaskSpec};
+use serde::Serialize;
 
 pub use crate::build::SPEED_MARGIN;
 use crate::build::{Builder, Cursor};
@@ -32,32 +33,22 @@ pub struct Plan {
     /// The stages as scripted (found by the search, or the task's own).
     pub stage_specs: Vec<StageSpec>,
     /// What the search did, when the stages were found by it.
-    pub search: Option<crate::search::SearchReport>,
+    pub search: Option<SearchReport>,
+}
+
+/// What the search did, for the planner's report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SearchReport {
+    /// Configurations put in the queue (end pose clear).
+    pub queued: usize,
+    /// Stage motions sampled in full.
+    pub checked: usize,
+    /// Smallest clearance of the found stages (obstacles and self), m.
+    pub min_clearance_m: f64,
+    pub stages: usize,
 }
 
 impl Plan {
-    /// Builds the plan for `arm`, with per-joint `speed_limits` (rad/s) sizing the
-    /// stages that give no duration, and `profile` (if any) overriding the task's.
-    /// A task with inspection points and no stages has its stages searched for.
-    ///
-    /// # Errors
-    /// [`PlanError`] naming the stage and the reason.
-    pub fn new(
-        task: &TaskSpec,
-        arm: Arm,
-        speed_limits: &[f64],
-        profile: Option<ProfileName>,
-    ) -> Result<Self, PlanError> {
-        let scene = Scene::new(task, arm)?;
-        if task.stages.is_empty() && !task.inspect.is_empty() {
-            let found = crate::search::find(task, &scene, speed_limits, profile)?;
-            let mut plan = Self::with_stages(task, scene, speed_limits, profile, &found.stages)?;
-            plan.search = Some(found.report);
-            return Ok(plan);
-        }
-        Self::with_stages(task, scene, speed_limits, profile, &task.stages)
-    }
-
     /// [`Plan::new`] in a resolved `scene`, with `stages` in place of the task's
     /// own (no search).
     ///

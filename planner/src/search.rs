@@ -36,23 +36,11 @@ use std::collections::{BinaryHeap, HashSet};
 
 use kinematics::Arm;
 use nalgebra::Vector2;
-use serde::Serialize;
 
 pub use crate::error::SearchError;
+pub use crate::plan::SearchReport;
 use queue::Node;
 use scene::{ProfileName, Scene, StageSpec, TaskSpec};
-
-/// What the search did, for the planner's report.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct SearchReport {
-    /// Configurations put in the queue (end pose clear).
-    pub queued: usize,
-    /// Stage motions sampled in full.
-    pub checked: usize,
-    /// Smallest clearance of the found stages (obstacles and self), m.
-    pub min_clearance_m: f64,
-    pub stages: usize,
-}
 
 /// The found stages and the report.
 #[derive(Debug, Clone)]
