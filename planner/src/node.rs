@@ -194,7 +194,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         sum_sq: 0.0,
         hist: bus::stats::latency_histogram(),
         sent_done: false,
-        lead: i64::from(config.lead_cycles()),
+        lead_cycles: config.lead_cycles(),
         last_run_cycle: None,
         next_emit: -1,
         held_states: 0,
@@ -229,8 +229,8 @@ struct PlannerStage<'a> {
     sum_sq: f64,
     hist: bus::stats::Histogram<u64>,
     sent_done: bool,
-    /// `lead_cycles`: setpoints go out this many task cycles ahead.
-    lead: i64,
+    /// Setpoints go out this many task cycles ahead (the config's `lead_ms`).
+    lead_cycles: u32,
     /// Task cycle of the last state handled.
     last_run_cycle: Option<i64>,
     /// The next task cycle not yet sent.
@@ -306,7 +306,7 @@ impl PlannerStage<'_> {
     }
 
     /// Tracks the state's tip against the plan, and sends the setpoints up to
-    /// task cycle r + lead. Task time comes from the clock (`run_cycle`),
+    /// task cycle r + lead_cycles. Task time comes from the clock (`run_cycle`),
     /// which holds it while the arm brakes; then the window goes out again.
     fn step(&mut self, h: &StateHeader) -> anyhow::Result<()> {
         let dt = self.dt;
@@ -354,7 +354,7 @@ impl PlannerStage<'_> {
         let braking = h.flags & state_flags::BRAKING != 0;
         report.held_cycles += u64::from(braking && h.run_cycle >= 0);
         let r = h.run_cycle.max(-1);
-        let last = r + self.lead;
+        let last = r + i64::from(self.lead_cycles);
         // Task time stood still (or this planner is new): whoever needs the
         // window may have missed it (an IK that just started), so all of it
         // goes out again, every `deadline_cycles` states: each state would
