@@ -245,3 +245,211 @@ pub struct TrackingMsg {
     /// the undisturbed maximum).
     pub undisturbed: u32,
 }
+
+/// Every message's layout as the compiler laid it out: type name, size,
+/// alignment and each field's name, type, offset and size, in declaration
+/// order. The copies of the layouts (`docs/protocol.md`, the Python example's
+/// ctypes structs, the recorder's JSON forms) are checked against this in
+/// tests; the test here checks that the fields listed fill each struct, so a
+/// field added to a message must be added here too.
+pub mod layout {
+    use std::mem::{align_of, offset_of, size_of};
+
+    use iceoryx2::prelude::ZeroCopySend;
+
+    use super::{
+        CommandHeader, ReferenceHeader, SetpointMsg, Stamps, StateHeader, TraceHeader, TrackingMsg,
+    };
+
+    /// One field of a message.
+    #[derive(Debug, Clone, PartialEq, Eq)]
+    pub struct Field {
+        pub name: &'static str,
+        /// As Rust writes it: `u64`, `[f64; 2]`, `Stamps`, …
+        pub ty: String,
+        pub offset: usize,
+        pub size: usize,
+    }
+
+    /// One message.
+    #[derive(Debug, Clone, PartialEq, Eq)]
+    pub struct Layout {
+        /// The Rust struct's name (`StateHeader`).
+        pub name: &'static str,
+        /// The name iceoryx2 compares (`polyarm::v1::StateHeader`).
+        pub type_name: &'static str,
+        pub size: usize,
+        pub align: usize,
+        pub fields: Vec<Field>,
+    }
+
+    impl Layout {
+        /// The field called `name`.
+        pub fn field(&self, name: &str) -> Option<&Field> {
+            self.fields.iter().find(|f| f.name == name)
+        }
+    }
+
+    /// The types message fields have, by name.
+    trait FieldType {
+        fn name() -> String;
+    }
+
+    macro_rules! field_type {
+        ($($t:ty),*) => { $(impl FieldType for $t { fn name() -> String { stringify!($t).to_string() } })* };
+    }
+    field_type!(u32, u64, i64, f64, Stamps);
+
+    impl<const N: usize> FieldType for [f64; N] {
+        fn name() -> String {
+            format!("[f64; {N}]")
+        }
+    }
+
+    fn type_of<F: FieldType>(_: &F) -> String {
+        F::name()
+    }
+
+    /// `layout!(T { field, … })`: types, offsets and sizes from the compiler.
+    macro_rules! layout {
+        ($t:ident { $($f:ident),* $(,)? }) => {{
+            let v = $t::default();
+            Layout {
+                name: stringify!($t),
+                // SAFETY: only reads the name the derive wrote.
+                type_name: unsafe { <$t as ZeroCopySend>::type_name() },
+                size: size_of::<$t>(),
+                align: align_of::<$t>(),
+                fields: vec![$(Field {
+                    name: stringify!($f),
+                    ty: type_of(&v.$f),
+                    offset: offset_of!($t, $f),
+                    size: std::mem::size_of_val(&v.$f),
+                }),*],
+            }
+        }};
+    }
+
+    /// Every message type, `Stamps` first.
+    pub fn all() -> Vec<Layout> {
+        vec![
+            layout!(Stamps {
+                state_ns,
+                planner_ns,
+                ik_ns,
+                safety_ns,
+                lead_state_ns
+            }),
+            layout!(StateHeader {
+                cycle,
+                run_cycle,
+                phase,
+                links,
+                cycles_since_disturbance,
+                flags,
+                config_hash,
+                task_hash,
+                next_tick_ns,
+                stamps,
+            }),
+            layout!(SetpointMsg {
+                cycle,
+                since_cycle,
+                run_cycle,
+                config_hash,
+                stamps,
+                flags,
+                stage,
+                position,
+                velocity,
+                acceleration,
+                arc_links,
+                line_links,
+                order,
+                mirrored,
+                line,
+                bend,
+                compute_ns,
+            }),
+            layout!(ReferenceHeader {
+                cycle,
+                since_cycle,
+                run_cycle,
+                config_hash,
+                stamps,
+                links,
+                flags,
+                solver,
+                _reserved,
+                compute_ns,
+            }),
+            layout!(CommandHeader {
+                cycle,
+                state_cycle,
+                since_cycle,
+                run_cycle,
+                config_hash,
+                stamps,
+                links,
+                flags,
+                compute_ns,
+            }),
+            layout!(TrackingMsg {
+                cycle,
+                run_cycle,
+                tip,
+                target,
+                error_m,
+                state_ns,
+                stage,
+                undisturbed,
+            }),
+            layout!(TraceHeader {
+                cycle,
+                run_cycle,
+                t_s,
+                tip,
+                clearance_m,
+                self_clearance_m,
+                end_to_end_ns,
+                command_age,
+                speed_ratio,
+                accel_ratio,
+                links,
+                flags,
+                cycles_since_disturbance,
+                _reserved,
+                state_ns,
+            }),
+        ]
+    }
+
+    /// The layout of the message called `name` (`StateHeader`).
+    pub fn of(name: &str) -> Option<Layout> {
+        all().into_iter().find(|l| l.name == name)
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        /// Fields listed in declaration order, back to back, filling the
+        /// struct: a field added to a message and not listed changes its size.
+        #[test]
+        fn the_fields_listed_fill_each_message() {
+            for l in all() {
+                let mut end = 0;
+                for f in &l.fields {
+                    assert_eq!(
+                        f.offset, end,
+                        "{}.{}: a gap or a field out of order",
+                        l.name, f.name
+                    );
+                    end += f.size;
+                }
+                assert_eq!(end, l.size, "{}: the fields listed do not fill it", l.name);
+                assert_eq!(l.align, 8, "{}", l.name);
+            }
+        }
+    }
+}

@@ -4,135 +4,12 @@
 //! does not follow fails here, with the table the code implies.
 
 use std::collections::BTreeMap;
-use std::mem::{align_of, offset_of, size_of};
 
-use bus::messages::{
-    flags, phase, state_flags, CommandHeader, ReferenceHeader, SetpointMsg, Stamps, StateHeader,
-    TraceHeader, TrackingMsg, PROTOCOL_VERSION,
-};
+use bus::messages::layout::{self, Layout};
+use bus::messages::{flags, phase, state_flags, PROTOCOL_VERSION};
 use bus::topics;
-use iceoryx2::prelude::ZeroCopySend;
 
 const DOC: &str = include_str!("../../docs/protocol.md");
-
-/// One message as the code defines it.
-struct Layout {
-    name: &'static str,
-    type_name: &'static str,
-    size: usize,
-    align: usize,
-    /// (field, type as written in the doc, offset, size)
-    fields: Vec<(&'static str, &'static str, usize, usize)>,
-}
-
-/// `layout!(T { field: "type", … })`: offsets from `offset_of!`, sizes from a
-/// default value's field.
-macro_rules! layout {
-    ($t:ident { $($f:ident : $ty:literal),* $(,)? }) => {{
-        let v = $t::default();
-        Layout {
-            name: stringify!($t),
-            // SAFETY: only reads the name the derive wrote.
-            type_name: unsafe { <$t as ZeroCopySend>::type_name() },
-            size: size_of::<$t>(),
-            align: align_of::<$t>(),
-            fields: vec![$((stringify!($f), $ty, offset_of!($t, $f), std::mem::size_of_val(&v.$f))),*],
-        }
-    }};
-}
-
-fn layouts() -> Vec<Layout> {
-    vec![
-        layout!(Stamps {
-            state_ns: "u64",
-            planner_ns: "u64",
-            ik_ns: "u64",
-            safety_ns: "u64",
-            lead_state_ns: "u64"
-        }),
-        layout!(StateHeader {
-            cycle: "u64",
-            run_cycle: "i64",
-            phase: "u32",
-            links: "u32",
-            cycles_since_disturbance: "u32",
-            flags: "u32",
-            config_hash: "u64",
-            task_hash: "u64",
-            next_tick_ns: "u64",
-            stamps: "Stamps",
-        }),
-        layout!(SetpointMsg {
-            cycle: "u64",
-            since_cycle: "u64",
-            run_cycle: "i64",
-            config_hash: "u64",
-            stamps: "Stamps",
-            flags: "u32",
-            stage: "u32",
-            position: "[f64; 2]",
-            velocity: "[f64; 2]",
-            acceleration: "[f64; 2]",
-            arc_links: "u32",
-            line_links: "u32",
-            order: "u32",
-            mirrored: "u32",
-            line: "[f64; 3]",
-            bend: "[f64; 3]",
-            compute_ns: "u64",
-        }),
-        layout!(ReferenceHeader {
-            cycle: "u64",
-            since_cycle: "u64",
-            run_cycle: "i64",
-            config_hash: "u64",
-            stamps: "Stamps",
-            links: "u32",
-            flags: "u32",
-            solver: "u32",
-            _reserved: "u32",
-            compute_ns: "u64",
-        }),
-        layout!(CommandHeader {
-            cycle: "u64",
-            state_cycle: "u64",
-            since_cycle: "u64",
-            run_cycle: "i64",
-            config_hash: "u64",
-            stamps: "Stamps",
-            links: "u32",
-            flags: "u32",
-            compute_ns: "u64",
-        }),
-        layout!(TrackingMsg {
-            cycle: "u64",
-            run_cycle: "i64",
-            tip: "[f64; 2]",
-            target: "[f64; 2]",
-            error_m: "f64",
-            state_ns: "u64",
-            stage: "u32",
-            undisturbed: "u32",
-        }),
-        layout!(TraceHeader {
-            cycle: "u64",
-            run_cycle: "i64",
-            t_s: "f64",
-            tip: "[f64; 2]",
-            clearance_m: "f64",
-            self_clearance_m: "f64",
-            end_to_end_ns: "u64",
-            command_age: "u64",
-            speed_ratio: "f64",
-            accel_ratio: "f64",
-            links: "u32",
-            flags: "u32",
-            cycles_since_disturbance: "u32",
-            _reserved: "u32",
-            state_ns: "u64",
-        }),
-    ]
-}
 
 /// The rows of the markdown table that follows the first line starting with `heading`.
 fn table_after<'a>(heading: &str) -> Vec<Vec<&'a str>> {
@@ -170,8 +47,8 @@ fn the_document_carries_the_protocol_version() {
 
 #[test]
 fn every_message_is_documented_field_by_field() {
-    let fields_sum_to_size = |l: &Layout| l.fields.iter().map(|f| f.3).sum::<usize>() == l.size;
-    for l in layouts() {
+    let fields_sum_to_size = |l: &Layout| l.fields.iter().map(|f| f.size).sum::<usize>() == l.size;
+    for l in layout::all() {
         // A field added to the struct but not here changes the size.
         assert!(
             fields_sum_to_size(&l),
@@ -188,7 +65,7 @@ fn every_message_is_documented_field_by_field() {
         let expected: Vec<String> = l
             .fields
             .iter()
-            .map(|(f, t, o, s)| format!("| `{f}` | `{t}` | {o} | {s} |"))
+            .map(|f| format!("| `{}` | `{}` | {} | {} |", f.name, f.ty, f.offset, f.size))
             .collect();
         let got: Vec<String> = rows
             .iter()
