@@ -3,13 +3,15 @@
 //! name their payload's parts (`/planner/tracking` is the planner's own tip
 //! error, state by state); derived channels carry one plottable value per
 //! field. Non-finite numbers are written as `null` (JSON has no NaN).
+//!
+//! Each JSON form is declared once, field by field with its description
+//! (`json_form!`): the struct that is serialised and its schema come from
+//! that one list. [`Channel::wire`] says how a wire channel's form covers its
+//! bus message, and the tests check it against `bus::messages::layout`, so a
+//! field added to a bus message fails them until the recorder records it or
+//! says why not.
 
-use serde::{Deserialize, Serialize};
 use serde_json::{json, Map, Value};
-
-use bus::messages::{
-    CommandHeader, ReferenceHeader, SetpointMsg, Stamps, StateHeader, TraceHeader, TrackingMsg,
-};
 
 /// Message encoding of every channel (MCAP's well-known name).
 pub const MESSAGE_ENCODING: &str = "json";
@@ -28,6 +30,17 @@ pub enum Channel {
     Latency,
     Qp,
     Margins,
+}
+
+/// How a wire channel's JSON form covers its bus message: every field of
+/// `message` is in the form under its own name except those `left_out`, and
+/// the form adds `payload`, the message's joint data by part.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Wire {
+    /// The bus message's struct (`StateHeader`).
+    pub message: &'static str,
+    pub left_out: &'static [&'static str],
+    pub payload: &'static [&'static str],
 }
 
 impl Channel {
@@ -74,466 +87,308 @@ impl Channel {
         format!("polyarm.v{}.{name}", bus::messages::PROTOCOL_VERSION)
     }
 
+    /// The fields of the channel's JSON form, in order.
+    pub(crate) fn fields(self) -> &'static [Field] {
+        match self {
+            Channel::State => StateJson::FIELDS,
+            Channel::Setpoint => SetpointJson::FIELDS,
+            Channel::Reference => ReferenceJson::FIELDS,
+            Channel::Command => CommandJson::FIELDS,
+            Channel::Trace => TraceJson::FIELDS,
+            Channel::Tracking => TrackingJson::FIELDS,
+            Channel::Latency => LatencyJson::FIELDS,
+            Channel::Qp => QpJson::FIELDS,
+            Channel::Margins => MarginsJson::FIELDS,
+        }
+    }
+
     /// The JSON Schema of the channel's messages.
     pub fn schema(self) -> Value {
-        use Kind::*;
-        let fields: &[(&str, Kind, &str)] = match self {
-            Channel::State => &[
-                ("cycle", Int, "arm_sim tick"),
-                ("run_cycle", Int, "task cycle r (−1: warm-up)"),
-                ("phase", Int, "0 warm-up, 1 running, 2 done"),
-                ("links", Int, "n"),
-                ("cycles_since_disturbance", Int, ""),
-                ("flags", Int, "state_flags"),
-                ("next_tick_ns", Int, ""),
-                ("stamps", Stamps, ""),
-                ("q", Array, "joint angles, rad"),
-                ("qd", Array, "joint rates, rad/s"),
-            ],
-            Channel::Setpoint => &[
-                ("cycle", Int, ""),
-                ("run_cycle", Int, "task cycle r it is for"),
-                ("flags", Int, ""),
-                ("stage", Int, ""),
-                ("stamps", Stamps, ""),
-                ("position", Xy, "tip at (r + 1)·dt, m"),
-                ("velocity", Xy, "m/s"),
-                ("acceleration", Xy, "m/s²"),
-                ("arc_links", Int, "m"),
-                ("line_links", Int, "k"),
-                ("order", Int, "0 arc first, 1 line first"),
-                ("mirrored", Int, ""),
-                ("line", Array, "θ_rk and its rate, acceleration"),
-                ("bend", Array, "bend of link m + 1, rate, acceleration"),
-                ("compute_ns", Int, "planner time"),
-            ],
-            Channel::Reference => &[
-                ("cycle", Int, ""),
-                ("run_cycle", Int, ""),
-                ("flags", Int, ""),
-                ("solver", Int, "0 polygon, 1 pinv, 100+: external"),
-                ("compute_ns", Int, "IK time"),
-                ("stamps", Stamps, ""),
-                ("q_ref", Array, "rad"),
-                ("qd_ref", Array, "rad/s"),
-                ("qdd_ref", Array, "rad/s²"),
-            ],
-            Channel::Command => &[
-                ("cycle", Int, ""),
-                (
-                    "state_cycle",
-                    Int,
-                    "state the limit rows were built against",
-                ),
-                ("since_cycle", Int, ""),
-                ("run_cycle", Int, ""),
-                ("flags", Int, "1 done, 4 stale, 8 fallback, 16 QP active"),
-                ("compute_ns", Int, "safety time"),
-                ("stamps", Stamps, ""),
-                ("qd_cmd", Array, "rad/s"),
-            ],
-            Channel::Trace => &[
-                ("cycle", Int, "the state this tick produced"),
-                ("run_cycle", Int, ""),
-                ("t_s", Num, "time since the loop closed, s"),
-                ("tip", Xy, "m"),
-                ("clearance_m", Num, "to the nearest obstacle (null: none)"),
-                (
-                    "self_clearance_m",
-                    Num,
-                    "between non-adjacent links (null: not checked)",
-                ),
-                ("end_to_end_ns", Int, "state to command arrival (0: none)"),
-                ("command_age", Int, "cycles"),
-                ("speed_ratio", Num, "max |q̇_i|/q̇_max,i"),
-                ("accel_ratio", Num, "max |q̈_i|/q̈_max,i"),
-                ("flags", Int, "state_flags"),
-                ("cycles_since_disturbance", Int, ""),
-                ("q", Array, "rad"),
-                ("qd", Array, "rad/s"),
-                ("qdd", Array, "rad/s²"),
-                ("qd_applied", Array, "rad/s: the command, or a brake"),
-            ],
-            Channel::Tracking => &[
-                ("cycle", Int, "the state's"),
-                ("run_cycle", Int, "the state's task cycle r"),
-                ("tip", Xy, "m"),
-                ("target", Xy, "the planned tip at r·dt, m"),
-                ("error_m", Num, "|tip − target|"),
-                ("stage", Int, ""),
-                ("undisturbed", Bool, "no disturbance in the last 50 cycles"),
-            ],
-            Channel::Latency => &[
-                ("cycle", Int, "the command's pipeline cycle"),
-                ("state_to_planner_us", Num, "lead state to setpoint"),
-                ("planner_to_ik_us", Num, ""),
-                (
-                    "ik_to_safety_us",
-                    Num,
-                    "includes the wait for the state (lead)",
-                ),
-                ("state_to_command_us", Num, "state to command sent"),
-            ],
-            Channel::Qp => &[
-                ("cycle", Int, ""),
-                ("run_cycle", Int, ""),
-                ("qp_active", Int, "1: a limit row changed the reference"),
-                ("stale", Int, "1: braking for lack of a reference"),
-                ("fallback", Int, "1: braking after a QP failure"),
-                ("safety_compute_us", Num, ""),
-            ],
-            Channel::Margins => &[
-                ("cycle", Int, ""),
-                ("speed_ratio", Num, "max |q̇_i|/q̇_max,i (1: at the limit)"),
-                ("accel_ratio", Num, "max |q̈_i|/q̈_max,i"),
-                (
-                    "position_margin_rad",
-                    Num,
-                    "min distance of a joint to its range's ends",
-                ),
-                ("clearance_m", Num, ""),
-                ("self_clearance_m", Num, ""),
-            ],
-        };
-        let mut props = Map::new();
-        for (name, kind, doc) in fields {
-            let mut s = kind.schema();
-            if !doc.is_empty() {
-                s["description"] = json!(doc);
-            }
-            props.insert((*name).to_string(), s);
-        }
         json!({
             "title": self.schema_name(),
             "type": "object",
-            "properties": props,
+            "properties": properties(self.fields()),
+        })
+    }
+
+    /// The bus message a wire channel records (`None` for a derived channel).
+    /// Left out: the hashes (they identify the configuration and the task,
+    /// which `polyarm run` attaches to the file whole); `links` (the length
+    /// of each payload part); `state_ns` (the message's log time); `_reserved`
+    /// (padding).
+    pub fn wire(self) -> Option<Wire> {
+        let (message, left_out, payload): (&str, &[&str], &[&str]) = match self {
+            Channel::State => ("StateHeader", &["config_hash", "task_hash"], &["q", "qd"]),
+            // `since_cycle` equals `cycle` in a setpoint.
+            Channel::Setpoint => ("SetpointMsg", &["since_cycle", "config_hash"], &[]),
+            // `since_cycle` is the setpoint's.
+            Channel::Reference => (
+                "ReferenceHeader",
+                &["since_cycle", "config_hash", "links", "_reserved"],
+                &["q_ref", "qd_ref", "qdd_ref"],
+            ),
+            Channel::Command => ("CommandHeader", &["config_hash", "links"], &["qd_cmd"]),
+            Channel::Trace => (
+                "TraceHeader",
+                &["links", "_reserved", "state_ns"],
+                &["q", "qd", "qdd", "qd_applied"],
+            ),
+            Channel::Tracking => ("TrackingMsg", &["state_ns"], &[]),
+            Channel::Latency | Channel::Qp | Channel::Margins => return None,
+        };
+        Some(Wire {
+            message,
+            left_out,
+            payload,
         })
     }
 }
 
-enum Kind {
+/// The schema's `properties`: each field's schema, with its description.
+fn properties(fields: &[Field]) -> Value {
+    let mut props = Map::new();
+    for f in fields {
+        let mut s = f.kind.schema();
+        if !f.doc.is_empty() {
+            s["description"] = json!(f.doc);
+        }
+        props.insert(f.name.to_string(), s);
+    }
+    Value::Object(props)
+}
+
+/// One field of a JSON form: its name, what its schema says it is, and its
+/// description (also the field's doc comment).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Field {
+    pub name: &'static str,
+    pub kind: Kind,
+    pub doc: &'static str,
+}
+
+/// What a field's schema says it is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Kind {
     Int,
+    /// A number, or `null` where it was not finite.
     Num,
     Bool,
+    /// An array of numbers (or `null`s).
     Array,
     Xy,
     Stamps,
 }
 
 impl Kind {
-    fn schema(&self) -> Value {
-        let num = json!({"type": ["number", "null"]});
+    fn schema(self) -> Value {
         match self {
             Kind::Int => json!({"type": "integer"}),
-            Kind::Num => num,
+            Kind::Num => json!({"type": ["number", "null"]}),
             Kind::Bool => json!({"type": "boolean"}),
-            Kind::Array => json!({"type": "array", "items": num}),
-            Kind::Xy => json!({"type": "object", "properties": {"x": num, "y": num}}),
+            Kind::Array => json!({"type": "array", "items": Kind::Num.schema()}),
+            Kind::Xy => json!({"type": "object", "properties": properties(Xy::FIELDS)}),
             Kind::Stamps => {
-                let int = json!({"type": "integer"});
-                json!({"type": "object", "properties": {
-                    "state_ns": int, "planner_ns": int, "ik_ns": int,
-                    "safety_ns": int, "lead_state_ns": int}})
+                json!({"type": "object", "properties": properties(StampsJson::FIELDS)})
             }
         }
     }
 }
 
-/// A point in the plane, as Foxglove plots it (`.x`, `.y`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct Xy {
-    pub x: f64,
-    pub y: f64,
+/// The [`Kind`] of each Rust type a JSON form's field has.
+trait JsonKind {
+    const KIND: Kind;
 }
 
-impl From<[f64; 2]> for Xy {
-    fn from(v: [f64; 2]) -> Self {
-        Xy { x: v[0], y: v[1] }
+macro_rules! json_kind {
+    ($kind:ident: $($t:ty),*) => { $(impl JsonKind for $t { const KIND: Kind = Kind::$kind; })* };
+}
+json_kind!(Int: u8, u32, u64, i64);
+json_kind!(Num: f64, Option<f64>);
+json_kind!(Bool: bool);
+json_kind!(Array: Vec<f64>);
+json_kind!(Xy: Xy);
+json_kind!(Stamps: StampsJson);
+
+impl<const N: usize> JsonKind for [f64; N] {
+    const KIND: Kind = Kind::Array;
+}
+
+/// `json_form! { #[…] pub struct Name { field: Type = "description", … } }`
+/// (the description is optional): the struct, serialised in field order with
+/// each description as the field's doc, and `Name::FIELDS`, the schema's
+/// properties, from one list.
+macro_rules! json_form {
+    (
+        $(#[$m:meta])*
+        pub struct $name:ident { $($f:ident: $t:ty $(= $doc:literal)?),* $(,)? }
+    ) => {
+        $(#[$m])*
+        #[derive(::serde::Serialize, ::serde::Deserialize)]
+        pub struct $name {
+            $($(#[doc = $doc])? pub $f: $t,)*
+        }
+
+        impl $name {
+            /// The fields, in order, as the schema describes them.
+            pub(crate) const FIELDS: &'static [$crate::channels::Field] = &[$($crate::channels::Field {
+                name: stringify!($f),
+                kind: <$t as $crate::channels::JsonKind>::KIND,
+                doc: concat!($($doc)?),
+            }),*];
+        }
+    };
+}
+
+mod forms;
+pub use forms::{
+    CommandJson, LatencyJson, MarginsJson, QpJson, ReferenceJson, SetpointJson, StampsJson,
+    StateJson, TraceJson, TrackingJson, Xy,
+};
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeSet;
+
+    use bus::messages::{
+        layout, CommandHeader, ReferenceHeader, SetpointMsg, StateHeader, TraceHeader, TrackingMsg,
+    };
+    use serde::Serialize;
+
+    use super::*;
+    use crate::derive::Deriver;
+
+    /// Whether a bus field of type `ty` may be recorded as `kind`.
+    fn records_as(ty: &str, kind: Kind) -> bool {
+        matches!(
+            (ty, kind),
+            ("u32" | "u64" | "i64", Kind::Int)
+                | ("u32", Kind::Bool)
+                | ("f64", Kind::Num)
+                | ("[f64; 2]", Kind::Xy)
+                | ("[f64; 3]", Kind::Array)
+                | ("Stamps", Kind::Stamps)
+        )
     }
-}
 
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct StampsJson {
-    pub state_ns: u64,
-    pub planner_ns: u64,
-    pub ik_ns: u64,
-    pub safety_ns: u64,
-    pub lead_state_ns: u64,
-}
+    fn names(fields: &[Field]) -> BTreeSet<&'static str> {
+        fields.iter().map(|f| f.name).collect()
+    }
 
-impl From<Stamps> for StampsJson {
-    fn from(s: Stamps) -> Self {
-        StampsJson {
-            state_ns: s.state_ns,
-            planner_ns: s.planner_ns,
-            ik_ns: s.ik_ns,
-            safety_ns: s.safety_ns,
-            lead_state_ns: s.lead_state_ns,
+    /// Every field of a wire channel's bus message is recorded under its own
+    /// name with a matching kind, or listed as left out; the rest is payload.
+    #[test]
+    fn each_wire_channel_covers_its_bus_message() {
+        for c in Channel::ALL {
+            let Some(w) = c.wire() else { continue };
+            let l = layout::of(w.message).unwrap_or_else(|| panic!("no bus message {}", w.message));
+            let fields = c.fields();
+            let mut want = BTreeSet::new();
+            for bf in &l.fields {
+                if w.left_out.contains(&bf.name) {
+                    continue;
+                }
+                let f = fields
+                    .iter()
+                    .find(|f| f.name == bf.name)
+                    .unwrap_or_else(|| {
+                        panic!(
+                            "{}: {}.{} is neither recorded nor left out",
+                            c.topic(),
+                            w.message,
+                            bf.name
+                        )
+                    });
+                assert!(
+                    records_as(&bf.ty, f.kind),
+                    "{}: {} ({}) recorded as {:?}",
+                    c.topic(),
+                    bf.name,
+                    bf.ty,
+                    f.kind
+                );
+                want.insert(bf.name);
+            }
+            for name in w.left_out {
+                assert!(
+                    l.field(name).is_some(),
+                    "{}: no field {name} to leave out",
+                    c.topic()
+                );
+            }
+            for name in w.payload {
+                assert!(
+                    l.field(name).is_none(),
+                    "{}: payload {name} is a header field",
+                    c.topic()
+                );
+                want.insert(name);
+            }
+            assert_eq!(names(fields), want, "{}", c.topic());
         }
     }
-}
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct StateJson {
-    pub cycle: u64,
-    pub run_cycle: i64,
-    pub phase: u32,
-    pub links: u32,
-    pub cycles_since_disturbance: u32,
-    pub flags: u32,
-    pub next_tick_ns: u64,
-    pub stamps: StampsJson,
-    pub q: Vec<f64>,
-    pub qd: Vec<f64>,
-}
-
-impl StateJson {
-    pub fn new(h: &StateHeader, p: &[f64]) -> Self {
-        let n = (p.len() / 2).min(h.links as usize);
-        StateJson {
-            cycle: h.cycle,
-            run_cycle: h.run_cycle,
-            phase: h.phase,
-            links: h.links,
-            cycles_since_disturbance: h.cycles_since_disturbance,
-            flags: h.flags,
-            next_tick_ns: h.next_tick_ns,
-            stamps: h.stamps.into(),
-            q: p[..n].to_vec(),
-            qd: p[n..2 * n].to_vec(),
-        }
+    #[test]
+    fn the_stamps_are_recorded_field_by_field() {
+        let l = layout::of("Stamps").unwrap();
+        let bus: Vec<&str> = l.fields.iter().map(|f| f.name).collect();
+        let json: Vec<&str> = StampsJson::FIELDS.iter().map(|f| f.name).collect();
+        assert_eq!(json, bus);
+        assert!(StampsJson::FIELDS.iter().all(|f| f.kind == Kind::Int));
     }
-}
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct SetpointJson {
-    pub cycle: u64,
-    pub run_cycle: i64,
-    pub flags: u32,
-    pub stage: u32,
-    pub stamps: StampsJson,
-    pub position: Xy,
-    pub velocity: Xy,
-    pub acceleration: Xy,
-    pub arc_links: u32,
-    pub line_links: u32,
-    pub order: u32,
-    pub mirrored: u32,
-    pub line: [f64; 3],
-    pub bend: [f64; 3],
-    pub compute_ns: u64,
-}
-
-impl SetpointJson {
-    pub fn new(m: &SetpointMsg) -> Self {
-        SetpointJson {
-            cycle: m.cycle,
-            run_cycle: m.run_cycle,
-            flags: m.flags,
-            stage: m.stage,
-            stamps: m.stamps.into(),
-            position: m.position.into(),
-            velocity: m.velocity.into(),
-            acceleration: m.acceleration.into(),
-            arc_links: m.arc_links,
-            line_links: m.line_links,
-            order: m.order,
-            mirrored: m.mirrored,
-            line: m.line,
-            bend: m.bend,
-            compute_ns: m.compute_ns,
+    fn keys<T: Serialize>(m: &T) -> BTreeSet<String> {
+        match serde_json::to_value(m).unwrap() {
+            Value::Object(o) => o.keys().cloned().collect(),
+            v => panic!("not an object: {v}"),
         }
     }
 
-    /// The wire message again (fields the JSON form leaves out are 0).
-    pub fn to_msg(&self) -> SetpointMsg {
-        SetpointMsg {
-            cycle: self.cycle,
-            since_cycle: self.cycle,
-            run_cycle: self.run_cycle,
-            config_hash: 0,
-            stamps: Stamps {
-                state_ns: self.stamps.state_ns,
-                planner_ns: self.stamps.planner_ns,
-                ik_ns: self.stamps.ik_ns,
-                safety_ns: self.stamps.safety_ns,
-                lead_state_ns: self.stamps.lead_state_ns,
-            },
-            flags: self.flags,
-            stage: self.stage,
-            position: [self.position.x, self.position.y],
-            velocity: [self.velocity.x, self.velocity.y],
-            acceleration: [self.acceleration.x, self.acceleration.y],
-            arc_links: self.arc_links,
-            line_links: self.line_links,
-            order: self.order,
-            mirrored: self.mirrored,
-            line: self.line,
-            bend: self.bend,
-            compute_ns: self.compute_ns,
+    /// A serialised message has exactly the keys its schema describes.
+    #[test]
+    fn each_message_serialises_to_its_schema_keys() {
+        let links = |n: u32| StateHeader {
+            links: n,
+            ..Default::default()
+        };
+        let command = CommandHeader::default();
+        let trace = TraceHeader::default();
+        let serialised = [
+            (Channel::State, keys(&StateJson::new(&links(1), &[0.0; 2]))),
+            (
+                Channel::Setpoint,
+                keys(&SetpointJson::new(&SetpointMsg::default())),
+            ),
+            (
+                Channel::Reference,
+                keys(&ReferenceJson::new(&ReferenceHeader::default(), &[])),
+            ),
+            (Channel::Command, keys(&CommandJson::new(&command, &[]))),
+            (Channel::Trace, keys(&TraceJson::new(&trace, &[]))),
+            (
+                Channel::Tracking,
+                keys(&TrackingJson::new(&TrackingMsg::default())),
+            ),
+            (Channel::Latency, keys(&Deriver::latency(&command))),
+            (Channel::Qp, keys(&Deriver::qp(&command))),
+            (
+                Channel::Margins,
+                keys(&Deriver::new(vec![], vec![]).margins(&trace, &[])),
+            ),
+        ];
+        assert_eq!(serialised.len(), Channel::ALL.len());
+        for (c, got) in serialised {
+            let schema = c.schema();
+            let want: BTreeSet<String> = schema["properties"]
+                .as_object()
+                .unwrap()
+                .keys()
+                .cloned()
+                .collect();
+            assert_eq!(got, want, "{}", c.topic());
         }
+        assert_eq!(
+            keys(&Xy::default()),
+            names(Xy::FIELDS).into_iter().map(String::from).collect()
+        );
     }
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct ReferenceJson {
-    pub cycle: u64,
-    pub run_cycle: i64,
-    pub flags: u32,
-    pub solver: u32,
-    pub compute_ns: u64,
-    pub stamps: StampsJson,
-    pub q_ref: Vec<f64>,
-    pub qd_ref: Vec<f64>,
-    pub qdd_ref: Vec<f64>,
-}
-
-impl ReferenceJson {
-    pub fn new(h: &ReferenceHeader, p: &[f64]) -> Self {
-        let n = (p.len() / 3).min(h.links as usize);
-        ReferenceJson {
-            cycle: h.cycle,
-            run_cycle: h.run_cycle,
-            flags: h.flags,
-            solver: h.solver,
-            compute_ns: h.compute_ns,
-            stamps: h.stamps.into(),
-            q_ref: p[..n].to_vec(),
-            qd_ref: p[n..2 * n].to_vec(),
-            qdd_ref: p[2 * n..3 * n].to_vec(),
-        }
-    }
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct CommandJson {
-    pub cycle: u64,
-    pub state_cycle: u64,
-    pub since_cycle: u64,
-    pub run_cycle: i64,
-    pub flags: u32,
-    pub compute_ns: u64,
-    pub stamps: StampsJson,
-    pub qd_cmd: Vec<f64>,
-}
-
-impl CommandJson {
-    pub fn new(h: &CommandHeader, p: &[f64]) -> Self {
-        let n = p.len().min(h.links as usize);
-        CommandJson {
-            cycle: h.cycle,
-            state_cycle: h.state_cycle,
-            since_cycle: h.since_cycle,
-            run_cycle: h.run_cycle,
-            flags: h.flags,
-            compute_ns: h.compute_ns,
-            stamps: h.stamps.into(),
-            qd_cmd: p[..n].to_vec(),
-        }
-    }
-}
-
-/// `/arm/trace`: one per running tick. Reading it back gives the CSV and the figures.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct TraceJson {
-    pub cycle: u64,
-    pub run_cycle: i64,
-    pub t_s: f64,
-    pub tip: Xy,
-    /// `null` in the file: none.
-    pub clearance_m: Option<f64>,
-    pub self_clearance_m: Option<f64>,
-    pub end_to_end_ns: u64,
-    pub command_age: u64,
-    pub speed_ratio: f64,
-    pub accel_ratio: f64,
-    pub flags: u32,
-    pub cycles_since_disturbance: u32,
-    pub q: Vec<f64>,
-    pub qd: Vec<f64>,
-    pub qdd: Vec<f64>,
-    pub qd_applied: Vec<f64>,
-}
-
-fn finite(v: f64) -> Option<f64> {
-    v.is_finite().then_some(v)
-}
-
-impl TraceJson {
-    pub fn new(h: &TraceHeader, p: &[f64]) -> Self {
-        let n = (p.len() / 4).min(h.links as usize);
-        TraceJson {
-            cycle: h.cycle,
-            run_cycle: h.run_cycle,
-            t_s: h.t_s,
-            tip: h.tip.into(),
-            clearance_m: finite(h.clearance_m),
-            self_clearance_m: finite(h.self_clearance_m),
-            end_to_end_ns: h.end_to_end_ns,
-            command_age: h.command_age,
-            speed_ratio: h.speed_ratio,
-            accel_ratio: h.accel_ratio,
-            flags: h.flags,
-            cycles_since_disturbance: h.cycles_since_disturbance,
-            q: p[..n].to_vec(),
-            qd: p[n..2 * n].to_vec(),
-            qdd: p[2 * n..3 * n].to_vec(),
-            qd_applied: p[3 * n..4 * n].to_vec(),
-        }
-    }
-}
-
-/// `/planner/tracking`: the planner's own measure, state by state.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct TrackingJson {
-    pub cycle: u64,
-    pub run_cycle: i64,
-    pub tip: Xy,
-    pub target: Xy,
-    pub error_m: f64,
-    pub stage: u32,
-    pub undisturbed: bool,
-}
-
-impl TrackingJson {
-    pub fn new(m: &TrackingMsg) -> Self {
-        TrackingJson {
-            cycle: m.cycle,
-            run_cycle: m.run_cycle,
-            tip: m.tip.into(),
-            target: m.target.into(),
-            error_m: m.error_m,
-            stage: m.stage,
-            undisturbed: m.undisturbed != 0,
-        }
-    }
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct LatencyJson {
-    pub cycle: u64,
-    pub state_to_planner_us: f64,
-    pub planner_to_ik_us: f64,
-    pub ik_to_safety_us: f64,
-    pub state_to_command_us: f64,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct QpJson {
-    pub cycle: u64,
-    pub run_cycle: i64,
-    pub qp_active: u8,
-    pub stale: u8,
-    pub fallback: u8,
-    pub safety_compute_us: f64,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct MarginsJson {
-    pub cycle: u64,
-    pub speed_ratio: f64,
-    pub accel_ratio: f64,
-    pub position_margin_rad: f64,
-    pub clearance_m: Option<f64>,
-    pub self_clearance_m: Option<f64>,
 }
