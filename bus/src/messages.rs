@@ -2,7 +2,8 @@
 //! with a type name that carries the protocol version: iceoryx2 compares type
 //! names and layouts, so a definition that differs is refused as
 //! IncompatibleTypes. `docs/protocol.md` lists every field, and
-//! `bus/tests/protocol.rs` checks the two against each other.
+//! `bus/tests/protocol.rs` checks the two against each other through
+//! [`layout`], which the Python example's and the recorder's tests read too.
 //!
 //! Joint data travels as `[f64]` slices sized by n, with these types as the
 //! iceoryx2 user header; the setpoint does not scale with n and is a plain struct.
