@@ -2,6 +2,8 @@
 
 Each `type_name()` is the name the Rust side registers; iceoryx2 compares it,
 the size and the alignment, and refuses a mismatch as incompatible types.
+`bus/tests/python_example.rs` reads this file as text and checks each class's
+fields (name, order, type), type name and checked size against the Rust struct.
 """
 
 import ctypes
