@@ -142,7 +142,7 @@ impl Recording {
     }
 }
 
-/// Writes the traces as the CSV `joints.csv` used to be: t, q, q̇, q̈, tip,
+/// Writes the traces as the CSV of `polyarm export --csv`: t, q, q̇, q̈, tip,
 /// the command applied, clearances, end-to-end latency and command age.
 ///
 /// # Errors
