@@ -1,32 +1,17 @@
 //! `polyarm`: launches, supervises and measures the polyarm stack, and starts
 //! itself in any node role so that `cargo run --release` needs nothing else built.
 
-// serde_json's json! macro recurses once per key; the summary has many.
-#![recursion_limit = "512"]
-
 use std::ffi::OsString;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
-mod bench_cmd;
-mod bench_report;
-mod bench_ring;
-mod chaos_cmd;
-mod claims_cmd;
-mod figures;
-mod footprint;
+mod clean_cmd;
 mod ik_cmd;
 mod record_cmd;
 mod replay_cmd;
 mod replay_live;
-mod ring;
-mod rt_load;
-mod run_cmd;
 mod search_cmd;
-mod split_args;
-mod summary;
-mod supervisor;
 mod top_cmd;
 
 #[derive(Debug, Parser)]
@@ -46,11 +31,11 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Run the four-process stack on a task (the default command).
-    Run(run_cmd::RunArgs),
+    Run(launch::RunArgs),
     /// Latency of the stack against a copy-forward floor pipeline, per rate, n, IK and wait strategy.
-    Bench(bench_cmd::BenchArgs),
+    Bench(bench::latency::BenchArgs),
     /// Fault matrix: stall (SIGSTOP/SIGCONT) or kill each process of a running stack at random moments.
-    Chaos(chaos_cmd::ChaosArgs),
+    Chaos(bench::chaos::ChaosArgs),
     /// Record every message of a running stack into an MCAP file.
     Record(record_cmd::RecordArgs),
     /// Export a recording (`run.mcap`) as CSV.
@@ -64,7 +49,7 @@ enum Command {
     /// The planner's stage search alone, with its cost (`--compare`: against the arc-first search).
     Search(search_cmd::SearchArgs),
     /// Measure the paper's claims for its network against the exact inverse and the pseudo-inverse.
-    Claims(claims_cmd::ClaimsArgs),
+    Claims(bench::claims::ClaimsArgs),
     /// Remove what a finished (or killed) stack left in /dev/shm and /tmp/iceoryx2.
     Clean {
         /// Namespace of the stack.
@@ -73,7 +58,7 @@ enum Command {
     },
     /// One end of the bench's raw two-hop ring (started by `polyarm bench`).
     #[command(hide = true)]
-    Ring(ring::RingArgs),
+    Ring(bench::ring::RingArgs),
     /// Run one process of the stack in this terminal (same as its own binary).
     Node {
         role: Role,
@@ -126,29 +111,18 @@ fn command() -> anyhow::Result<ExitCode> {
     }
     match cli.command {
         Some(Command::Ik(args)) => ik_cmd::run(args),
-        Some(Command::Claims(args)) => claims_cmd::run(args),
+        Some(Command::Claims(args)) => bench::claims::run(args),
         Some(Command::Search(args)) => search_cmd::run(args),
-        Some(Command::Bench(args)) => bench_cmd::run(args),
-        Some(Command::Chaos(args)) => chaos_cmd::run(args),
+        Some(Command::Bench(args)) => bench::latency::run(args),
+        Some(Command::Chaos(args)) => bench::chaos::run(args),
         Some(Command::Node { role, args }) => Ok(node(role, args)),
-        Some(Command::Ring(args)) => ring::run(args),
-        Some(Command::Run(args)) => run_cmd::run(args),
+        Some(Command::Ring(args)) => bench::ring::run(args),
+        Some(Command::Run(args)) => launch::run(args),
         Some(Command::Record(args)) => record_cmd::record(args),
         Some(Command::Export(args)) => record_cmd::export(args),
         Some(Command::Replay(args)) => replay_cmd::run(args),
         Some(Command::Top(args)) => top_cmd::run(args),
-        Some(Command::Clean { namespace }) => {
-            let c = bus::Namespace::local(&namespace).clean()?;
-            if c.alive > 0 {
-                eprintln!("namespace '{namespace}' has {} running node(s): removed only what dead nodes left ({})", c.alive, c.dead_removed);
-                return Ok(ExitCode::from(1));
-            }
-            println!(
-                "namespace '{namespace}': removed {} dead node(s), {} orphaned service config(s), global segment removed: {}",
-                c.dead_removed, c.orphaned_services, c.segment_removed
-            );
-            Ok(ExitCode::SUCCESS)
-        }
-        None => run_cmd::run(run_cmd::RunArgs::parse_from(["polyarm run"])),
+        Some(Command::Clean { namespace }) => clean_cmd::run(&namespace),
+        None => launch::run(launch::RunArgs::parse_from(["polyarm run"])),
     }
 }

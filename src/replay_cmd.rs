@@ -111,107 +111,170 @@ fn pct(v: &mut [f64], q: f64) -> f64 {
     v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
-pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
-    let rec = Recording::open(&args.file)?;
-    let text = |name: &str| -> anyhow::Result<String> {
-        String::from_utf8(rec.attachment(name)?).map_err(|e| anyhow!("{name}: {e}"))
-    };
-    let config = StackConfig::from_toml(&text("stack.toml")?).context("the recorded stack.toml")?;
-    let task = scene::TaskSpec::parse("task.toml", &text("task.toml")?)?;
-    let arm = Arm::new(config.links, config.link_length)?;
-    let scene = scene::Scene::new(&task, arm)?;
-    let n = arm.links();
-    let states: Vec<StateJson> = rec.messages(Channel::State)?;
-    let setpoints: Vec<SetpointJson> = rec.messages(Channel::Setpoint)?;
-    let references: Vec<ReferenceJson> = rec.messages(Channel::Reference)?;
-    let commands: Vec<CommandJson> = rec.messages(Channel::Command)?;
-    if setpoints.is_empty() || states.is_empty() {
-        anyhow::bail!("{}: no setpoints or states to replay", args.file.display());
-    }
-    let recorded_solver = references.first().map_or(u32::MAX, |r| r.solver);
-    let states_by_cycle: BTreeMap<u64, &StateJson> = states.iter().map(|s| (s.cycle, s)).collect();
-    // The first of every task cycle: a resent setpoint or reference repeats it.
-    let mut first_setpoint: BTreeMap<i64, &SetpointJson> = BTreeMap::new();
-    for s in &setpoints {
-        first_setpoint.entry(s.run_cycle).or_insert(s);
-    }
-    let mut first_reference: BTreeMap<i64, &ReferenceJson> = BTreeMap::new();
-    for r in &references {
-        first_reference.entry(r.run_cycle).or_insert(r);
+/// What a recording holds for a replay: the stack and task it ran, and the
+/// messages of the loop.
+struct Recorded {
+    config: StackConfig,
+    task_text: String,
+    arm: Arm,
+    scene: scene::Scene,
+    states: Vec<StateJson>,
+    setpoints: Vec<SetpointJson>,
+    references: Vec<ReferenceJson>,
+    commands: Vec<CommandJson>,
+}
+
+impl Recorded {
+    fn load(rec: &Recording, file: &std::path::Path) -> anyhow::Result<Self> {
+        let text = |name: &str| -> anyhow::Result<String> {
+            String::from_utf8(rec.attachment(name)?).map_err(|e| anyhow!("{name}: {e}"))
+        };
+        let config =
+            StackConfig::from_toml(&text("stack.toml")?).context("the recorded stack.toml")?;
+        let task_text = text("task.toml")?;
+        let task = scene::TaskSpec::parse("task.toml", &task_text)?;
+        let arm = Arm::new(config.links, config.link_length)?;
+        let scene = scene::Scene::new(&task, arm)?;
+        let states: Vec<StateJson> = rec.messages(Channel::State)?;
+        let setpoints: Vec<SetpointJson> = rec.messages(Channel::Setpoint)?;
+        let references: Vec<ReferenceJson> = rec.messages(Channel::Reference)?;
+        let commands: Vec<CommandJson> = rec.messages(Channel::Command)?;
+        if setpoints.is_empty() || states.is_empty() {
+            anyhow::bail!("{}: no setpoints or states to replay", file.display());
+        }
+        Ok(Self {
+            config,
+            task_text,
+            arm,
+            scene,
+            states,
+            setpoints,
+            references,
+            commands,
+        })
     }
 
-    let default_structure = Structure::arc(n, false)?;
-    let mut replayed: Replayed = BTreeMap::new();
-    let mut qp_recorded: BTreeMap<i64, bool> = BTreeMap::new();
-    for c in &commands {
+    /// The first setpoint and reference of every task cycle (a resent one repeats it).
+    fn firsts(&self) -> (BTreeMap<i64, &SetpointJson>, BTreeMap<i64, &ReferenceJson>) {
+        let mut first_setpoint: BTreeMap<i64, &SetpointJson> = BTreeMap::new();
+        for s in &self.setpoints {
+            first_setpoint.entry(s.run_cycle).or_insert(s);
+        }
+        let mut first_reference: BTreeMap<i64, &ReferenceJson> = BTreeMap::new();
+        for r in &self.references {
+            first_reference.entry(r.run_cycle).or_insert(r);
+        }
+        (first_setpoint, first_reference)
+    }
+}
+
+/// Whether the filter's QP was active, by task cycle, from fresh commands.
+fn qp_active<'a>(commands: impl IntoIterator<Item = &'a CommandJson>) -> BTreeMap<i64, bool> {
+    let mut qp: BTreeMap<i64, bool> = BTreeMap::new();
+    for c in commands {
         if c.flags & flags::STALE == 0 && c.run_cycle >= 0 {
-            qp_recorded
-                .entry(c.run_cycle)
+            qp.entry(c.run_cycle)
                 .or_insert(c.flags & flags::QP_ACTIVE != 0);
         }
     }
+    qp
+}
+
+/// What the replayed IK and filter did.
+struct Replay {
+    replayed: Replayed,
+    qp_replayed: BTreeMap<i64, bool>,
+    /// With `--realtime`: the live recording and the namespace it ran in.
+    live_file: Option<String>,
+    live_namespace: Option<String>,
+}
+
+/// Through live processes: the IK and safety read back from their recording.
+fn replay_live(rec: &Recording, input: &Recorded, args: &ReplayArgs) -> anyhow::Result<Replay> {
+    let dir = args.file.parent().unwrap_or(std::path::Path::new("."));
+    let (path, ns) = crate::replay_live::play(rec, &input.config, &input.task_text, args.ik, dir)?;
+    let live = Recording::open(&path)?;
+    let mut replayed: Replayed = BTreeMap::new();
+    for (_, r) in live.decode::<ReferenceJson>(Channel::Reference)? {
+        replayed.entry(r.run_cycle).or_insert_with(|| {
+            let values = [r.q_ref.as_slice(), &r.qd_ref, &r.qdd_ref].concat();
+            (values, r.compute_ns)
+        });
+    }
+    let commands = live.decode::<CommandJson>(Channel::Command)?;
+    Ok(Replay {
+        replayed,
+        qp_replayed: qp_active(commands.iter().map(|(_, c)| c)),
+        live_file: Some(path.display().to_string()),
+        live_namespace: Some(ns),
+    })
+}
+
+/// Offline: the setpoints through the IK, then the safety filter on the
+/// replayed references, against the recorded states.
+fn replay_offline(input: &Recorded, offline: &Offline<'_>, ik: IkSolver) -> anyhow::Result<Replay> {
+    let (arm, config, n) = (&input.arm, &input.config, input.arm.links());
+    let replayed = match ik {
+        IkSolver::Polygon => offline.solve(PolygonIk::new(arm)),
+        IkSolver::Pinv => offline.solve(PinvIk::new(arm)),
+        IkSolver::Nn => offline.solve(ik::NnIk::new(
+            arm,
+            ik::Network::for_arm(n, config.ik.nn_weights.as_deref())?,
+        )?),
+    };
+    let states_by_cycle: BTreeMap<u64, &StateJson> =
+        input.states.iter().map(|s| (s.cycle, s)).collect();
+    let mut filter = FilterCycle::new(config, *arm, input.scene.obstacles.clone())?;
+    let mut out = vec![0.0; n];
     let mut qp_replayed: BTreeMap<i64, bool> = BTreeMap::new();
-    let mut live_file = None;
-    let mut live_namespace = None;
-    if args.realtime {
-        let dir = args.file.parent().unwrap_or(std::path::Path::new("."));
-        let (path, ns) =
-            crate::replay_live::play(&rec, &config, &text("task.toml")?, args.ik, dir)?;
-        live_namespace = Some(ns);
-        let live = Recording::open(&path)?;
-        for (_, r) in live.decode::<ReferenceJson>(Channel::Reference)? {
-            replayed.entry(r.run_cycle).or_insert_with(|| {
-                let values = [r.q_ref.as_slice(), &r.qd_ref, &r.qdd_ref].concat();
-                (values, r.compute_ns)
-            });
+    for c in &input.commands {
+        if c.flags & flags::STALE != 0 || c.run_cycle < 0 {
+            continue;
         }
-        for (_, c) in live.decode::<CommandJson>(Channel::Command)? {
-            if c.flags & flags::STALE == 0 && c.run_cycle >= 0 {
-                qp_replayed
-                    .entry(c.run_cycle)
-                    .or_insert(c.flags & flags::QP_ACTIVE != 0);
-            }
-        }
-        live_file = Some(path.display().to_string());
+        let (Some(own), Some(now), Some((reference, _))) = (
+            states_by_cycle.get(&c.cycle),
+            states_by_cycle.get(&c.state_cycle),
+            replayed.get(&c.run_cycle),
+        ) else {
+            continue;
+        };
+        let outcome = filter.command(reference, &own.q, &now.q, &now.qd, &mut out);
+        let active = matches!(
+            outcome,
+            Outcome::Qp | Outcome::BoxActiveSet | Outcome::RowDual
+        );
+        qp_replayed.entry(c.run_cycle).or_insert(active);
+    }
+    Ok(Replay {
+        replayed,
+        qp_replayed,
+        live_file: None,
+        live_namespace: None,
+    })
+}
+
+pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
+    let rec = Recording::open(&args.file)?;
+    let input = Recorded::load(&rec, &args.file)?;
+    let (arm, n) = (input.arm, input.arm.links());
+    let recorded_solver = input.references.first().map_or(u32::MAX, |r| r.solver);
+    let (first_setpoint, first_reference) = input.firsts();
+    let default_structure = Structure::arc(n, false)?;
+    let qp_recorded = qp_active(&input.commands);
+    let replay = if args.realtime {
+        replay_live(&rec, &input, &args)?
     } else {
         let offline = Offline {
             first_setpoint: &first_setpoint,
             first_reference: &first_reference,
-            states: &states,
+            states: &input.states,
             default_structure,
-            gap_cycles: i64::from(config.deadline_cycles()),
-            dt: config.period_s(),
+            gap_cycles: i64::from(input.config.deadline_cycles()),
+            dt: input.config.period_s(),
         };
-        replayed = match args.ik {
-            IkSolver::Polygon => offline.solve(PolygonIk::new(&arm)),
-            IkSolver::Pinv => offline.solve(PinvIk::new(&arm)),
-            IkSolver::Nn => offline.solve(ik::NnIk::new(
-                &arm,
-                ik::Network::for_arm(n, config.ik.nn_weights.as_deref())?,
-            )?),
-        };
-        // The safety filter on the replayed references, against the recorded states.
-        let mut filter = FilterCycle::new(&config, arm, scene.obstacles.clone())?;
-        let mut out = vec![0.0; n];
-        for c in &commands {
-            if c.flags & flags::STALE != 0 || c.run_cycle < 0 {
-                continue;
-            }
-            let (Some(own), Some(now), Some((reference, _))) = (
-                states_by_cycle.get(&c.cycle),
-                states_by_cycle.get(&c.state_cycle),
-                replayed.get(&c.run_cycle),
-            ) else {
-                continue;
-            };
-            let outcome = filter.command(reference, &own.q, &now.q, &now.qd, &mut out);
-            let active = matches!(
-                outcome,
-                Outcome::Qp | Outcome::BoxActiveSet | Outcome::RowDual
-            );
-            qp_replayed.entry(c.run_cycle).or_insert(active);
-        }
-    }
+        replay_offline(&input, &offline, args.ik)?
+    };
+    let replayed = &replay.replayed;
 
     // Task cycles the recorded IK answered and the replayed one did not.
     let failed = first_reference
@@ -239,7 +302,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
             tip_err_recorded: tip_err(&recorded.q_ref, sp),
             tip_err_replayed: tip_err(&new[..n], sp),
             qp_recorded: qp_recorded.get(&r).copied(),
-            qp_replayed: qp_replayed.get(&r).copied(),
+            qp_replayed: replay.qp_replayed.get(&r).copied(),
             compute_recorded_ns: recorded.compute_ns,
             compute_replayed_ns: *ns,
         });
@@ -257,30 +320,58 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
             .unwrap_or(std::path::Path::new("."))
             .join(format!("replay-{}.csv", args.ik.name()))
     });
-    {
-        use std::io::Write;
-        let mut f = std::io::BufWriter::new(
-            std::fs::File::create(&out_path)
-                .with_context(|| format!("creating {}", out_path.display()))?,
-        );
-        writeln!(f, "run_cycle,joint_ref_diff_rad,tip_error_recorded_m,tip_error_replayed_m,qp_active_recorded,qp_active_replayed,ik_compute_recorded_ns,ik_compute_replayed_ns")?;
-        let b = |v: Option<bool>| v.map_or(String::new(), |v| u8::from(v).to_string());
-        for r in &rows {
-            writeln!(
-                f,
-                "{},{:.6e},{:.6e},{:.6e},{},{},{},{}",
-                r.run_cycle,
-                r.joint_diff,
-                r.tip_err_recorded,
-                r.tip_err_replayed,
-                b(r.qp_recorded),
-                b(r.qp_replayed),
-                r.compute_recorded_ns,
-                r.compute_replayed_ns
-            )?;
-        }
-        f.flush()?;
+    write_csv(&out_path, &rows)?;
+    let compared = Compared {
+        rows: &rows,
+        failed,
+        recorded_solver,
+        out_path: &out_path,
+        replay: &replay,
+    };
+    report(&args, &compared)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The per-cycle comparison as CSV.
+fn write_csv(out_path: &std::path::Path, rows: &[Row]) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut f = std::io::BufWriter::new(
+        std::fs::File::create(out_path)
+            .with_context(|| format!("creating {}", out_path.display()))?,
+    );
+    writeln!(f, "run_cycle,joint_ref_diff_rad,tip_error_recorded_m,tip_error_replayed_m,qp_active_recorded,qp_active_replayed,ik_compute_recorded_ns,ik_compute_replayed_ns")?;
+    let b = |v: Option<bool>| v.map_or(String::new(), |v| u8::from(v).to_string());
+    for r in rows {
+        writeln!(
+            f,
+            "{},{:.6e},{:.6e},{:.6e},{},{},{},{}",
+            r.run_cycle,
+            r.joint_diff,
+            r.tip_err_recorded,
+            r.tip_err_replayed,
+            b(r.qp_recorded),
+            b(r.qp_replayed),
+            r.compute_recorded_ns,
+            r.compute_replayed_ns
+        )?;
     }
+    f.flush()?;
+    Ok(())
+}
+
+/// The comparison of a replay with its recording.
+struct Compared<'a> {
+    rows: &'a [Row],
+    /// Task cycles the recorded IK answered and the replayed one did not.
+    failed: usize,
+    recorded_solver: u32,
+    out_path: &'a std::path::Path,
+    replay: &'a Replay,
+}
+
+/// The replay's summary, as JSON or as text.
+fn report(args: &ReplayArgs, c: &Compared<'_>) -> anyhow::Result<()> {
+    let (rows, out_path) = (c.rows, c.out_path);
     let col = |f: &dyn Fn(&Row) -> f64| rows.iter().map(f).collect::<Vec<f64>>();
     let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
     let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
@@ -290,7 +381,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     let mut c_new = col(&|r| r.compute_replayed_ns as f64);
     let count =
         |f: &dyn Fn(&Row) -> Option<bool>| rows.iter().filter(|r| f(r) == Some(true)).count();
-    let recorded_name = match recorded_solver {
+    let recorded_name = match c.recorded_solver {
         0 => "polygon".to_string(),
         1 => "pinv".to_string(),
         c => format!("solver {c}"),
@@ -300,7 +391,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         "recorded_ik": recorded_name,
         "replayed_ik": args.ik.name(),
         "cycles": rows.len(),
-        "unanswered_cycles": failed,
+        "unanswered_cycles": c.failed,
         "joint_ref_diff_rad": {"max": max(&diff), "rms": rms(&diff), "p50": pct(&mut diff.clone(), 0.5)},
         "tip_error_m": {
             "recorded": {"max": max(&te_rec), "rms": rms(&te_rec)},
@@ -313,8 +404,8 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         },
         "csv": out_path.display().to_string(),
         "mode": if args.realtime { "realtime" } else { "offline" },
-        "live_recording": live_file,
-        "live_namespace": live_namespace,
+        "live_recording": c.replay.live_file,
+        "live_namespace": c.replay.live_namespace,
     });
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
@@ -367,5 +458,5 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         );
         println!("  per cycle: {}", out_path.display());
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(())
 }

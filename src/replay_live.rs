@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use bus::messages::{Stamps, StateHeader};
+use bus::ports::{SetpointOutlet, SliceOutlet};
 use bus::time::now_ns;
 use config::IkSolver;
 use config::StackConfig;
@@ -56,6 +57,61 @@ fn wait_or_kill(child: &mut Child, limit: Duration) {
     let _ = child.wait();
 }
 
+/// The recorded states and setpoints in time order, from the first state on.
+fn events<'a>(
+    states: &'a [StateJson],
+    setpoints: &'a [SetpointJson],
+) -> anyhow::Result<Vec<(u64, Event<'a>)>> {
+    let first = states.first().context("no states to play")?.stamps.state_ns;
+    let mut events: Vec<(u64, Event)> = states
+        .iter()
+        .map(|s| (s.stamps.state_ns, Event::State(s)))
+        .chain(
+            setpoints
+                .iter()
+                .map(|s| (s.stamps.planner_ns, Event::Setpoint(s))),
+        )
+        .filter(|(t, _)| *t >= first)
+        .collect();
+    events.sort_by_key(|(t, _)| *t);
+    Ok(events)
+}
+
+/// The live replay's folder, `replay-<ik>-live`, and what it holds.
+struct LiveRun {
+    dir: PathBuf,
+    config: StackConfig,
+    config_path: PathBuf,
+    task_path: PathBuf,
+}
+
+impl LiveRun {
+    /// Writes the recorded stack (in namespace `name`, with `ik`) and task into the folder.
+    fn create(
+        config: &StackConfig,
+        task_toml: &str,
+        ik: IkSolver,
+        name: &str,
+        dir: &Path,
+    ) -> anyhow::Result<Self> {
+        let mut config = config.clone();
+        config.namespace = name.to_string();
+        config.ik.solver = ik;
+        let run = dir.join(format!("replay-{}-live", ik.name()));
+        std::fs::create_dir_all(&run).with_context(|| format!("creating {}", run.display()))?;
+        let config_path = run.join("stack.toml");
+        std::fs::write(&config_path, config.to_toml())?;
+        let task_path = run.join("task.toml");
+        std::fs::write(&task_path, task_toml)?;
+        Ok(Self {
+            dir: run,
+            config,
+            config_path,
+            task_path,
+        })
+    }
+}
+
 /// Plays `rec` through a live `ik` and safety in a namespace of its own;
 /// returns the new recording and the namespace.
 ///
@@ -70,30 +126,13 @@ pub fn play(
 ) -> anyhow::Result<(PathBuf, String)> {
     let states: Vec<StateJson> = rec.messages(Channel::State)?;
     let setpoints: Vec<SetpointJson> = rec.messages(Channel::Setpoint)?;
-    let first = states.first().context("no states to play")?.stamps.state_ns;
-    let mut events: Vec<(u64, Event)> = states
-        .iter()
-        .map(|s| (s.stamps.state_ns, Event::State(s)))
-        .chain(
-            setpoints
-                .iter()
-                .map(|s| (s.stamps.planner_ns, Event::Setpoint(s))),
-        )
-        .filter(|(t, _)| *t >= first)
-        .collect();
-    events.sort_by_key(|(t, _)| *t);
+    let events = events(&states, &setpoints)?;
 
     let name = format!("replay{}", std::process::id());
-    let mut config = config.clone();
-    config.namespace = name.clone();
-    let ns = bus::Namespace::of(&config);
-    config.ik.solver = ik;
-    let run = dir.join(format!("replay-{}-live", ik.name()));
-    std::fs::create_dir_all(&run).with_context(|| format!("creating {}", run.display()))?;
-    let config_path = run.join("stack.toml");
-    std::fs::write(&config_path, config.to_toml())?;
-    let task_path = run.join("task.toml");
-    std::fs::write(&task_path, task_toml)?;
+    let live = LiveRun::create(config, task_toml, ik, &name, dir)?;
+    let (run, config, config_path, task_path) =
+        (&live.dir, &live.config, &live.config_path, &live.task_path);
+    let ns = bus::Namespace::of(config);
     let hash = config.stack_hash();
     let exe = std::env::current_exe()?;
     let out = run.join("run.mcap");
@@ -103,34 +142,70 @@ pub fn play(
     let node = ns.create_node("arm_sim")?;
     let state_out = bus::open::state_outlet(&node, &ns, config.links)?;
     let setpoint_out = bus::open::setpoint_outlet(&node, &ns)?;
-    let mut recorder = crate::record_cmd::start_recorder(
+    let mut recorder = launch::recorder::start_recorder(
         &exe,
-        &run,
-        &config_path,
+        run,
+        config_path,
         &[config_path.clone(), task_path.clone()],
         &out,
     )?;
-    let mut safety = spawn(&exe, &run, "safety", &config_path, Some(&task_path))?;
-    let mut ik_child = spawn(&exe, &run, "ik", &config_path, None)?;
+    let mut safety = spawn(&exe, run, "safety", config_path, Some(task_path))?;
+    let mut ik_child = spawn(&exe, run, "ik", config_path, None)?;
     let task_hash = config::fnv1a(
         scene::TaskSpec::parse("task.toml", task_toml)?
             .canonical_toml()
             .as_bytes(),
     );
-    let result = (|| -> anyhow::Result<()> {
-        let since = Instant::now();
-        while ns.find_node("ik") != Some(true) || ns.find_node("safety") != Some(true) {
-            if since.elapsed() > STARTUP {
-                bail!(
-                    "the ik and safety did not come up within {} s (see {})",
-                    STARTUP.as_secs(),
-                    run.display()
-                );
-            }
-            std::thread::sleep(Duration::from_millis(10));
+    let player = Player {
+        state_out: &state_out,
+        setpoint_out: &setpoint_out,
+        hash,
+        task_hash,
+        links: config.links,
+    };
+    let result = await_processes(&ns, run).and_then(|()| player.play(&events));
+    wait_or_kill(&mut safety, DRAIN);
+    wait_or_kill(&mut ik_child, DRAIN);
+    drop(state_out);
+    drop(setpoint_out);
+    drop(node);
+    launch::recorder::await_recorder(&mut recorder);
+    let _ = ns.clean();
+    result?;
+    Ok((out, name))
+}
+
+/// Waits until the IK and safety are up in `ns`, and their ports with them.
+fn await_processes(ns: &bus::Namespace, run: &Path) -> anyhow::Result<()> {
+    let since = Instant::now();
+    while ns.find_node("ik") != Some(true) || ns.find_node("safety") != Some(true) {
+        if since.elapsed() > STARTUP {
+            bail!(
+                "the ik and safety did not come up within {} s (see {})",
+                STARTUP.as_secs(),
+                run.display()
+            );
         }
-        // Their ports come right after their nodes.
-        std::thread::sleep(Duration::from_millis(300));
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // Their ports come right after their nodes.
+    std::thread::sleep(Duration::from_millis(300));
+    Ok(())
+}
+
+/// The player's side of the live replay: arm_sim's state and the planner's
+/// setpoint ports, and the hashes the processes check.
+struct Player<'a> {
+    state_out: &'a SliceOutlet<StateHeader>,
+    setpoint_out: &'a SetpointOutlet,
+    hash: u64,
+    task_hash: u64,
+    links: usize,
+}
+
+impl Player<'_> {
+    /// Publishes every event at its recorded time, shifted to start now.
+    fn play(&self, events: &[(u64, Event<'_>)]) -> anyhow::Result<()> {
         let (start_rec, start_now) = (events[0].0, now_ns());
         let offset = start_now as i128 - start_rec as i128;
         let shift = |t: u64| {
@@ -140,8 +215,7 @@ pub fn play(
                 (t as i128 + offset).max(0) as u64
             }
         };
-        let n = config.links;
-        for (t, e) in &events {
+        for (t, e) in events {
             let due = shift(*t);
             loop {
                 let now = now_ns();
@@ -155,47 +229,45 @@ pub fn play(
                     std::hint::spin_loop();
                 }
             }
-            match e {
-                Event::State(s) => {
-                    let header = StateHeader {
-                        cycle: s.cycle,
-                        run_cycle: s.run_cycle,
-                        phase: s.phase,
-                        links: s.links,
-                        cycles_since_disturbance: s.cycles_since_disturbance,
-                        flags: s.flags,
-                        config_hash: hash,
-                        task_hash,
-                        next_tick_ns: shift(s.next_tick_ns),
-                        stamps: Stamps {
-                            state_ns: now_ns(),
-                            ..Stamps::default()
-                        },
-                    };
-                    state_out.send(2 * n, |p| {
-                        p[..n].copy_from_slice(&s.q);
-                        p[n..].copy_from_slice(&s.qd);
-                        header
-                    })?;
-                }
-                Event::Setpoint(sp) => {
-                    let mut m = sp.to_msg();
-                    m.config_hash = hash;
-                    m.stamps.state_ns = shift(m.stamps.state_ns);
-                    m.stamps.planner_ns = now_ns();
-                    setpoint_out.send(m)?;
-                }
+            self.send(e, &shift)?;
+        }
+        Ok(())
+    }
+
+    /// Sends one recorded message, its times shifted by `shift`.
+    fn send(&self, e: &Event<'_>, shift: &dyn Fn(u64) -> u64) -> anyhow::Result<()> {
+        let n = self.links;
+        match e {
+            Event::State(s) => {
+                let header = StateHeader {
+                    cycle: s.cycle,
+                    run_cycle: s.run_cycle,
+                    phase: s.phase,
+                    links: s.links,
+                    cycles_since_disturbance: s.cycles_since_disturbance,
+                    flags: s.flags,
+                    config_hash: self.hash,
+                    task_hash: self.task_hash,
+                    next_tick_ns: shift(s.next_tick_ns),
+                    stamps: Stamps {
+                        state_ns: now_ns(),
+                        ..Stamps::default()
+                    },
+                };
+                self.state_out.send(2 * n, |p| {
+                    p[..n].copy_from_slice(&s.q);
+                    p[n..].copy_from_slice(&s.qd);
+                    header
+                })?;
+            }
+            Event::Setpoint(sp) => {
+                let mut m = sp.to_msg();
+                m.config_hash = self.hash;
+                m.stamps.state_ns = shift(m.stamps.state_ns);
+                m.stamps.planner_ns = now_ns();
+                self.setpoint_out.send(m)?;
             }
         }
         Ok(())
-    })();
-    wait_or_kill(&mut safety, DRAIN);
-    wait_or_kill(&mut ik_child, DRAIN);
-    drop(state_out);
-    drop(setpoint_out);
-    drop(node);
-    crate::record_cmd::await_recorder(&mut recorder);
-    let _ = ns.clean();
-    result?;
-    Ok((out, name))
+    }
 }

@@ -4,6 +4,7 @@
 use std::collections::BTreeMap;
 use std::os::unix::fs::MetadataExt;
 use std::path::Path;
+use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
@@ -158,6 +159,52 @@ impl Footprint {
                     }
                 }
             }
+        }
+    }
+}
+
+/// When the supervisor samples the footprint of a running stack: peak RSS
+/// and the namespace's files every 100 ms, and an endurance sample every
+/// `--sample-every` seconds while every child runs.
+pub struct Sampler {
+    pub footprint: Footprint,
+    started: Instant,
+    last_sample: Instant,
+    every: Duration,
+    next_endurance: Instant,
+}
+
+impl Sampler {
+    /// A sampler for a stack launched at `started`.
+    pub fn new(started: Instant, sample_every_s: f64) -> Self {
+        let every = Duration::from_secs_f64(sample_every_s.max(0.1));
+        Self {
+            footprint: Footprint::default(),
+            started,
+            last_sample: Instant::now(),
+            every,
+            next_endurance: started + every,
+        }
+    }
+
+    /// Takes the samples that are due of `children` (role, pid).
+    pub fn tick(
+        &mut self,
+        children: &[(&str, u32)],
+        namespace: &bus::Namespace,
+        all_running: bool,
+    ) {
+        if Instant::now() >= self.next_endurance && all_running {
+            self.footprint.sample_endurance(
+                children,
+                namespace,
+                self.started.elapsed().as_secs_f64(),
+            );
+            self.next_endurance += self.every;
+        }
+        if self.last_sample.elapsed() >= Duration::from_millis(100) {
+            self.footprint.sample(children, namespace);
+            self.last_sample = Instant::now();
         }
     }
 }

@@ -33,7 +33,7 @@ static FONT: Once = Once::new();
 
 pub(crate) fn register_font() {
     FONT.call_once(|| {
-        let bytes: &'static [u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+        let bytes: &'static [u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
         // A font that fails to parse only loses the text, never the run.
         let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, bytes);
     });

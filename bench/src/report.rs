@@ -163,7 +163,8 @@ fn ratio(v: &Value) -> String {
     v.as_f64().map_or("-".into(), |r| format!("{r:.2}"))
 }
 
-/// The report as a markdown table.
+/// The bench's report as Markdown: a row per run, the scheduling each kind
+/// got, the comparison with a baseline build, the highest rate held.
 pub fn markdown(report: &Value) -> String {
     let m = &report["machine"];
     let mut out = format!(
@@ -173,58 +174,7 @@ pub fn markdown(report: &Value) -> String {
     out += "| kind | wait | lead | rate Hz | n | ik | cycles | late % | lost | lead misses (setpoint / IK start / IK work / delivery / none) | lead margin p50 / p1 / min | e2e p50 | p99 | p99.9 | max | raw p50 | raw p99 | p50 ×floor | p99 ×floor | p50 ×ring | IK p50 | filter p50 | CPU % arm_sim / safety / planner / ik | CPU % all |\n";
     out += "| --- | --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: |\n";
     for r in report["runs"].as_array().into_iter().flatten() {
-        let e = &r["latency_ns"]["end_to_end"];
-        let raw = &r["latency_ns_raw"]["end_to_end"];
-        let cycles = r["cycles"].as_f64().unwrap_or(0.0);
-        let late = r["late_cycles"].as_f64().unwrap_or(0.0);
-        let share = |k: &str| r["cpu_share"][k].as_f64().unwrap_or(0.0) * 100.0;
-        let lead = r["lead_cycles"].as_u64().unwrap_or(0) > 0;
-        let cpu: f64 = r["cpu_share"]
-            .as_object()
-            .map_or(0.0, |c| c.values().filter_map(Value::as_f64).sum());
-        out += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.0} / {:.0} / {:.0} / {:.0} | {:.0} |\n",
-            match r["build"].as_str() {
-                Some("baseline") => format!("{} (baseline)", r["kind"].as_str().unwrap_or("?")),
-                _ => r["kind"].as_str().unwrap_or("?").to_string(),
-            },
-            r["wait"].as_str().unwrap_or("?"),
-            r["lead_cycles"],
-            r["rate_hz"].as_f64().map_or("?".into(), |r| r.to_string()),
-            r["links"],
-            r["ik"].as_str().unwrap_or("?"),
-            r["cycles"],
-            if cycles > 0.0 { format!("{:.2}", 100.0 * late / cycles) } else { "-".into() },
-            r["lost_cycles"],
-            if lead && r["kind"] != "ring" { lead_misses(r) } else { "-".into() },
-            if lead && r["kind"] != "ring" {
-                let m = &r["lead_margin_ns"];
-                format!(
-                    "{} / {} / {}",
-                    us(&m["p50"]),
-                    us(&m["p1"]),
-                    m["min"].as_f64().map_or("-".into(), |v| format!("{:.1}", v / 1000.0))
-                )
-            } else {
-                "-".into()
-            },
-            us(&e["p50"]),
-            us(&e["p99"]),
-            us(&e["p999"]),
-            us(&e["max"]),
-            us(&raw["p50"]),
-            us(&raw["p99"]),
-            ratio(&r["vs_floor"]["p50"]),
-            ratio(&r["vs_floor"]["p99"]),
-            ratio(&r["vs_ring"]["p50"]),
-            us(&r["compute_ns"]["ik"]["p50"]),
-            us(&r["compute_ns"]["safety"]["p50"]),
-            share("arm_sim"),
-            share("safety"),
-            share("planner"),
-            share("ik"),
-            100.0 * cpu
-        );
+        out += &run_row(r);
     }
     // The scheduling each kind of run got (its first run), as the summary says it.
     let mut kinds_seen: Vec<&str> = Vec::new();
@@ -234,7 +184,7 @@ pub fn markdown(report: &Value) -> String {
             continue;
         }
         kinds_seen.push(kind);
-        if let Some(line) = crate::summary::scheduling_line(r) {
+        if let Some(line) = launch::summary::scheduling_line(r) {
             if kinds_seen.len() == 1 {
                 out += "\n";
             }
@@ -244,6 +194,70 @@ pub fn markdown(report: &Value) -> String {
             );
         }
     }
+    out += &versus_table(report);
+    out += &held_lines(report);
+    out
+}
+
+/// One run's row of the main table.
+fn run_row(r: &Value) -> String {
+    let e = &r["latency_ns"]["end_to_end"];
+    let raw = &r["latency_ns_raw"]["end_to_end"];
+    let cycles = r["cycles"].as_f64().unwrap_or(0.0);
+    let late = r["late_cycles"].as_f64().unwrap_or(0.0);
+    let share = |k: &str| r["cpu_share"][k].as_f64().unwrap_or(0.0) * 100.0;
+    let lead = r["lead_cycles"].as_u64().unwrap_or(0) > 0;
+    let cpu: f64 = r["cpu_share"]
+        .as_object()
+        .map_or(0.0, |c| c.values().filter_map(Value::as_f64).sum());
+    format!(
+        "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.0} / {:.0} / {:.0} / {:.0} | {:.0} |\n",
+        match r["build"].as_str() {
+            Some("baseline") => format!("{} (baseline)", r["kind"].as_str().unwrap_or("?")),
+            _ => r["kind"].as_str().unwrap_or("?").to_string(),
+        },
+        r["wait"].as_str().unwrap_or("?"),
+        r["lead_cycles"],
+        r["rate_hz"].as_f64().map_or("?".into(), |r| r.to_string()),
+        r["links"],
+        r["ik"].as_str().unwrap_or("?"),
+        r["cycles"],
+        if cycles > 0.0 { format!("{:.2}", 100.0 * late / cycles) } else { "-".into() },
+        r["lost_cycles"],
+        if lead && r["kind"] != "ring" { lead_misses(r) } else { "-".into() },
+        if lead && r["kind"] != "ring" {
+            let m = &r["lead_margin_ns"];
+            format!(
+                "{} / {} / {}",
+                us(&m["p50"]),
+                us(&m["p1"]),
+                m["min"].as_f64().map_or("-".into(), |v| format!("{:.1}", v / 1000.0))
+            )
+        } else {
+            "-".into()
+        },
+        us(&e["p50"]),
+        us(&e["p99"]),
+        us(&e["p999"]),
+        us(&e["max"]),
+        us(&raw["p50"]),
+        us(&raw["p99"]),
+        ratio(&r["vs_floor"]["p50"]),
+        ratio(&r["vs_floor"]["p99"]),
+        ratio(&r["vs_ring"]["p50"]),
+        us(&r["compute_ns"]["ik"]["p50"]),
+        us(&r["compute_ns"]["safety"]["p50"]),
+        share("arm_sim"),
+        share("safety"),
+        share("planner"),
+        share("ik"),
+        100.0 * cpu
+    )
+}
+
+/// This build against the baseline, median of the rounds ("" without one).
+fn versus_table(report: &Value) -> String {
+    let mut out = String::new();
     let versus = report["versus_baseline"]
         .as_array()
         .cloned()
@@ -286,6 +300,12 @@ pub fn markdown(report: &Value) -> String {
             );
         }
     }
+    out
+}
+
+/// The highest rate each combination held.
+fn held_lines(report: &Value) -> String {
+    let mut out = String::new();
     out += "\nHighest rate held (no lost cycle, < 0.1 % late):\n\n";
     for h in report["max_rate_held"].as_array().into_iter().flatten() {
         out += &format!(
