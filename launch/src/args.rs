@@ -79,13 +79,11 @@ pub struct RunArgs {
     pub floor: bool,
 }
 
-/// The IK `polyarm run` starts: a built-in one, or none (`external`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+/// The IK `polyarm run` starts: a built-in one, or none (`external`). The
+/// solvers are [`config::IkSolver`]'s, with their names and help.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum IkChoice {
-    Polygon,
-    Pinv,
-    /// The paper's neural network (the built-in weights for n, or `ik.nn_weights`).
-    Nn,
+    BuiltIn(config::IkSolver),
     /// Start every process but the IK; wait for one started by hand.
     External,
 }
@@ -93,20 +91,36 @@ pub enum IkChoice {
 impl IkChoice {
     pub fn name(self) -> &'static str {
         match self {
-            IkChoice::Polygon => "polygon",
-            IkChoice::Pinv => "pinv",
-            IkChoice::Nn => "nn",
+            IkChoice::BuiltIn(solver) => solver.name(),
             IkChoice::External => "external",
         }
     }
 }
 
-impl From<config::IkSolver> for IkChoice {
-    fn from(k: config::IkSolver) -> Self {
-        match k {
-            config::IkSolver::Polygon => IkChoice::Polygon,
-            config::IkSolver::Pinv => IkChoice::Pinv,
-            config::IkSolver::Nn => IkChoice::Nn,
+impl clap::ValueEnum for IkChoice {
+    fn value_variants<'a>() -> &'a [Self] {
+        use config::IkSolver::{Nn, Pinv, Polygon};
+        &[
+            IkChoice::BuiltIn(Polygon),
+            IkChoice::BuiltIn(Pinv),
+            IkChoice::BuiltIn(Nn),
+            IkChoice::External,
+        ]
+    }
+
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        match self {
+            IkChoice::BuiltIn(solver) => solver.to_possible_value(),
+            IkChoice::External => Some(
+                clap::builder::PossibleValue::new("external")
+                    .help("Start every process but the IK; wait for one started by hand"),
+            ),
         }
+    }
+}
+
+impl From<config::IkSolver> for IkChoice {
+    fn from(solver: config::IkSolver) -> Self {
+        IkChoice::BuiltIn(solver)
     }
 }

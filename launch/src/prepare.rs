@@ -51,7 +51,7 @@ pub fn prepare(args: &RunArgs) -> anyhow::Result<Prepared> {
         overrides.push(format!("namespace={}", toml::Value::String(ns.clone())));
     }
     match args.ik {
-        Some(ik @ (IkChoice::Polygon | IkChoice::Pinv | IkChoice::Nn)) => {
+        Some(ik @ IkChoice::BuiltIn(_)) => {
             overrides.push(format!("ik.solver=\"{}\"", ik.name()));
         }
         Some(IkChoice::External) => {
