@@ -20,7 +20,8 @@ pub const BUILTIN: &[(&str, &str)] = &[
 ];
 
 /// Profile names in task files and on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum ProfileName {
     /// The paper's sinusoid (eqs 27, 33, 38).
