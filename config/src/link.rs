@@ -186,7 +186,11 @@ mod tests {
     #[test]
     fn a_role_that_is_not_one_is_refused_when_read() {
         let e = toml::from_str::<LinkConfig>("roles = [\"arm_sim\", \"arm\"]").unwrap_err();
-        assert!(e.to_string().contains("unknown variant `arm`"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("'arm' is not a role; the roles are arm_sim, safety, ik, planner"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 /// [`Role::name`] (`arm_sim`, `safety`, `ik`, `planner`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
-#[serde(rename_all = "snake_case")]
+#[serde(rename_all = "snake_case", try_from = "String")]
 pub enum Role {
     /// The simulated arm, and the stack's clock.
     #[cfg_attr(feature = "clap", value(name = "arm_sim"))]
@@ -57,6 +57,15 @@ impl fmt::Display for Role {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("'{0}' is not a role; the roles are {roles}", roles = Role::names(", "))]
 pub struct UnknownRole(pub String);
+
+/// Read from TOML through its name, so that a wrong one gets the same
+/// one-line message as on the command line.
+impl TryFrom<String> for Role {
+    type Error = UnknownRole;
+    fn try_from(s: String) -> Result<Self, Self::Error> {
+        s.parse()
+    }
+}
 
 impl FromStr for Role {
     type Err = UnknownRole;

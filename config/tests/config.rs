@@ -173,3 +173,21 @@ fn deadline_and_lead_are_times() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A role that does not exist is refused in one line that names the key and
+/// lists the four roles, from an override and from a file alike.
+#[test]
+fn an_unknown_role_is_refused_naming_the_key_and_the_roles() {
+    let err = StackConfig::load(None, &[r#"link.roles=["arm_sim", "brain"]"#.into()])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("roles"), "{err}");
+    assert!(
+        err.contains("'brain' is not a role; the roles are arm_sim, safety, ik, planner"),
+        "{err}"
+    );
+    assert_eq!(err.lines().count(), 1, "{err}");
+    let toml = "[link]\nroles = [\"ik\", \"brain\"]\n";
+    let err = StackConfig::from_toml(toml).unwrap_err().to_string();
+    assert!(err.contains("'brain' is not a role"), "{err}");
+}
