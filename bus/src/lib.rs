@@ -20,6 +20,7 @@ pub mod namespace;
 pub mod node;
 pub mod open;
 pub mod ports;
+pub mod process;
 pub mod ring;
 pub mod runtime;
 pub mod sched;

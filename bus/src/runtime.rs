@@ -25,7 +25,8 @@ use serde::Serialize;
 
 use crate::error::BusError;
 use crate::namespace::Namespace;
-use crate::ports::Inlet;
+use crate::process::Process;
+use crate::ports::{Inlet, SliceInlet};
 use crate::timer::PeriodicTimer;
 pub use crate::wait::Due;
 use crate::wait::{Waiter, Woken};
@@ -85,6 +86,22 @@ pub enum Wake {
     /// A hybrid wait polled for the input [`Stage::due`] announced, for its
     /// whole budget, in vain; it now blocks until the next input.
     Spent,
+}
+
+impl Wake {
+    /// Drains `inlet` as this wake asks: its queue alone after a poll saw a
+    /// sample there ([`Wake::Polled`]), its listener and queue otherwise.
+    pub fn drain<H: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static>(
+        self,
+        inlet: &SliceInlet<H>,
+        each: impl FnMut(&H, &[f64]),
+    ) -> usize {
+        if self == Wake::Polled {
+            inlet.drain_queue(each)
+        } else {
+            inlet.drain(each)
+        }
+    }
 }
 
 /// A process's per-wake work; inlets and outlets live in the stage.
@@ -147,11 +164,13 @@ pub struct RuntimeBuilder<'a> {
 }
 
 impl<'a> RuntimeBuilder<'a> {
-    pub fn new(role: &'static str, config: &'a StackConfig) -> Self {
+    /// The runtime of `process`; it watches the clock if
+    /// [`Process::watches_clock`].
+    pub fn new(process: Process, config: &'a StackConfig) -> Self {
         Self {
-            role,
+            role: process.name(),
             config,
-            watch_clock: role != CLOCK_ROLE.name(),
+            watch_clock: process.watches_clock(),
         }
     }
 

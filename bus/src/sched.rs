@@ -29,6 +29,32 @@ pub struct Realtime {
     pub fifo_priority: Option<i32>,
     /// Why something was refused (e.g. EPERM without CAP_SYS_NICE).
     pub refused: Vec<String>,
+    /// Ran as SCHED_IDLE (an observer: [`apply_idle`]).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub sched_idle: bool,
+    /// The niceness set where SCHED_IDLE was refused.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub niceness: Option<i32>,
+}
+
+/// Niceness where SCHED_IDLE is refused: below every stage of the stack.
+pub const OBSERVER_NICE: i32 = 19;
+
+/// For an observer (the recorder): SCHED_IDLE, or nice
+/// [`OBSERVER_NICE`] where that is refused, so that a stage that wakes
+/// preempts it at once.
+pub fn apply_idle() -> Realtime {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: changes this process's own scheduling policy, with a valid param.
+    let sched_idle = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } == 0;
+    // SAFETY: setpriority changes this process's own niceness only.
+    let niced = !sched_idle
+        && unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, OBSERVER_NICE) } == 0;
+    Realtime {
+        sched_idle,
+        niceness: niced.then_some(OBSERVER_NICE),
+        ..Realtime::default()
+    }
 }
 
 /// The scheduling a configuration gets on this machine, and why.

@@ -1,12 +1,20 @@
 //! What every process does the same way: its common arguments, logging,
-//! configuration loading, and its JSON report. The loop is `crate::runtime`.
+//! configuration loading, its lifecycle ([`run_node`]), the checks of its
+//! inputs ([`InputGuard`]) and its JSON report. The loop is `crate::runtime`.
+
+mod guard;
+mod lifecycle;
+
+pub use guard::{InputGuard, Mismatch};
+pub use crate::process::{Process, Scheduling};
+pub use lifecycle::{run_node, Envelope, NodeProgram, Wiring};
 
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
 use config::{ConfigError, StackConfig};
 
-/// Arguments shared by all four processes (`planner`, `ik`, `safety`, `arm_sim`).
+/// Arguments shared by every process of the stack.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct CommonArgs {
     /// Stack configuration file (TOML); compiled-in defaults otherwise.
@@ -44,7 +52,7 @@ impl CommonArgs {
 }
 
 /// Logs to stderr, filtered by RUST_LOG (default `info`), prefixed with the role.
-pub fn init_logging(role: &'static str) {
+pub fn init_logging(role: &str) {
     use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
     let _ = tracing_subscriber::fmt()
