@@ -87,7 +87,7 @@ struct Args {
 
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
-    bus::node::exit_code(run_plugin(args.common, false, |arm| DampedRate {
+    bus::node::exit_code(run_plugin(args.common, |arm| DampedRate {
         arm: *arm,
         q: vec![0.0; arm.links()],
         qd: vec![0.0; arm.links()],

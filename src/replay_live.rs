@@ -151,11 +151,7 @@ pub fn play(
     )?;
     let mut safety = spawn(&exe, run, "safety", config_path, Some(task_path))?;
     let mut ik_child = spawn(&exe, run, "ik", config_path, None)?;
-    let task_hash = config::fnv1a(
-        scene::TaskSpec::parse("task.toml", task_toml)?
-            .canonical_toml()
-            .as_bytes(),
-    );
+    let task_hash = scene::TaskSpec::parse("task.toml", task_toml)?.hash();
     let player = Player {
         state_out: &state_out,
         setpoint_out: &setpoint_out,

@@ -2,17 +2,23 @@
 //! integrates, publishes the state and then the tick's trace (for observers);
 //! it books every cycle's return.
 
+use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::bail;
+use bus::iceoryx2::prelude::{ipc, Node};
 use bus::messages::{CommandHeader, StateHeader, TraceHeader};
-use bus::node::{finish, init_logging, CommonArgs};
+use bus::node::{CommonArgs, InputGuard, NodeProgram, Process, Wiring};
 use bus::ports::{SliceInlet, SliceOutlet};
-use bus::runtime::{Due, Flow, RuntimeBuilder, Stage, Wake};
+use bus::runtime::{Due, Flow, Stage, Wake};
 use bus::time::now_ns;
 use bus::timer::PeriodicTimer;
+use bus::Namespace;
+use config::{Role, StackConfig};
 use kinematics::Arm;
 use scene::{Scene, TaskSpec};
+
+use crate::report::Report;
 
 use crate::sim::{ArmDriver, SimArm};
 pub use crate::tick::REST_SPEED;
@@ -50,55 +56,111 @@ pub struct Args {
 /// Bad configuration or task, a bus failure (e.g. a second arm_sim), a peer on
 /// another config, or a loop that never closes within `startup_timeout_s`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    init_logging("arm_sim");
-    let config = args.common.load_config(&[])?;
-    let task = TaskSpec::load(&args.task)?;
-    let arm = Arm::new(config.links, config.link_length)?;
-    let n = arm.links();
-    let (qmin, qmax) = config.position_limits()?;
-    let scene = Scene::new(&task, arm)?;
-    let sim = SimArm::new(&scene.start_joints, config.arm.actuator_lag_s);
-    let dt = config.period_s();
-    let task_hash = config::fnv1a(task.canonical_toml().as_bytes());
-    let ns = bus::Namespace::of(&config);
-    let warmup_limit = (config.startup_timeout_s * config.rate_hz).ceil() as u64;
+    bus::node::run_node(&args.common, &[], |config| {
+        let task = TaskSpec::load(&args.task)?;
+        let arm = Arm::new(config.links, config.link_length)?;
+        let limits = config.position_limits()?;
+        let scene = Scene::new(&task, arm)?;
+        let settings = TickSettings::new(config, arm, task.hash(), args.launch_ns, args.floor);
+        let clock = TickState::new(settings, config, &scene, (&limits.0, &limits.1));
+        tracing::info!(
+            rate_hz = config.rate_hz,
+            links = arm.links(),
+            "arm_sim clock"
+        );
+        Ok(ArmSimProgram {
+            clock,
+            sim: SimArm::new(&scene.start_joints, config.arm.actuator_lag_s),
+            guard: InputGuard::new(Role::ArmSim, config),
+            hgrm_dir: args.hgrm_dir.clone(),
+        })
+    })
+}
 
-    let node = ns.create_node("arm_sim")?;
-    let commands = bus::open::command_inlet(&node, &ns)?;
-    let state = bus::open::state_outlet(&node, &ns, n)?;
-    let trace = bus::open::trace_outlet(&node, &ns, n)?;
-    let mut runtime = RuntimeBuilder::new("arm_sim", &config).create()?;
-    let timer = PeriodicTimer::new(Duration::from_secs_f64(dt))?;
-    tracing::info!(rate_hz = config.rate_hz, links = n, namespace = %ns, "arm_sim up");
+/// The clock as the lifecycle runs it: the simulated arm and its books.
+struct ArmSimProgram {
+    clock: TickState,
+    sim: SimArm,
+    guard: InputGuard,
+    hgrm_dir: Option<PathBuf>,
+}
 
-    let settings = TickSettings::new(&config, arm, task_hash, args.launch_ns, args.floor);
-    let mut clock = TickState::new(settings, &config, &scene, (&qmin, &qmax));
-    clock.report.realtime = bus::node::apply_realtime(&config, 0, 90);
-    clock.publish(&state, &sim, &timer)?;
+/// The clock's ports: commands in, states and traces out, and its timer.
+struct ArmSimPorts {
+    commands: SliceInlet<CommandHeader>,
+    state: SliceOutlet<StateHeader>,
+    trace: SliceOutlet<TraceHeader>,
+    timer: PeriodicTimer,
+}
 
-    let mut stage = ArmSimStage {
-        clock,
-        sim,
-        commands: &commands,
-        state: &state,
-        trace: &trace,
-        timer: &timer,
-        warmup_limit,
-        startup_timeout_s: config.startup_timeout_s,
-        namespace: ns.clone(),
-    };
-    let result = runtime.run(&mut stage, &[&commands], Some(&timer));
-    let ArmSimStage { clock, sim, .. } = stage;
-    let mut report = clock.into_report(runtime.report(), args.hgrm_dir.as_deref());
-    report.final_joints = sim.joints().to_vec();
-    report.final_velocities = sim.velocities().to_vec();
-    finish(args.common.report.as_deref(), &report, result.err())
+impl NodeProgram for ArmSimProgram {
+    const PROCESS: Process = Process::Stage(Role::ArmSim);
+    type Ports = ArmSimPorts;
+    type Stage<'p> = ArmSimStage<'p>;
+    type Report = Report;
+
+    fn open(&self, node: &Node<ipc::Service>, ns: &Namespace) -> anyhow::Result<ArmSimPorts> {
+        let n = self.clock.settings.n;
+        Ok(ArmSimPorts {
+            commands: bus::open::command_inlet(node, ns)?,
+            state: bus::open::state_outlet(node, ns, n)?,
+            trace: bus::open::trace_outlet(node, ns, n)?,
+            timer: PeriodicTimer::new(Duration::from_secs_f64(self.clock.settings.dt))?,
+        })
+    }
+
+    fn wiring(ports: &ArmSimPorts) -> Wiring<'_> {
+        Wiring {
+            inputs: vec![&ports.commands],
+            timer: Some(&ports.timer),
+        }
+    }
+
+    /// The stage, with the first state published.
+    fn stage<'p>(
+        self,
+        ports: &'p ArmSimPorts,
+        config: &StackConfig,
+    ) -> anyhow::Result<ArmSimStage<'p>>
+    where
+        Self: 'p,
+    {
+        let mut clock = self.clock;
+        clock.publish(&ports.state, &self.sim, &ports.timer)?;
+        Ok(ArmSimStage {
+            clock,
+            sim: self.sim,
+            guard: self.guard,
+            commands: &ports.commands,
+            state: &ports.state,
+            trace: &ports.trace,
+            timer: &ports.timer,
+            warmup_limit: (config.startup_timeout_s * config.rate_hz).ceil() as u64,
+            startup_timeout_s: config.startup_timeout_s,
+            namespace: Namespace::of(config),
+            hgrm_dir: self.hgrm_dir,
+        })
+    }
+
+    fn report(stage: ArmSimStage<'_>) -> Report {
+        let ArmSimStage {
+            clock,
+            sim,
+            hgrm_dir,
+            ..
+        } = stage;
+        let mut report = clock.into_report(hgrm_dir.as_deref());
+        report.final_joints = sim.joints().to_vec();
+        report.final_velocities = sim.velocities().to_vec();
+        report
+    }
 }
 
 /// The clock's per-wake step: commands in, and on each timer expiry one tick.
 struct ArmSimStage<'a> {
     clock: TickState,
     sim: SimArm,
+    guard: InputGuard,
     commands: &'a SliceInlet<CommandHeader>,
     state: &'a SliceOutlet<StateHeader>,
     trace: &'a SliceOutlet<TraceHeader>,
@@ -106,13 +168,13 @@ struct ArmSimStage<'a> {
     warmup_limit: u64,
     startup_timeout_s: f64,
     namespace: bus::Namespace,
+    hgrm_dir: Option<PathBuf>,
 }
 
 impl Stage for ArmSimStage<'_> {
     fn process(&mut self, wake: Wake) -> anyhow::Result<Flow> {
         // Commands first, so one that is already here counts for the tick below.
-        self.clock
-            .take_commands(self.commands, wake == Wake::Polled)?;
+        self.clock.take_commands(self.commands, &self.guard, wake)?;
         let answered = self.clock.newest.answered_cycle == Some(self.clock.run.cycle);
         let tick = matches!(wake, Wake::Tick(_));
         // The stages that work ahead wake once the command is back, or once

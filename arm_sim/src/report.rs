@@ -51,7 +51,6 @@ pub(crate) struct Report {
     pub(crate) rest_at_ns: Option<u64>,
     /// v/a of the slowest-stopping joint plus the deadline: the bound on that time.
     pub(crate) rest_bound_s: f64,
-    pub(crate) runtime: bus::runtime::RuntimeReport,
     /// Times the arm stopped itself for lack of a fresh command.
     pub(crate) command_timeouts: u64,
     /// Timer periods that passed while arm_sim itself was not scheduled: the
@@ -82,7 +81,6 @@ pub(crate) struct Report {
     /// The same, corrected for coordinated omission at the cycle period.
     pub(crate) latency_ns_corrected: LatencyReport,
     pub(crate) startup_ms: Option<f64>,
-    pub(crate) realtime: bus::node::Realtime,
     pub(crate) final_joints: Vec<f64>,
     pub(crate) final_velocities: Vec<f64>,
     pub(crate) completed: bool,

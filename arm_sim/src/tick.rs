@@ -2,11 +2,12 @@
 //! came back, choose what the arm does this tick (pipeline command, hold, or
 //! brake), check it, integrate, and publish the next state and the trace.
 
-use anyhow::bail;
 use bus::messages::{
     flags, phase, state_flags, CommandHeader, Stamps, StateHeader, TraceHeader, SETTLE_CYCLES,
 };
+use bus::node::InputGuard;
 use bus::ports::{SliceInlet, SliceOutlet};
+use bus::runtime::Wake;
 use bus::time::now_ns;
 use bus::timer::PeriodicTimer;
 
@@ -26,25 +27,21 @@ impl TickState {
     pub(crate) fn take_commands(
         &mut self,
         commands: &SliceInlet<CommandHeader>,
-        polled: bool,
+        guard: &InputGuard,
+        wake: Wake,
     ) -> anyhow::Result<()> {
         let arrival = now_ns();
         let mut mismatch = None;
-        let drain = if polled {
-            SliceInlet::drain_queue
-        } else {
-            SliceInlet::drain
-        };
-        drain(commands, |h: &CommandHeader, payload: &[f64]| {
-            if h.config_hash != self.settings.config_hash {
-                mismatch = Some(h.config_hash);
-                return;
-            }
-            let well_formed = payload.len() == self.settings.n
-                && h.links as usize == self.settings.n
-                && payload.iter().all(|v| v.is_finite())
-                && h.state_cycle <= self.run.cycle
-                && h.cycle <= self.run.cycle;
+        wake.drain(commands, |h: &CommandHeader, payload: &[f64]| {
+            let well_formed = match guard.command(h, payload) {
+                Ok(well_formed) => well_formed,
+                Err(e) => {
+                    mismatch = Some(e);
+                    return;
+                }
+            };
+            let well_formed =
+                well_formed && h.state_cycle <= self.run.cycle && h.cycle <= self.run.cycle;
             if !well_formed {
                 self.report.bad_commands += 1;
                 return;
@@ -87,13 +84,7 @@ impl TickState {
                 }
             }
         });
-        if let Some(theirs) = mismatch {
-            bail!(
-                "config mismatch: safety runs stack hash {theirs:016x}, arm_sim {:016x}",
-                self.settings.config_hash
-            );
-        }
-        Ok(())
+        mismatch.map_or(Ok(()), |e| Err(e.into()))
     }
 
     pub(crate) fn at_rest(&self, sim: &SimArm) -> bool {
@@ -366,11 +357,7 @@ impl TickState {
             state_flags::BRAKING
         } else {
             0
-        } | if self.settings.floor {
-            state_flags::FLOOR
-        } else {
-            0
-        };
+        } | self.settings.marks;
         let quiet = self.settings.defer_notify;
         self.notify_pending |= quiet;
         let state_ns = now_ns();

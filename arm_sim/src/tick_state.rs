@@ -60,9 +60,10 @@ pub(crate) struct TickSettings {
     pub(crate) launch_ns: Option<u64>,
     /// The longest a controlled stop may take, s (see [`rest_bound_s`]).
     pub(crate) rest_bound_s: f64,
-    /// This is the bench's copy-forward floor (`--floor`): every state
-    /// carries `state_flags::FLOOR`, so that only floor stages run beside it.
-    pub(crate) floor: bool,
+    /// The [`bus::messages::state_flags`] every state carries: `FLOOR` for
+    /// the bench's copy-forward floor (`--floor`), so that only floor
+    /// stages run beside it; none otherwise.
+    pub(crate) marks: u32,
     pub(crate) arm: Arm,
 }
 
@@ -201,7 +202,11 @@ impl TickSettings {
             defer_notify: config.lead_cycles() > 0
                 && config.node.wait == config::WaitStrategy::Hybrid,
             launch_ns,
-            floor,
+            marks: if floor {
+                bus::messages::state_flags::FLOOR
+            } else {
+                0
+            },
             arm,
         }
     }
@@ -308,13 +313,9 @@ impl TickState {
         }
     }
 
-    /// The report at the end of the run: the runtime's, the monitors', and
-    /// the cycle book closed (`.hgrm` files into `hgrm_dir`, if given).
-    pub(crate) fn into_report(
-        self,
-        runtime: &bus::runtime::RuntimeReport,
-        hgrm_dir: Option<&Path>,
-    ) -> Report {
+    /// The report at the end of the run: the monitors', and the cycle book
+    /// closed (`.hgrm` files into `hgrm_dir`, if given).
+    pub(crate) fn into_report(self, hgrm_dir: Option<&Path>) -> Report {
         let TickState {
             mut book,
             run,
@@ -323,7 +324,6 @@ impl TickState {
             clearance,
             ..
         } = self;
-        report.runtime = runtime.clone();
         report.limit_violations = monitor.seen;
         report.clearance_violations = clearance.report();
         report.min_clearance_m = report.clearance_violations.obstacles.min_m;

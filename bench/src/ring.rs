@@ -119,7 +119,8 @@ fn clock(
     let node = ns.create_node("arm_sim")?;
     let commands = bus::open::command_inlet(&node, ns)?;
     let state = bus::open::state_outlet(&node, ns, n)?;
-    let mut runtime = RuntimeBuilder::new(bus::node::Process::Stage(config::Role::ArmSim), config).create()?;
+    let mut runtime =
+        RuntimeBuilder::new(bus::node::Process::Stage(config::Role::ArmSim), config).create()?;
     let timer = PeriodicTimer::new(Duration::from_secs_f64(config.period_s()))?;
     let mut stage = ClockStage {
         commands: &commands,
@@ -318,7 +319,8 @@ fn echo(config: &config::StackConfig, report_path: Option<PathBuf>) -> anyhow::R
     let node = ns.create_node("safety")?;
     let states = bus::open::state_inlet(&node, ns)?;
     let command = bus::open::command_outlet(&node, ns, n)?;
-    let mut runtime = RuntimeBuilder::new(bus::node::Process::Stage(config::Role::Safety), config).create()?;
+    let mut runtime =
+        RuntimeBuilder::new(bus::node::Process::Stage(config::Role::Safety), config).create()?;
     let mut stage = EchoStage {
         states: &states,
         command: &command,

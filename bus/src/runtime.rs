@@ -25,8 +25,8 @@ use serde::Serialize;
 
 use crate::error::BusError;
 use crate::namespace::Namespace;
-use crate::process::Process;
 use crate::ports::{Inlet, SliceInlet};
+use crate::process::Process;
 use crate::timer::PeriodicTimer;
 pub use crate::wait::Due;
 use crate::wait::{Waiter, Woken};

@@ -48,8 +48,8 @@ pub fn apply_idle() -> Realtime {
     // SAFETY: changes this process's own scheduling policy, with a valid param.
     let sched_idle = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } == 0;
     // SAFETY: setpriority changes this process's own niceness only.
-    let niced = !sched_idle
-        && unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, OBSERVER_NICE) } == 0;
+    let niced =
+        !sched_idle && unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, OBSERVER_NICE) } == 0;
     Realtime {
         sched_idle,
         niceness: niced.then_some(OBSERVER_NICE),

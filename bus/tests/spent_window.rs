@@ -69,7 +69,10 @@ fn a_spent_polling_window_stays_closed_until_the_stage_is_called() {
             std::thread::sleep(QUIET);
             send(1, phase::DONE);
         });
-        let mut runtime = RuntimeBuilder::new(bus::node::Process::Stage(config::Role::Safety), &config).create().unwrap();
+        let mut runtime =
+            RuntimeBuilder::new(bus::node::Process::Stage(config::Role::Safety), &config)
+                .create()
+                .unwrap();
         let mut stage = Waiting { states: &states };
         runtime.run(&mut stage, &[&states], None)
     });

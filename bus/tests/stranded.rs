@@ -85,7 +85,10 @@ fn samples_without_a_notification_reach_the_stage_and_are_counted() {
             std::thread::sleep(Duration::from_millis(50));
             send_state(&out, n, QUIET_SAMPLES, phase::DONE, true);
         });
-        let mut runtime = RuntimeBuilder::new(bus::node::Process::Stage(config::Role::Safety), &config).create().unwrap();
+        let mut runtime =
+            RuntimeBuilder::new(bus::node::Process::Stage(config::Role::Safety), &config)
+                .create()
+                .unwrap();
         let mut stage = Taking {
             states: &states,
             running: &running,
@@ -172,7 +175,10 @@ fn a_wake_lost_right_after_a_wake_waits_at_most_one_check() {
             send_state(&out, n, 2 * PAIRS, phase::DONE, true);
             in_time
         });
-        let mut runtime = RuntimeBuilder::new(bus::node::Process::Stage(config::Role::Safety), &config).create().unwrap();
+        let mut runtime =
+            RuntimeBuilder::new(bus::node::Process::Stage(config::Role::Safety), &config)
+                .create()
+                .unwrap();
         let mut stage = Taking {
             states: &states,
             running: &running,

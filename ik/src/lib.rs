@@ -9,6 +9,7 @@
 
 pub mod calculator;
 pub mod error;
+pub mod floor;
 pub mod nn;
 pub mod node;
 pub mod plugin;

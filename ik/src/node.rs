@@ -6,18 +6,21 @@
 //! (the planner repeats its window while task time stands still) is sent again
 //! as it was, from a ring: a repeat changes nothing.
 
-use bus::messages::{flags, state_flags, ReferenceHeader, SetpointMsg, StateHeader};
-use bus::node::{finish, init_logging, CommonArgs};
+use bus::iceoryx2::prelude::{ipc, Node};
+use bus::messages::{flags, ReferenceHeader, SetpointMsg, StateHeader};
+use bus::node::{CommonArgs, InputGuard, Mismatch, NodeProgram, Process, Wiring};
 use bus::ports::{SetpointInlet, SliceInlet, SliceOutlet};
 use bus::ring::KeyedRing;
-use bus::runtime::{Flow, RuntimeBuilder, Stage, Wake};
+use bus::runtime::{Flow, Stage, Wake};
 use bus::time::now_ns;
-use config::IkSolver;
+use bus::Namespace;
+use config::{IkSolver, Role, StackConfig};
 use kinematics::{Arm, Order, ShapeParams, Structure};
 use nalgebra::Vector2;
 use serde::Serialize;
 
 use crate::calculator::Setpoint;
+use crate::floor::CopyForward;
 use crate::nn::{Network, NnIk};
 use crate::plugin::IkPlugin;
 use crate::solver::{PinvIk, PolygonIk};
@@ -31,14 +34,14 @@ pub struct Args {
     /// Overrides `ik.solver` of the config.
     #[arg(long, value_enum)]
     pub solver: Option<IkSolver>,
-    /// The bench's copy-forward floor (set by `polyarm bench` alone): refuses
-    /// to run beside an arm_sim that is not the floor's.
+    /// The bench's copy-forward floor (set by `polyarm bench` alone): the
+    /// [`CopyForward`] plugin, beside the floor's arm_sim only.
     #[arg(long, hide = true)]
     pub floor: bool,
 }
 
 #[derive(Debug, Default, Serialize)]
-struct Report {
+pub struct Report {
     solver: &'static str,
     cycles: u64,
     failed_cycles: u64,
@@ -53,89 +56,137 @@ struct Report {
     /// Setpoints of a task cycle never solved, older than the newest solved
     /// (a buffer overflowed while the IK was stopped): the IK restarted there.
     old_setpoints: u64,
-    runtime: bus::runtime::RuntimeReport,
-    realtime: bus::node::Realtime,
 }
 
-/// Runs the built-in IK the config (or `--solver`) names until the task is
-/// done or a signal arrives.
+/// Runs the built-in IK the config (or `--solver`) names, or with `--floor`
+/// the bench's copy-forward floor, until the task is done or a signal arrives.
 ///
 /// # Errors
 /// Bad configuration, a bus failure (e.g. another IK already publishes), or a config mismatch.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.floor {
+        return run_stage(&args.common, true, CopyForward::new);
+    }
     let solver = args.solver;
     let config = args.common.load_config(&[])?;
     match solver.unwrap_or(config.ik.solver) {
-        IkSolver::Polygon => run_plugin(args.common, args.floor, PolygonIk::new),
-        IkSolver::Pinv => run_plugin(args.common, args.floor, PinvIk::new),
+        IkSolver::Polygon => run_plugin(args.common, PolygonIk::new),
+        IkSolver::Pinv => run_plugin(args.common, PinvIk::new),
         IkSolver::Nn => {
             // Read and checked before the node is up: a bad file is a one-line error.
             let arm = Arm::new(config.links, config.link_length)?;
             let net = Network::for_arm(arm.links(), config.ik.nn_weights.as_deref())?;
             let ik = NnIk::new(&arm, net)?;
             tracing::info!(sha256 = ik.network().sha256(), "nn weights checked");
-            run_plugin(args.common, args.floor, move |_| ik)
+            run_plugin(args.common, move |_| ik)
         }
     }
 }
 
 /// Runs `make(&arm)` as the stack's IK process until the task is done or a
-/// signal arrives: a complete IK from an [`IkPlugin`]. `floor` is the bench's
-/// copy-forward floor (false for any real IK).
+/// signal arrives: a complete IK from an [`IkPlugin`].
 ///
 /// # Errors
 /// Bad configuration, a bus failure (e.g. another IK already publishes), or a config mismatch.
 pub fn run_plugin<P: IkPlugin>(
     common: CommonArgs,
+    make: impl FnOnce(&Arm) -> P,
+) -> anyhow::Result<()> {
+    run_stage(&common, false, make)
+}
+
+/// The IK process of `make(&arm)`; `floor`: beside the floor's arm_sim only.
+fn run_stage<P: IkPlugin>(
+    common: &CommonArgs,
     floor: bool,
     make: impl FnOnce(&Arm) -> P,
 ) -> anyhow::Result<()> {
-    init_logging("ik");
-    let config = common.load_config(&[])?;
-    let arm = Arm::new(config.links, config.link_length)?;
-    let n = arm.links();
-    let dt = config.period_s();
-    let config_hash = config.stack_hash();
-    let ns = bus::Namespace::of(&config);
-    let gap_cycles = u64::from(config.deadline_cycles());
+    bus::node::run_node(common, &[], |config| {
+        let arm = Arm::new(config.links, config.link_length)?;
+        Ok(IkProgram {
+            plugin: make(&arm),
+            default_structure: Structure::arc(arm.links(), false)?,
+            guard: InputGuard::new(Role::Ik, config).floor(floor),
+            links: arm.links(),
+        })
+    })
+}
 
-    let node = ns.create_node("ik")?;
-    let setpoints = bus::open::setpoint_inlet(&node, &ns)?;
-    let state = bus::open::state_inlet(&node, &ns)?;
-    let reference = bus::open::reference_outlet(&node, &ns, n)?;
-    let mut runtime = RuntimeBuilder::new("ik", &config).create()?;
-    tracing::info!(solver = P::NAME, namespace = %ns, "ik up");
+/// The IK as the lifecycle runs it: a plugin, and what it checks.
+struct IkProgram<P: IkPlugin> {
+    plugin: P,
+    default_structure: Structure,
+    guard: InputGuard,
+    links: usize,
+}
 
-    let mut stage = IkStage {
-        setpoints: &setpoints,
-        state: &state,
-        reference: &reference,
-        plugin: make(&arm),
-        default_structure: Structure::arc(n, false)?,
-        config_hash,
-        dt,
-        gap_cycles,
-        floor,
-        measured_joints: vec![0.0; n],
-        have_state: false,
-        last_run_cycle: None,
-        sent: KeyedRing::new(3 * n, bus::topics::BUFFER),
-        failing: false,
-        pending: Vec::with_capacity(bus::topics::BUFFER),
-        hist: bus::stats::latency_histogram(),
-        report: Report {
-            solver: P::NAME,
-            realtime: bus::node::apply_realtime(&config, 0, 80),
-            ..Default::default()
-        },
-    };
-    // Only setpoints wake the IK: it reads the measured joints (for a reset)
-    // when one comes, so the states, one per cycle, cost it no wake-up.
-    let result = runtime.run(&mut stage, &[&setpoints], None);
-    let mut report = stage.report;
-    report.compute_ns = bus::stats::Percentiles::of(&stage.hist);
-    report.runtime = runtime.report().clone();
-    finish(common.report.as_deref(), &report, result.err())
+/// The IK's ports: setpoints and states in, references out.
+struct IkPorts {
+    setpoints: SetpointInlet,
+    state: SliceInlet<StateHeader>,
+    reference: SliceOutlet<ReferenceHeader>,
+}
+
+impl<P: IkPlugin> NodeProgram for IkProgram<P> {
+    const PROCESS: Process = Process::Stage(Role::Ik);
+    type Ports = IkPorts;
+    type Stage<'p>
+        = IkStage<'p, P>
+    where
+        P: 'p;
+    type Report = Report;
+
+    fn open(&self, node: &Node<ipc::Service>, ns: &Namespace) -> anyhow::Result<IkPorts> {
+        Ok(IkPorts {
+            setpoints: bus::open::setpoint_inlet(node, ns)?,
+            state: bus::open::state_inlet(node, ns)?,
+            reference: bus::open::reference_outlet(node, ns, self.links)?,
+        })
+    }
+
+    /// Only setpoints wake the IK: it reads the measured joints (for a reset)
+    /// when one comes, so the states, one per cycle, cost it no wake-up.
+    fn wiring(ports: &IkPorts) -> Wiring<'_> {
+        Wiring {
+            inputs: vec![&ports.setpoints],
+            timer: None,
+        }
+    }
+
+    fn stage<'p>(self, ports: &'p IkPorts, config: &StackConfig) -> anyhow::Result<IkStage<'p, P>>
+    where
+        P: 'p,
+    {
+        let n = self.links;
+        tracing::info!(solver = P::NAME, "ik solver");
+        Ok(IkStage {
+            setpoints: &ports.setpoints,
+            state: &ports.state,
+            reference: &ports.reference,
+            plugin: self.plugin,
+            default_structure: self.default_structure,
+            guard: self.guard,
+            dt: config.period_s(),
+            gap_cycles: u64::from(config.deadline_cycles()),
+            measured_joints: vec![0.0; n],
+            have_state: false,
+            last_run_cycle: None,
+            sent: KeyedRing::new(3 * n, bus::topics::BUFFER),
+            failing: false,
+            pending: Vec::with_capacity(bus::topics::BUFFER),
+            hist: bus::stats::latency_histogram(),
+            report: Report {
+                solver: P::NAME,
+                ..Default::default()
+            },
+        })
+    }
+
+    fn report(stage: IkStage<'_, P>) -> Report {
+        let mut report = stage.report;
+        report.compute_ns = bus::stats::Percentiles::of(&stage.hist);
+        report
+    }
 }
 
 /// The IK's per-wake step: the newest measured joints, then the newest valid
@@ -146,12 +197,11 @@ struct IkStage<'a, P: IkPlugin> {
     reference: &'a SliceOutlet<ReferenceHeader>,
     plugin: P,
     default_structure: Structure,
-    config_hash: u64,
+    guard: InputGuard,
     dt: f64,
     /// A setpoint more than this many cycles after the last one restarts the
     /// IK from the measured joints.
     gap_cycles: u64,
-    floor: bool,
     measured_joints: Vec<f64>,
     have_state: bool,
     /// Task cycle of the newest setpoint solved.
@@ -168,56 +218,8 @@ struct IkStage<'a, P: IkPlugin> {
 impl<P: IkPlugin> Stage for IkStage<'_, P> {
     /// Run without a timer, a wake is always an input.
     fn process(&mut self, _: Wake) -> anyhow::Result<Flow> {
-        let n = self.measured_joints.len();
-        let (measured_joints, have_state, bad) = (
-            &mut self.measured_joints,
-            &mut self.have_state,
-            &mut self.report.bad_inputs,
-        );
-        let mut floor_ok = true;
-        self.state.drain(|h, payload| {
-            if payload.len() == 2 * n && payload[..n].iter().all(|v| v.is_finite()) {
-                measured_joints.copy_from_slice(&payload[..n]);
-                *have_state = true;
-                floor_ok = h.flags & state_flags::FLOOR != 0;
-            } else {
-                *bad += 1;
-            }
-        });
-        if self.floor && *have_state && !floor_ok {
-            anyhow::bail!("the floor ik refuses to run beside a non-floor arm_sim");
-        }
-        let mut mismatch = None;
-        let pending = &mut self.pending;
-        pending.clear();
-        self.setpoints.drain(|m| {
-            if m.config_hash != self.config_hash {
-                mismatch = Some(m.config_hash);
-                return;
-            }
-            let finite = m
-                .position
-                .iter()
-                .chain(&m.velocity)
-                .chain(&m.acceleration)
-                .chain(&m.line)
-                .chain(&m.bend)
-                .all(|v| v.is_finite());
-            if !finite {
-                *bad += 1;
-                return;
-            }
-            // At most the subscriber's buffer arrives per wake; the capacity is that.
-            if pending.len() < pending.capacity() {
-                pending.push(*m);
-            }
-        });
-        if let Some(theirs) = mismatch {
-            anyhow::bail!(
-                "config mismatch: planner runs stack hash {theirs:016x}, ik {:016x}",
-                self.config_hash
-            );
-        }
+        self.take_states()?;
+        self.take_setpoints()?;
         if !self.have_state {
             return Ok(Flow::Continue);
         }
@@ -248,6 +250,44 @@ impl<P: IkPlugin> Stage for IkStage<'_, P> {
 }
 
 impl<P: IkPlugin> IkStage<'_, P> {
+    /// Drains the states: the newest well-formed one's joints are the
+    /// measured joints.
+    fn take_states(&mut self) -> Result<(), Mismatch> {
+        let n = self.measured_joints.len();
+        let (guard, measured_joints, have_state, bad) = (
+            &self.guard,
+            &mut self.measured_joints,
+            &mut self.have_state,
+            &mut self.report.bad_inputs,
+        );
+        let mut mismatch = None;
+        self.state
+            .drain(|h, payload| match guard.state(h, payload) {
+                Ok(true) => {
+                    measured_joints.copy_from_slice(&payload[..n]);
+                    *have_state = true;
+                }
+                Ok(false) => *bad += 1,
+                Err(e) => mismatch = Some(e),
+            });
+        mismatch.map_or(Ok(()), Err)
+    }
+
+    /// Drains the setpoints: the valid ones of this wake into `pending`.
+    fn take_setpoints(&mut self) -> Result<(), Mismatch> {
+        let (guard, pending, bad) = (&self.guard, &mut self.pending, &mut self.report.bad_inputs);
+        pending.clear();
+        let mut mismatch = None;
+        self.setpoints.drain(|m| match guard.setpoint(m) {
+            // At most the subscriber's buffer arrives per wake; the capacity is that.
+            Ok(true) if pending.len() < pending.capacity() => pending.push(*m),
+            Ok(true) => {}
+            Ok(false) => *bad += 1,
+            Err(e) => mismatch = Some(e),
+        });
+        mismatch.map_or(Ok(()), Err)
+    }
+
     /// Sends again the reference of a task cycle already solved, with the
     /// repeat's stamps.
     fn resend(&mut self, m: &SetpointMsg) -> anyhow::Result<Flow> {
@@ -293,17 +333,7 @@ impl<P: IkPlugin> IkStage<'_, P> {
         let mut loan = self.reference.loan(3 * n)?;
         let (q, rest) = loan.payload_mut().split_at_mut(n);
         let (qd, qdd) = rest.split_at_mut(n);
-        let solved = if self.floor {
-            // The floor copies its input forward: the setpoint into q, no solve.
-            q.fill(0.0);
-            qd.fill(0.0);
-            qdd.fill(0.0);
-            q[0] = sp.position.x;
-            q[1] = sp.position.y;
-            Ok(())
-        } else {
-            self.plugin.solve(&sp, elapsed, q, qd, qdd)
-        };
+        let solved = self.plugin.solve(&sp, elapsed, q, qd, qdd);
         if let Err(e) = solved {
             self.report.failed_cycles += 1;
             if !self.failing {
@@ -323,7 +353,7 @@ impl<P: IkPlugin> IkStage<'_, P> {
             cycle: m.cycle,
             since_cycle: m.since_cycle,
             run_cycle: m.run_cycle,
-            config_hash: self.config_hash,
+            config_hash: self.guard.config_hash(),
             stamps: m.stamps,
             links: n as u32,
             flags: m.flags & (flags::DONE | flags::REPEAT),

@@ -301,6 +301,12 @@ impl TaskSpec {
         })
     }
 
+    /// The hash the processes compare to check that they run the same task
+    /// (`StateHeader::task_hash`): FNV-1a of [`TaskSpec::canonical_toml`].
+    pub fn hash(&self) -> u64 {
+        config::fnv1a(self.canonical_toml().as_bytes())
+    }
+
     /// The task as TOML, field by field in a fixed order: what the processes
     /// hash to check that they run the same task.
     pub fn canonical_toml(&self) -> String {

@@ -161,7 +161,10 @@ mod tests {
             ..h
         };
         let e = guard.state(&other, &p).unwrap_err();
-        assert!(e.to_string().starts_with("config mismatch: arm_sim runs"), "{e}");
+        assert!(
+            e.to_string().starts_with("config mismatch: arm_sim runs"),
+            "{e}"
+        );
         let fewer = StateHeader { links: 2, ..h };
         assert!(matches!(
             guard.state(&fewer, &p),

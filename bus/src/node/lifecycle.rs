@@ -19,8 +19,8 @@ use config::StackConfig;
 
 use super::{finish, init_logging, CommonArgs};
 use crate::namespace::Namespace;
-use crate::process::{Process, Scheduling};
 use crate::ports::Inlet;
+use crate::process::{Process, Scheduling};
 use crate::runtime::{RuntimeBuilder, RuntimeReport, Stage};
 use crate::sched::{apply_idle, apply_realtime, Realtime};
 use crate::timer::PeriodicTimer;

@@ -5,8 +5,8 @@
 mod guard;
 mod lifecycle;
 
-pub use guard::{InputGuard, Mismatch};
 pub use crate::process::{Process, Scheduling};
+pub use guard::{InputGuard, Mismatch};
 pub use lifecycle::{run_node, Envelope, NodeProgram, Wiring};
 
 use serde::Serialize;

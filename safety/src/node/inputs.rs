@@ -1,57 +1,45 @@
 //! The safety stage's inputs, drained each wake: arm states kept by cycle
 //! (the newest becomes the arm's state) and references kept by task cycle.
 
-use bus::messages::{state_flags, ReferenceHeader, StateHeader};
-use bus::ports::SliceInlet;
+use bus::messages::{ReferenceHeader, StateHeader};
+use bus::runtime::Wake;
 use bus::time::now_ns;
 
+use super::law::CommandLaw;
 use super::{SafetyStage, SeenState};
 
-impl SafetyStage<'_> {
+impl<L: CommandLaw> SafetyStage<'_, L> {
     /// Drains the states: valid ones are kept by cycle and the newest becomes
     /// the arm's state; malformed ones are counted and change nothing.
-    pub(super) fn take_states(&mut self, polled: bool) -> anyhow::Result<Option<SeenState>> {
-        let n = self.links;
+    pub(super) fn take_states(&mut self, wake: Wake) -> anyhow::Result<Option<SeenState>> {
         let mut latest = None;
         let mut mismatch = None;
-        let wake = self.wakes;
-        let (states, bad) = (&mut self.states, &mut self.report.bad_states);
+        let wake_count = self.wakes;
+        let (guard, states, bad) = (&self.guard, &mut self.states, &mut self.report.bad_states);
         // Each state against the tick the one before it announced: a clock
         // stall shows on the state after it, however many come in one wake.
         let (mut announced, period_ns) = (self.tick_before_ns, self.period_ns);
         let mut stalled_at = None;
-        let drain = if polled {
-            SliceInlet::drain_queue
-        } else {
-            SliceInlet::drain
-        };
-        drain(self.state, |h: &StateHeader, payload: &[f64]| {
-            if h.config_hash != self.config_hash {
-                mismatch = Some(format!(
-                    "config mismatch: arm_sim runs stack hash {:016x}, safety {:016x}",
-                    h.config_hash, self.config_hash
-                ));
-                return;
-            }
-            if self.task_hash != h.task_hash {
-                mismatch = Some(
-                    "task mismatch: safety has the obstacles of another task than arm_sim's"
-                        .to_string(),
-                );
-                return;
-            }
-            let well_formed = payload.len() == 2 * n
-                && h.links as usize == n
-                && payload.iter().all(|v| v.is_finite());
-            if !well_formed {
-                *bad += 1;
-                return;
+        wake.drain(self.state, |h: &StateHeader, payload: &[f64]| {
+            match guard.state(h, payload) {
+                Ok(true) => {}
+                Ok(false) => {
+                    *bad += 1;
+                    return;
+                }
+                Err(e) => {
+                    mismatch = Some(e);
+                    return;
+                }
             }
             if announced > 0 && h.stamps.state_ns >= announced.saturating_add(period_ns) {
                 stalled_at = Some(h.stamps.state_ns);
             }
             announced = h.next_tick_ns;
-            let seen = SeenState { header: *h, wake };
+            let seen = SeenState {
+                header: *h,
+                wake: wake_count,
+            };
             states.insert(h.cycle as i64, seen, payload);
             latest = Some(seen);
         });
@@ -59,15 +47,10 @@ impl SafetyStage<'_> {
         if let Some(t) = stalled_at {
             self.misses.clock_stalled(t);
         }
-        if let Some(m) = mismatch {
-            anyhow::bail!(m);
+        if let Some(e) = mismatch {
+            return Err(e.into());
         }
         if let Some(s) = latest {
-            if self.floor && s.header.flags & state_flags::FLOOR == 0 {
-                anyhow::bail!(
-                    "the floor safety forwards references unfiltered and refuses to run beside a non-floor arm_sim"
-                );
-            }
             if self.announced_tick_ns > 0 && s.header.stamps.state_ns > self.announced_tick_ns {
                 let late = s.header.stamps.state_ns - self.announced_tick_ns;
                 self.tick_lateness_ns = (self.tick_lateness_ns + 1000).min(late);
@@ -90,24 +73,18 @@ impl SafetyStage<'_> {
 
     /// Drains the references into the ring by task cycle; malformed ones are
     /// counted and never kept.
-    pub(super) fn take_references(&mut self, polled: bool) {
-        let n = self.links;
+    pub(super) fn take_references(&mut self, wake: Wake) {
         let passed = self.newest_state.map(|s| s.header.run_cycle);
-        let (references, report, misses) =
-            (&mut self.references, &mut self.report, &mut self.misses);
-        let drain = if polled {
-            SliceInlet::drain_queue
-        } else {
-            SliceInlet::drain
-        };
-        drain(
+        let (guard, references, report, misses) = (
+            &self.guard,
+            &mut self.references,
+            &mut self.report,
+            &mut self.misses,
+        );
+        wake.drain(
             self.reference_inlet,
             |h: &ReferenceHeader, payload: &[f64]| {
-                let valid = h.config_hash == self.config_hash
-                    && h.links as usize == n
-                    && payload.len() == 3 * n
-                    && payload.iter().all(|v| v.is_finite());
-                if !valid {
+                if !guard.reference(h, payload) {
                     report.bad_input_cycles += 1;
                     tracing::debug!(
                         run_cycle = h.run_cycle,

@@ -41,7 +41,7 @@ impl RefusedBy {
 }
 
 #[derive(Debug, Default, Serialize)]
-pub(super) struct Report {
+pub struct Report {
     pub(super) cycles: u64,
     /// Cycles rehearsed by the second filter before their state came
     /// ([`bus::runtime::Stage::warm`]).
@@ -96,6 +96,4 @@ pub(super) struct Report {
     /// (a state a period or more after its announced tick): the machine's.
     pub(super) lead_misses_after_clock_stall: u64,
     pub(super) lead_margin_ns: LeadMargin,
-    pub(super) realtime: bus::node::Realtime,
-    pub(super) runtime: bus::runtime::RuntimeReport,
 }

@@ -10,15 +10,15 @@ use bus::topics;
 
 use crate::filter::Outcome;
 
+use super::law::CommandLaw;
 use super::SafetyStage;
 
-impl Stage for SafetyStage<'_> {
+impl<L: CommandLaw> Stage for SafetyStage<'_, L> {
     /// Run without a timer, a wake is always an input.
     fn process(&mut self, wake: Wake) -> anyhow::Result<Flow> {
         self.wakes += 1;
-        let polled = wake == Wake::Polled;
-        let newest = self.take_states(polled)?;
-        self.take_references(polled);
+        let newest = self.take_states(wake)?;
+        self.take_references(wake);
         let Some(newest) = newest.or(self.newest_state) else {
             return Ok(Flow::Continue);
         };
@@ -74,7 +74,7 @@ impl Stage for SafetyStage<'_> {
         self.command.loan_ahead(&mut self.loaned, n);
         // Only after a cheap cycle (no dual, no refusal): the rehearsal
         // cannot be cut short, so it must be as short as the cycle it warms.
-        if self.floor || !self.last_cheap || self.last_filter_ns > self.rehearse_below_ns {
+        if !self.last_cheap || self.last_filter_ns > self.rehearse_below_ns {
             return;
         }
         let Some(newest) = self.newest_state else {
@@ -103,13 +103,14 @@ impl Stage for SafetyStage<'_> {
             return;
         }
         let (q, qd) = (&arm_now[..n], &arm_now[n..2 * n]);
-        let _ = self.rehearsal.command(r, q, q, qd, &mut self.work);
-        self.last_rehearsal_ns = now.elapsed().as_nanos() as u64;
-        self.report.rehearsals += 1;
+        if self.rehearsal.rehearse(r, q, qd, &mut self.work) {
+            self.last_rehearsal_ns = now.elapsed().as_nanos() as u64;
+            self.report.rehearsals += 1;
+        }
     }
 }
 
-impl SafetyStage<'_> {
+impl<L: CommandLaw> SafetyStage<'_, L> {
     /// The newest unanswered state whose reference is here: normally the
     /// newest state; in lockstep under load an older one (answered late).
     fn answerable(&self, newest: u64) -> Option<u64> {
@@ -136,9 +137,7 @@ impl SafetyStage<'_> {
             return Ok(());
         };
         let mut loan = self.command.held_or_loan(&mut self.loaned, n)?;
-        self.filter
-            .filter
-            .brake_into(&arm_now[n..], loan.payload_mut());
+        self.filter.brake_into(&arm_now[n..], loan.payload_mut());
         let stamps = Stamps {
             state_ns: h.stamps.state_ns,
             safety_ns: now_ns(),
@@ -181,7 +180,6 @@ impl SafetyStage<'_> {
         self.report.superseded_states += s - since;
         self.answered = Some(s);
         self.started = true;
-        let qd_ref = &r[n..2 * n];
         // Every limit row: against the newest state, the one the command acts on.
         let newest = self.newest_state.map_or(s, |n| n.header.cycle);
         let Some((_, arm_now)) = self.states.get(newest as i64) else {
@@ -191,13 +189,7 @@ impl SafetyStage<'_> {
         // The command is computed in place, in the loaned sample.
         let mut loan = self.command.held_or_loan(&mut self.loaned, n)?;
         let out = loan.payload_mut();
-        let outcome = if self.floor {
-            // The floor copies its input forward: q̇_ref, unfiltered.
-            out.copy_from_slice(qd_ref);
-            Outcome::FastPath
-        } else {
-            self.filter.command(r, q_own, q_arm, qd_arm, out)
-        };
+        let outcome = self.filter.command(r, q_own, q_arm, qd_arm, out);
         let cmd_flags = (h.flags & flags::DONE) | self.count_outcome(outcome, s);
         let compute_ns = now_ns().saturating_sub(started);
         self.last_filter_ns = compute_ns;
@@ -244,7 +236,7 @@ impl SafetyStage<'_> {
             Outcome::Refused => {
                 report.refused_cycles += 1;
                 cmd_flags |= flags::BRAKE;
-                report.refused_by.count(self.filter.last_breach);
+                report.refused_by.count(self.filter.last_breach());
                 self.fallback_episode = false;
             }
             Outcome::Relaxed => {
@@ -284,7 +276,7 @@ impl SafetyStage<'_> {
             state_cycle: self.newest_state.map_or(cycle, |s| s.header.cycle),
             since_cycle,
             run_cycle,
-            config_hash: self.config_hash,
+            config_hash: self.guard.config_hash(),
             stamps,
             links: self.links as u32,
             flags: cmd_flags,
