@@ -30,13 +30,13 @@ enum Event<'a> {
 fn spawn(
     exe: &Path,
     dir: &Path,
-    role: &str,
+    role: config::Role,
     config: &Path,
     task: Option<&Path>,
 ) -> anyhow::Result<Child> {
     let log = std::fs::File::create(dir.join(format!("{role}.log")))?;
     let mut cmd = Command::new(exe);
-    cmd.arg("node").arg(role).arg("--config").arg(config);
+    cmd.arg("node").arg(role.name()).arg("--config").arg(config);
     if let Some(t) = task {
         cmd.arg("--task").arg(t);
     }
@@ -139,7 +139,7 @@ pub fn play(
     let _ = ns.clean();
 
     // The player's ports first, so that the processes find the services.
-    let node = ns.create_node("arm_sim")?;
+    let node = ns.create_node(config::Role::ArmSim.name())?;
     let state_out = bus::open::state_outlet(&node, &ns, config.links)?;
     let setpoint_out = bus::open::setpoint_outlet(&node, &ns)?;
     let mut recorder = launch::recorder::start_recorder(
@@ -149,8 +149,14 @@ pub fn play(
         &[config_path.clone(), task_path.clone()],
         &out,
     )?;
-    let mut safety = spawn(&exe, run, "safety", config_path, Some(task_path))?;
-    let mut ik_child = spawn(&exe, run, "ik", config_path, None)?;
+    let mut safety = spawn(
+        &exe,
+        run,
+        config::Role::Safety,
+        config_path,
+        Some(task_path),
+    )?;
+    let mut ik_child = spawn(&exe, run, config::Role::Ik, config_path, None)?;
     let task_hash = scene::TaskSpec::parse("task.toml", task_toml)?.hash();
     let player = Player {
         state_out: &state_out,
@@ -174,7 +180,9 @@ pub fn play(
 /// Waits until the IK and safety are up in `ns`, and their ports with them.
 fn await_processes(ns: &bus::Namespace, run: &Path) -> anyhow::Result<()> {
     let since = Instant::now();
-    while ns.find_node("ik") != Some(true) || ns.find_node("safety") != Some(true) {
+    while ns.find_node(config::Role::Ik.name()) != Some(true)
+        || ns.find_node(config::Role::Safety.name()) != Some(true)
+    {
         if since.elapsed() > STARTUP {
             bail!(
                 "the ik and safety did not come up within {} s (see {})",

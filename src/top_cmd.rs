@@ -285,7 +285,9 @@ pub fn run(args: TopArgs) -> anyhow::Result<ExitCode> {
                 }
             }
             frames += 1;
-            let stack_up = procs.iter().any(|(n, _, _)| n == "arm_sim");
+            let stack_up = procs
+                .iter()
+                .any(|(n, _, _)| n == config::Role::ArmSim.name());
             seen_stack |= stack_up;
             if (args.frames > 0 && frames >= args.frames)
                 || window.done

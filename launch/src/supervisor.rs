@@ -3,6 +3,7 @@
 //! stopping the stack in order when the run fails, is interrupted or runs
 //! too long), and how an exit is described.
 
+use config::Role;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -65,8 +66,8 @@ impl Spawner {
         if self.floor {
             cmd.arg("--floor");
         }
-        match role {
-            "arm_sim" => {
+        match Role::from_name(role) {
+            Some(Role::ArmSim) => {
                 cmd.arg("--task")
                     .arg(&self.task_path)
                     .arg("--hgrm-dir")
@@ -74,10 +75,10 @@ impl Spawner {
                     .arg("--launch-ns")
                     .arg(self.launch_ns.to_string());
             }
-            "safety" => {
+            Some(Role::Safety) => {
                 cmd.arg("--task").arg(&self.task_path);
             }
-            "planner" => {
+            Some(Role::Planner) => {
                 cmd.arg("--task").arg(&self.task_path);
                 if let Some(p) = self.profile {
                     cmd.arg("--profile").arg(format!("{p:?}").to_lowercase());
@@ -166,7 +167,7 @@ impl RespawnPolicy {
     fn next_attempt(&mut self, role: &'static str, clock_alive: bool) -> Option<u32> {
         let count = self.counts.entry(role).or_insert(0);
         let respawn = self.enabled
-            && role != "arm_sim"
+            && role != Role::ArmSim.name()
             && role != bus::half::LINK_ROLE
             && *count < MAX_RESPAWNS
             && clock_alive;
@@ -258,7 +259,7 @@ impl Supervisor {
             }
             children.push((bus::half::LINK_ROLE, child));
         }
-        let clock = children.iter().position(|(r, _)| *r == "arm_sim");
+        let clock = children.iter().position(|(r, _)| *r == Role::ArmSim.name());
         let link_stop = LinkStop::new(&children);
         write_pids(&spawner.run_dir, &children)?;
         Ok(Self {

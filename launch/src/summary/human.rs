@@ -1,6 +1,7 @@
 //! The summary for a person: a headline, then the arm's, the tracking's,
 //! the filter's and the run's lines, each only where this half runs it.
 
+use config::Role;
 use serde_json::Value;
 
 fn us(v: &Value) -> String {
@@ -79,16 +80,16 @@ pub fn human(s: &Value) -> String {
     );
     // A half of a split stack reports only what it runs: the arm's figures
     // where arm_sim runs, the tracking where the planner does.
-    let runs = |role: &str| {
+    let runs = |role: Role| {
         s["roles"]
             .as_array()
-            .is_none_or(|r| r.iter().any(|x| x == role))
+            .is_none_or(|r| r.iter().any(|x| x == role.name()))
     };
-    if runs("arm_sim") {
+    if runs(Role::ArmSim) {
         arm_lines(s, &mut out);
     }
     fault_lines(s, &mut out);
-    if runs("planner") {
+    if runs(Role::Planner) {
         out += &format!(
             "  tip error max {} m  rms {} m  undisturbed max {} m over {} cycles\n",
             e(&s["max_tip_error_m"]),
@@ -97,7 +98,7 @@ pub fn human(s: &Value) -> String {
             s["undisturbed_cycles"]
         );
     }
-    if runs("safety") {
+    if runs(Role::Safety) {
         filter_lines(s, &mut out);
     }
     finish_human(s, out)

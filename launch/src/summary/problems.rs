@@ -17,8 +17,8 @@ pub const INSPECTION_TOLERANCE_M: f64 = 1e-3;
 pub(super) fn problems(info: &RunInfo<'_>) -> Vec<String> {
     let a = info.reports.of(Role::ArmSim);
     let p = info.reports.of(Role::Planner);
-    let runs = |role: &str| info.roles.iter().any(|r| r == role);
-    let (clock_here, planner_here) = (runs("arm_sim"), runs("planner"));
+    let runs = |role: Role| info.roles.iter().any(|r| r == role.name());
+    let (clock_here, planner_here) = (runs(Role::ArmSim), runs(Role::Planner));
     let completed = (!clock_here || a["completed"].as_bool() == Some(true))
         && (!planner_here || p["completed"].as_bool() == Some(true));
     let mut problems: Vec<String> = Vec::new();
