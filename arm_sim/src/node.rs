@@ -178,10 +178,10 @@ impl Stage for ArmSimStage<'_> {
         let answered = self.clock.newest.answered_cycle == Some(self.clock.run.cycle);
         let tick = matches!(wake, Wake::Tick(_));
         // The stages that work ahead wake once the command is back, or once
-        // arm_sim stops polling for it, or at the next tick. `Wake::Spent`:
+        // arm_sim stops polling for it, or at the next tick. `Wake::PollBudgetSpent`:
         // the hybrid wait polled its whole budget for the command `due`
         // announced, in vain (it is late), and now blocks until an input.
-        if self.clock.notify_pending && (answered || tick || wake == Wake::Spent) {
+        if self.clock.notify_pending && (answered || tick || wake == Wake::PollBudgetSpent) {
             self.clock.notify_pending = false;
             self.state.notify()?;
         }

@@ -274,7 +274,7 @@ impl Stage for ClockStage<'_> {
         }
         let answered = self.newest_back == Some(self.cycle);
         let tick = matches!(wake, Wake::Tick(_));
-        if self.notify_pending && (answered || tick || wake == Wake::Spent) {
+        if self.notify_pending && (answered || tick || wake == Wake::PollBudgetSpent) {
             self.notify_pending = false;
             self.state.notify()?;
         }

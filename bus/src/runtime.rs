@@ -77,7 +77,7 @@ pub enum Wake {
     /// waiting: drain the inlets.
     Input,
     /// A polling wait saw a sample in a queue, before its notification:
-    /// drain the queues ([`crate::topics::SliceInlet::drain_queue`]); the
+    /// drain the queues ([`crate::ports::SliceInlet::drain_queue`]); the
     /// notification wakes the stage once more later, off the critical path.
     Polled,
     /// The clock's timer fired this many periods since the last tick (only
@@ -85,7 +85,7 @@ pub enum Wake {
     Tick(u64),
     /// A hybrid wait polled for the input [`Stage::due`] announced, for its
     /// whole budget, in vain; it now blocks until the next input.
-    Spent,
+    PollBudgetSpent,
 }
 
 impl Wake {
@@ -269,8 +269,8 @@ impl Runtime {
                 let id = match woken {
                     Woken::Attachment(id) => Some(id),
                     Woken::Polled => None,
-                    Woken::Spent => {
-                        return step(stage, &due, &stage_ran, &mut failure, Wake::Spent)
+                    Woken::PollBudgetSpent => {
+                        return step(stage, &due, &stage_ran, &mut failure, Wake::PollBudgetSpent)
                     }
                     Woken::Opened => {
                         stage.warm();

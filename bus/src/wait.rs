@@ -53,7 +53,7 @@ pub enum Woken {
     /// A polling wait saw `ready()` before any notification.
     Polled,
     /// A polling window's budget ran out before the stage's `due` changed.
-    Spent,
+    PollBudgetSpent,
     /// A polling window opened, before its first poll, and no input is
     /// waiting yet.
     Opened,
@@ -93,7 +93,7 @@ impl Waiter {
     /// Like `WaitSet::wait_and_process`: until the callback stops or a signal
     /// comes. The callback keeps `due` up to date for a hybrid wait. `f` gets
     /// the attachment that fired, [`Woken::Polled`] when a polling wait saw
-    /// `ready()` before any notification, [`Woken::Spent`] when a polling
+    /// `ready()` before any notification, [`Woken::PollBudgetSpent`] when a polling
     /// window ran out, [`Woken::Opened`] when one opened before its input.
     /// The callback sets `stage_ran` when it called the stage: only that
     /// reopens a polling window whose budget ran out (a timer of the runtime
@@ -210,7 +210,7 @@ impl Waiter {
             } + budget;
             match self.poll_window(ws, due, d, end, ready, stage_ran, &mut handle)? {
                 WindowEnd::Return(r) => return Ok(r),
-                WindowEnd::Spent => spent = Some(d),
+                WindowEnd::PollBudgetSpent => spent = Some(d),
                 WindowEnd::Served => {}
             }
             self.polls.polled_us += opened.elapsed().as_micros() as u64;
@@ -259,12 +259,12 @@ impl Waiter {
             }
             if now >= end {
                 self.polls.windows_spent += 1;
-                if handle(Woken::Spent) == CallbackProgression::Stop {
+                if handle(Woken::PollBudgetSpent) == CallbackProgression::Stop {
                     return Ok(WindowEnd::Return(WaitSetRunResult::StopRequest));
                 }
                 // The stage's answer to its spent budget does not reopen it.
                 stage_ran.set(false);
-                return Ok(WindowEnd::Spent);
+                return Ok(WindowEnd::PollBudgetSpent);
             }
             // Yield now and then (every 20 µs): a process woken on this
             // CPU (arm_sim on its timer) would otherwise wait for this
@@ -285,7 +285,7 @@ enum WindowEnd {
     /// The stage's due changed: it got what it waited for.
     Served,
     /// Its budget ran out before that.
-    Spent,
+    PollBudgetSpent,
     /// The WaitSet or the stage ends the run.
     Return(WaitSetRunResult),
 }

@@ -24,6 +24,8 @@ pub enum Mismatch {
     Task { role: Role, theirs: u64, ours: u64 },
     #[error("the bench's floor {role} copies its input forward, and refuses to run beside an arm_sim that is not the floor's")]
     NotFloor { role: Role },
+    #[error("arm_sim is the bench's copy-forward floor: {role} refuses its states, which are not an arm's")]
+    FloorArm { role: Role },
 }
 
 /// What a stage expects of its inputs.
@@ -56,9 +58,9 @@ impl InputGuard {
         }
     }
 
-    /// A floor stage (`polyarm bench`) also refuses states without
+    /// A floor stage (`polyarm bench`) refuses states without
     /// [`state_flags::FLOOR`]: it copies its input forward, which only the
-    /// floor's arm_sim may act on.
+    /// floor's arm_sim may act on. Any other stage refuses states with it.
     pub fn floor(self, floor: bool) -> Self {
         Self { floor, ..self }
     }
@@ -95,8 +97,10 @@ impl InputGuard {
                 ours,
             });
         }
-        if self.floor && h.flags & state_flags::FLOOR == 0 {
-            return Err(Mismatch::NotFloor { role: self.role });
+        match (self.floor, h.flags & state_flags::FLOOR != 0) {
+            (true, false) => return Err(Mismatch::NotFloor { role: self.role }),
+            (false, true) => return Err(Mismatch::FloorArm { role: self.role }),
+            _ => {}
         }
         Ok(payload.len() == 2 * self.links && payload.iter().all(|v| v.is_finite()))
     }
@@ -184,6 +188,12 @@ mod tests {
             ..h
         };
         assert_eq!(floor.state(&flagged, &p), Ok(true));
+        assert_eq!(
+            guard.state(&flagged, &p),
+            Err(Mismatch::FloorArm {
+                role: Role::Planner
+            })
+        );
     }
 
     #[test]
