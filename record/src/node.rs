@@ -2,20 +2,29 @@
 //! every topic of a namespace and writes each message, and the derived
 //! channels, to an MCAP file until the run is done or it is asked to stop.
 //!
-//! It polls its subscribers every few milliseconds as SCHED_IDLE (nice 19
-//! where that is refused): a stage of the stack that wakes preempts it at
-//! once, and a subscriber buffers 128 samples, so it may fall behind by a
-//! tenth of a second at 1 kHz without losing one. Gaps in the state and trace
-//! cycles count any loss.
+//! It runs on [`bus::node::run_node`] like every process: SCHED_IDLE (nice 19
+//! where that is refused, [`bus::sched::apply_idle`]) so that a stage of the
+//! stack that wakes preempts it at once, and the runtime's clock check ends
+//! it once arm_sim's node is gone. It drains its subscribers on a 5 ms timer;
+//! a subscriber buffers 128 samples, so it may fall behind by a tenth of a
+//! second at 1 kHz without losing one. Gaps in the state and trace cycles
+//! count any loss.
 
+use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use bus::iceoryx2::prelude::*;
 use bus::messages::phase;
-use bus::node::{finish, init_logging, CommonArgs};
+use bus::node::{run_node, CommonArgs, NodeProgram, Process, Wiring};
+use bus::runtime::{Flow, Stage, Wake, CLOCK_ROLE};
 use bus::time::now_ns;
+use bus::timer::PeriodicTimer;
+use bus::Namespace;
+use config::StackConfig;
 use serde::Serialize;
 
 use crate::channels::{
@@ -28,12 +37,10 @@ use crate::writer::{McapSink, RecordError, SinkCounts};
 const POLL: Duration = Duration::from_millis(5);
 /// After the DONE state, how long the last commands and traces may take.
 const LINGER: Duration = Duration::from_millis(300);
-/// With no arm_sim left in the namespace for this long, the recording ends.
-const ORPHAN: Duration = Duration::from_secs(2);
-/// With no arm_sim in the namespace yet after this long, it ends too.
+/// With no clock in the namespace yet after this long, the recording ends.
 const NEVER_CAME: Duration = Duration::from_secs(60);
-/// Niceness where SCHED_IDLE is refused: below every stage of the stack.
-const NICE: i32 = 19;
+/// How often it looks for the clock's node until it has come.
+const ARRIVAL_CHECK: Duration = Duration::from_millis(500);
 
 /// `recorder --out FILE` + the common arguments.
 #[derive(Debug, clap::Parser)]
@@ -60,7 +67,9 @@ pub struct Args {
     pub limit_mib: u64,
 }
 
-/// The recorder's end-of-run report.
+/// The recorder's end-of-run report. How it was scheduled (SCHED_IDLE, or
+/// the niceness) is in the envelope's `realtime`, what its loop saw in
+/// `runtime`.
 #[derive(Debug, Default, Serialize)]
 pub struct Report {
     pub file: String,
@@ -72,9 +81,6 @@ pub struct Report {
     pub state_gaps: u64,
     pub trace_gaps: u64,
     pub done_seen: bool,
-    /// Ran as SCHED_IDLE; else at `niceness`.
-    pub sched_idle: bool,
-    pub niceness: Option<i32>,
     pub elapsed_s: f64,
 }
 
@@ -98,110 +104,267 @@ impl WallClock {
     }
 }
 
-/// Records until the run is done, a termination request, or arm_sim is gone.
+/// Records until the run is done, a termination request, the clock's node
+/// is gone (the runtime's check), or it never came.
 ///
 /// # Errors
 /// Bad configuration, a bus failure (every observer place taken), or a file
-/// that cannot be written.
+/// that cannot be written or closed.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    init_logging("recorder");
-    let config = args.common.load_config(&[])?;
-    let ns = bus::Namespace::of(&config);
-    let (qmin, qmax) = config.position_limits()?;
-    let started = Instant::now();
-    let param = libc::sched_param { sched_priority: 0 };
-    // SAFETY: changes this process's own scheduling policy, with a valid param.
-    let sched_idle = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } == 0;
-    let mut report = Report {
-        file: args.out.display().to_string(),
-        sched_idle,
-        // SAFETY: setpriority changes this process's own niceness only.
-        niceness: (!sched_idle && unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, NICE) } == 0)
-            .then_some(NICE),
-        ..Default::default()
-    };
-    let node = ns.create_node("recorder")?;
-    let taps = bus::open::tap(&node, &ns)?;
-    let clock = WallClock::new();
-    let mut sink = McapSink::create(&args.out, args.limit_mib << 20)?;
-    let mut meta = BTreeMap::new();
-    meta.insert("namespace".to_string(), ns.name().to_string());
-    meta.insert("links".to_string(), config.links.to_string());
-    meta.insert("rate_hz".to_string(), config.rate_hz.to_string());
-    meta.insert(
-        "protocol_version".to_string(),
-        bus::messages::PROTOCOL_VERSION.to_string(),
-    );
-    sink.metadata("polyarm", meta)?;
-    for path in &args.attach {
-        let data = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-        let name = path
-            .file_name()
-            .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
-        sink.attach(&name, "application/toml", &data, clock.at(0))?;
+    let closing = Rc::new(RefCell::new(None));
+    run_node(&args.common, &[], |config| {
+        Recorder::new(&args, config, Rc::clone(&closing))
+    })?;
+    match closing.take() {
+        Some(e) => Err(e.into()),
+        None => Ok(()),
     }
-    if let Some(ready) = &args.ready {
-        std::fs::write(ready, b"").with_context(|| format!("writing {}", ready.display()))?;
-    }
-    tracing::info!(namespace = %ns, file = %args.out.display(), "recorder up");
-
-    let deriver = Deriver::new(qmin, qmax);
-    let mut recorder = Recorder {
-        sink,
-        clock,
-        report: &mut report,
-        last_state: None,
-        last_trace: None,
-        error: None,
-    };
-    let mut done_at: Option<Instant> = None;
-    let mut arm_seen_at: Option<Instant> = None;
-    let mut checked_at = Instant::now();
-    loop {
-        let stop = node.wait(POLL).is_err();
-        let phase_done = recorder.drain(&taps, &deriver);
-        if let Some(e) = recorder.error.take() {
-            return Err(e.into());
-        }
-        if phase_done && done_at.is_none() {
-            done_at = Some(Instant::now());
-            recorder.report.done_seen = true;
-        }
-        if checked_at.elapsed() > Duration::from_millis(500) {
-            checked_at = Instant::now();
-            if ns.find_node(config::Role::ArmSim.name()) != Some(false) {
-                arm_seen_at = Some(checked_at);
-            }
-        }
-        // Gone after it was there; or never there (a stack that did not start).
-        let orphaned = arm_seen_at.map_or(started.elapsed() > NEVER_CAME, |t| t.elapsed() > ORPHAN);
-        if stop || orphaned || done_at.is_some_and(|t| t.elapsed() > LINGER) {
-            if orphaned && !recorder.report.done_seen {
-                tracing::warn!("no arm_sim in namespace '{ns}': closing the recording");
-            }
-            recorder.drain(&taps, &deriver);
-            break;
-        }
-    }
-    let Recorder {
-        sink, report: r, ..
-    } = recorder;
-    r.counts = sink.finish()?;
-    r.elapsed_s = started.elapsed().as_secs_f64();
-    tracing::info!(bytes = r.counts.bytes, "recording closed");
-    finish(args.common.report.as_deref(), &report, None)
 }
 
-struct Recorder<'a> {
+/// The recorder as its arguments and configuration set it up, before it
+/// joins the bus.
+pub struct Recorder {
+    out: PathBuf,
+    attach: Vec<PathBuf>,
+    ready: Option<PathBuf>,
+    limit_bytes: u64,
+    deriver: Deriver,
+    started: Instant,
+    /// Where the file's closing failure goes: the report is made after the
+    /// loop and cannot fail itself, and the file must still make the exit 1.
+    closing: Rc<RefCell<Option<RecordError>>>,
+}
+
+impl Recorder {
+    fn new(
+        args: &Args,
+        config: &StackConfig,
+        closing: Rc<RefCell<Option<RecordError>>>,
+    ) -> anyhow::Result<Self> {
+        let (qmin, qmax) = config.position_limits()?;
+        Ok(Self {
+            out: args.out.clone(),
+            attach: args.attach.clone(),
+            ready: args.ready.clone(),
+            limit_bytes: args.limit_mib << 20,
+            deriver: Deriver::new(qmin, qmax),
+            started: Instant::now(),
+            closing,
+        })
+    }
+
+    /// Creates the file with its metadata and attachments, then the
+    /// `--ready` file (the taps are open by then).
+    fn create_file(&self, config: &StackConfig, clock: &WallClock) -> anyhow::Result<McapSink> {
+        let mut sink = McapSink::create(&self.out, self.limit_bytes)?;
+        let mut meta = BTreeMap::new();
+        meta.insert("namespace".to_string(), config.namespace.clone());
+        meta.insert("links".to_string(), config.links.to_string());
+        meta.insert("rate_hz".to_string(), config.rate_hz.to_string());
+        meta.insert(
+            "protocol_version".to_string(),
+            bus::messages::PROTOCOL_VERSION.to_string(),
+        );
+        sink.metadata("polyarm", meta)?;
+        for path in &self.attach {
+            let data =
+                std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+            let name = path
+                .file_name()
+                .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+            sink.attach(&name, "application/toml", &data, clock.at(0))?;
+        }
+        if let Some(ready) = &self.ready {
+            std::fs::write(ready, b"").with_context(|| format!("writing {}", ready.display()))?;
+        }
+        Ok(sink)
+    }
+}
+
+/// The recorder's ports: a tap on every topic, and the timer it drains them on.
+pub struct RecorderPorts {
+    taps: bus::open::Taps,
+    timer: PeriodicTimer,
+}
+
+impl NodeProgram for Recorder {
+    const PROCESS: Process = Process::Recorder;
+    type Ports = RecorderPorts;
+    type Stage<'p> = RecordStage<'p>;
+    type Report = Report;
+
+    fn open(&self, node: &Node<ipc::Service>, ns: &Namespace) -> anyhow::Result<RecorderPorts> {
+        Ok(RecorderPorts {
+            taps: bus::open::tap(node, ns)?,
+            timer: PeriodicTimer::new(POLL).context("the recorder's poll timer")?,
+        })
+    }
+
+    /// No input wakes it (a tap has no listener): its timer does.
+    fn wiring(ports: &RecorderPorts) -> Wiring<'_> {
+        Wiring {
+            inputs: Vec::new(),
+            timer: Some(&ports.timer),
+        }
+    }
+
+    fn stage<'p>(
+        self,
+        ports: &'p RecorderPorts,
+        config: &StackConfig,
+    ) -> anyhow::Result<RecordStage<'p>>
+    where
+        Self: 'p,
+    {
+        let clock = WallClock::new();
+        let sink = self.create_file(config, &clock)?;
+        tracing::info!(file = %self.out.display(), "recording");
+        let report = Report {
+            file: self.out.display().to_string(),
+            ..Report::default()
+        };
+        Ok(RecordStage {
+            taps: &ports.taps,
+            tape: Tape {
+                sink,
+                clock,
+                report,
+                last_state: None,
+                last_trace: None,
+                error: None,
+            },
+            deriver: self.deriver,
+            done_at: None,
+            arrival: Arrival::new(config, self.started),
+            started: self.started,
+            closing: self.closing,
+        })
+    }
+
+    /// Whatever stopped it (the run done, a signal, the clock gone, a
+    /// failure): the last drain, then the file closed.
+    fn report(stage: RecordStage<'_>) -> Report {
+        stage.close()
+    }
+}
+
+/// The recorder's loop: on every tick, everything pending into the file.
+pub struct RecordStage<'p> {
+    taps: &'p bus::open::Taps,
+    tape: Tape,
+    deriver: Deriver,
+    /// When the DONE state came.
+    done_at: Option<Instant>,
+    arrival: Arrival,
+    started: Instant,
+    closing: Rc<RefCell<Option<RecordError>>>,
+}
+
+impl Stage for RecordStage<'_> {
+    fn process(&mut self, wake: Wake) -> anyhow::Result<Flow> {
+        if !matches!(wake, Wake::Tick(_)) {
+            return Ok(Flow::Continue);
+        }
+        let done = self.tape.drain(self.taps, &self.deriver);
+        if let Some(e) = self.tape.error.take() {
+            return Err(e.into());
+        }
+        if done && self.done_at.is_none() {
+            self.done_at = Some(Instant::now());
+            self.tape.report.done_seen = true;
+        }
+        if self.done_at.is_some_and(|t| t.elapsed() > LINGER) {
+            return Ok(Flow::Stop);
+        }
+        if self.arrival.never_came() {
+            if !self.tape.report.done_seen {
+                tracing::warn!(
+                    "no {} in namespace '{}': closing the recording",
+                    self.arrival.node,
+                    self.arrival.namespace
+                );
+            }
+            return Ok(Flow::Stop);
+        }
+        Ok(Flow::Continue)
+    }
+}
+
+impl RecordStage<'_> {
+    /// Drains the taps a last time and closes the file; a failure to close
+    /// it goes to `closing`. A write failure of the last drain is not one.
+    fn close(mut self) -> Report {
+        self.tape.drain(self.taps, &self.deriver);
+        let Tape {
+            sink, mut report, ..
+        } = self.tape;
+        report.counts = sink.counts.clone();
+        match sink.finish() {
+            Ok(counts) => {
+                report.counts = counts;
+                tracing::info!(bytes = report.counts.bytes, "recording closed");
+            }
+            Err(e) => *self.closing.borrow_mut() = Some(e),
+        }
+        report.elapsed_s = self.started.elapsed().as_secs_f64();
+        report
+    }
+}
+
+/// Whether the clock's node has come, for a recorder started before the
+/// stack; the runtime ends the recording once that node has gone.
+struct Arrival {
+    namespace: Namespace,
+    /// The node the runtime's clock check watches: arm_sim, or on the half
+    /// of a split stack without it, the link.
+    node: &'static str,
+    started: Instant,
+    checked_at: Instant,
+    seen: bool,
+}
+
+impl Arrival {
+    fn new(config: &StackConfig, started: Instant) -> Self {
+        let half = &config.link;
+        let node = if half.linked() && !half.runs(CLOCK_ROLE) {
+            bus::half::LINK_ROLE
+        } else {
+            CLOCK_ROLE.name()
+        };
+        Self {
+            namespace: Namespace::of(config),
+            node,
+            started,
+            checked_at: Instant::now(),
+            seen: false,
+        }
+    }
+
+    /// Looks every [`ARRIVAL_CHECK`] until the node is seen (an unreadable
+    /// node list counts as seen); true once it has not come for [`NEVER_CAME`].
+    fn never_came(&mut self) -> bool {
+        if self.seen {
+            return false;
+        }
+        if self.checked_at.elapsed() > ARRIVAL_CHECK {
+            self.checked_at = Instant::now();
+            self.seen = self.namespace.find_node(self.node) != Some(false);
+        }
+        !self.seen && self.started.elapsed() > NEVER_CAME
+    }
+}
+
+/// The file being written, and what the report counts on the way.
+struct Tape {
     sink: McapSink,
     clock: WallClock,
-    report: &'a mut Report,
+    report: Report,
     last_state: Option<u64>,
     last_trace: Option<u64>,
     error: Option<RecordError>,
 }
 
-impl Recorder<'_> {
+impl Tape {
     fn write<T: Serialize>(&mut self, channel: Channel, mono_ns: u64, msg: &T) {
         if self.error.is_none() {
             if let Err(e) = self.sink.write(channel, self.clock.at(mono_ns), msg) {

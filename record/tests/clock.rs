@@ -1,0 +1,76 @@
+//! The recorder on the runtime's clock check: it waits for a clock that has
+//! not come yet, ends once that clock's node is gone, and closes a valid
+//! file with its report (scheduling in the envelope's `realtime`).
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use bus::node::CommonArgs;
+use serde_json::Value;
+
+fn wait_until(what: &str, limit: Duration, mut done: impl FnMut() -> bool) {
+    let since = Instant::now();
+    while !done() {
+        assert!(since.elapsed() < limit, "{what} within {limit:?}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+#[test]
+fn the_recorder_waits_for_the_clock_and_ends_once_it_is_gone() {
+    let name = format!("rec_clock_{}", std::process::id());
+    let dir = std::env::temp_dir().join(&name);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = |f: &str| -> PathBuf { dir.join(f) };
+    let args = record::node::Args {
+        common: CommonArgs {
+            namespace: Some(name.clone()),
+            report: Some(path("recorder.json")),
+            ..CommonArgs::default()
+        },
+        out: path("run.mcap"),
+        attach: Vec::new(),
+        ready: Some(path("ready")),
+        limit_mib: 16,
+    };
+    let recorder = std::thread::spawn(move || record::node::run(args));
+    wait_until("the recorder ready", Duration::from_secs(10), || {
+        path("ready").exists()
+    });
+    // No clock yet: it keeps recording (it never saw one go).
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(!recorder.is_finished(), "stopped before the clock came");
+
+    let ns = bus::Namespace::local(&name);
+    let clock = ns.create_node("arm_sim").unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(!recorder.is_finished(), "stopped while the clock ran");
+    drop(clock);
+    let gone = Instant::now();
+    wait_until("the recorder's end", Duration::from_secs(3), || {
+        recorder.is_finished()
+    });
+    assert!(
+        gone.elapsed() < Duration::from_secs(1),
+        "{:?}",
+        gone.elapsed()
+    );
+    recorder.join().unwrap().unwrap();
+
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(path("recorder.json")).unwrap()).unwrap();
+    assert_eq!(report["runtime"]["clock_gone"], true, "{report:#}");
+    assert_eq!(report["done_seen"], false, "{report:#}");
+    assert_eq!(report["file"], path("run.mcap").display().to_string());
+    assert!(report["elapsed_s"].as_f64().unwrap() > 1.0, "{report:#}");
+    assert!(report.get("sched_idle").is_none(), "{report:#}");
+    let realtime = &report["realtime"];
+    assert!(
+        realtime["sched_idle"] == true || realtime["niceness"] == 19,
+        "{report:#}"
+    );
+    let rec = record::Recording::open(&path("run.mcap")).unwrap();
+    assert!(rec.counts().unwrap().values().all(|n| *n == 0));
+    let _ = ns.clean();
+    let _ = std::fs::remove_dir_all(&dir);
+}
