@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+use bus::messages::{phase, StateHeader};
 use bus::node::CommonArgs;
 use serde_json::Value;
 
@@ -16,23 +17,27 @@ fn wait_until(what: &str, limit: Duration, mut done: impl FnMut() -> bool) {
     }
 }
 
+fn args(name: &str, dir: &std::path::Path) -> record::node::Args {
+    record::node::Args {
+        common: CommonArgs {
+            namespace: Some(name.to_string()),
+            report: Some(dir.join("recorder.json")),
+            ..CommonArgs::default()
+        },
+        out: dir.join("run.mcap"),
+        attach: Vec::new(),
+        ready: Some(dir.join("ready")),
+        limit_mib: 16,
+    }
+}
+
 #[test]
 fn the_recorder_waits_for_the_clock_and_ends_once_it_is_gone() {
     let name = format!("rec_clock_{}", std::process::id());
     let dir = std::env::temp_dir().join(&name);
     std::fs::create_dir_all(&dir).unwrap();
     let path = |f: &str| -> PathBuf { dir.join(f) };
-    let args = record::node::Args {
-        common: CommonArgs {
-            namespace: Some(name.clone()),
-            report: Some(path("recorder.json")),
-            ..CommonArgs::default()
-        },
-        out: path("run.mcap"),
-        attach: Vec::new(),
-        ready: Some(path("ready")),
-        limit_mib: 16,
-    };
+    let args = args(&name, &dir);
     let recorder = std::thread::spawn(move || record::node::run(args));
     wait_until("the recorder ready", Duration::from_secs(10), || {
         path("ready").exists()
@@ -71,6 +76,61 @@ fn the_recorder_waits_for_the_clock_and_ends_once_it_is_gone() {
     );
     let rec = record::Recording::open(&path("run.mcap")).unwrap();
     assert!(rec.counts().unwrap().values().all(|n| *n == 0));
+    let _ = ns.clean();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_recorder_drains_on_its_ticks_and_ends_after_the_done_state() {
+    let name = format!("rec_done_{}", std::process::id());
+    let dir = std::env::temp_dir().join(&name);
+    std::fs::create_dir_all(&dir).unwrap();
+    let args = args(&name, &dir);
+    let recorder = std::thread::spawn(move || record::node::run(args));
+    wait_until("the recorder ready", Duration::from_secs(10), || {
+        dir.join("ready").exists()
+    });
+    let ns = bus::Namespace::local(&name);
+    let clock = ns.create_node("arm_sim").unwrap();
+    let links = config::StackConfig::default().links;
+    let state = bus::open::state_outlet(&clock, &ns, links).unwrap();
+    for cycle in 0..=100u64 {
+        let phase = if cycle == 100 {
+            phase::DONE
+        } else {
+            phase::RUNNING
+        };
+        state
+            .send(2 * links, |p| {
+                p.fill(0.0);
+                StateHeader {
+                    cycle,
+                    phase,
+                    ..StateHeader::default()
+                }
+            })
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let done = Instant::now();
+    wait_until("the recorder's end", Duration::from_secs(3), || {
+        recorder.is_finished()
+    });
+    // The linger after DONE, with the clock still there.
+    assert!(
+        done.elapsed() >= Duration::from_millis(300),
+        "{:?}",
+        done.elapsed()
+    );
+    recorder.join().unwrap().unwrap();
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("recorder.json")).unwrap()).unwrap();
+    assert_eq!(report["done_seen"], true, "{report:#}");
+    assert_eq!(report["state_gaps"], 0, "{report:#}");
+    assert_eq!(report["runtime"]["clock_gone"], false, "{report:#}");
+    let rec = record::Recording::open(&dir.join("run.mcap")).unwrap();
+    assert_eq!(rec.counts().unwrap().values().sum::<u64>(), 101);
+    drop((state, clock));
     let _ = ns.clean();
     let _ = std::fs::remove_dir_all(&dir);
 }
