@@ -14,7 +14,7 @@
 #[cfg(feature = "alloc-count")]
 pub mod alloc_count;
 pub mod error;
-pub mod half;
+pub mod listener_inlet;
 pub mod messages;
 pub mod namespace;
 pub mod node;
@@ -25,6 +25,7 @@ pub mod ring;
 pub mod runtime;
 pub mod sched;
 pub mod shm_budget;
+pub mod split;
 pub mod stats;
 pub mod time;
 pub mod timer;

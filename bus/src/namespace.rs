@@ -10,7 +10,7 @@ use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 
 use crate::error::BusError;
-use crate::half::{crossing, ExtraPorts};
+use crate::split::{crossing, ExtraPorts};
 use crate::topics::Topic;
 
 /// Where a process's nodes and services live. Built once from the config

@@ -159,17 +159,23 @@ impl<H: std::fmt::Debug + ZeroCopySend + Default + Copy + 'static> SliceLoan<'_,
     }
 }
 
+/// What a WaitSet waits on for an input: a listener of any iceoryx2 service
+/// kind (a topic's `ipc` one, or the link's `local_threadsafe` tunnel wake).
+pub trait Notification: SynchronousMultiplexing + std::fmt::Debug {}
+
+impl<T: SynchronousMultiplexing + std::fmt::Debug + ?Sized> Notification for T {}
+
 /// An input a stage waits on: its listener for the WaitSet, and a look at
 /// the subscriber's queue, which a polling wait reads without a syscall (the
 /// publisher's notify comes after its send, one syscall per listener).
 pub trait Inlet {
-    fn listener(&self) -> &Listener<ipc::Service>;
+    fn listener(&self) -> &dyn Notification;
     /// Whether a sample is waiting (false if the queue cannot be read).
     fn has_samples(&self) -> bool;
 }
 
 impl<H: std::fmt::Debug + ZeroCopySend + 'static> Inlet for SliceInlet<H> {
-    fn listener(&self) -> &Listener<ipc::Service> {
+    fn listener(&self) -> &dyn Notification {
         &self.listener
     }
     fn has_samples(&self) -> bool {
@@ -178,7 +184,7 @@ impl<H: std::fmt::Debug + ZeroCopySend + 'static> Inlet for SliceInlet<H> {
 }
 
 impl Inlet for SetpointInlet {
-    fn listener(&self) -> &Listener<ipc::Service> {
+    fn listener(&self) -> &dyn Notification {
         &self.listener
     }
     fn has_samples(&self) -> bool {

@@ -33,7 +33,7 @@ impl Process {
         match self {
             Process::Stage(role) => role.name(),
             Process::Recorder => "recorder",
-            Process::Link => crate::half::LINK_ROLE,
+            Process::Link => crate::split::LINK_ROLE,
         }
     }
 
@@ -62,6 +62,14 @@ impl Process {
             Process::Recorder => Scheduling::Idle,
             Process::Link => Scheduling::Inherited,
         }
+    }
+
+    /// Whether it is one of the stack's four stages (the arm waits on it),
+    /// not an observer beside them. Only a stage polls (`node.wait`) and
+    /// checks for stranded input (`bus::runtime::stranded_check`); an
+    /// observer blocks until a notification or its timer.
+    pub fn is_stage(self) -> bool {
+        matches!(self, Process::Stage(_))
     }
 
     /// Whether its loop ends once the clock's node is gone: every process

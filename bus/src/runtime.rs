@@ -161,6 +161,7 @@ pub struct RuntimeBuilder<'a> {
     role: &'static str,
     config: &'a StackConfig,
     watch_clock: bool,
+    stage: bool,
 }
 
 impl<'a> RuntimeBuilder<'a> {
@@ -171,6 +172,7 @@ impl<'a> RuntimeBuilder<'a> {
             role: process.name(),
             config,
             watch_clock: process.watches_clock(),
+            stage: process.is_stage(),
         }
     }
 
@@ -179,7 +181,7 @@ impl<'a> RuntimeBuilder<'a> {
     fn clock_node(&self) -> &'static str {
         let half = &self.config.link;
         if half.linked() && !half.runs(CLOCK_ROLE) {
-            crate::half::LINK_ROLE
+            crate::split::LINK_ROLE
         } else {
             CLOCK_ROLE.name()
         }
@@ -200,8 +202,12 @@ impl<'a> RuntimeBuilder<'a> {
             clock_node: self.clock_node(),
             namespace: Namespace::of(self.config),
             waitset,
-            waiter: Waiter::new(self.config),
-            stranded_check: stranded_check(self.config),
+            waiter: if self.stage {
+                Waiter::new(self.config)
+            } else {
+                Waiter::blocking(self.config)
+            },
+            stranded_check: self.stage.then(|| stranded_check(self.config)),
             period: Duration::from_secs_f64(self.config.period_s()),
             watch_clock: self.watch_clock,
             report: RuntimeReport::default(),
@@ -217,7 +223,8 @@ pub struct Runtime {
     namespace: Namespace,
     waitset: WaitSet<ipc::Service>,
     waiter: Waiter,
-    stranded_check: Duration,
+    /// The stranded-input check's interval; none for an observer.
+    stranded_check: Option<Duration>,
     period: Duration,
     watch_clock: bool,
     report: RuntimeReport,
@@ -249,9 +256,10 @@ impl Runtime {
             None => None,
         };
         let silence_guard = ws.attach_interval(SILENCE).map_err(attach_err)?;
-        let stranded_guard = ws
-            .attach_interval(self.stranded_check)
-            .map_err(attach_err)?;
+        let stranded_guard = match self.stranded_check {
+            Some(every) => Some(ws.attach_interval(every).map_err(attach_err)?),
+            None => None,
+        };
         let mut failure: Option<anyhow::Error> = None;
         let mut watch = InputWatch::new(self.period);
         let clock = ClockWatch {
@@ -290,7 +298,7 @@ impl Runtime {
                     // A polling wait saw a sample before its notification.
                     watch.input();
                     Wake::Polled
-                } else if from(&stranded_guard) {
+                } else if stranded_guard.as_ref().is_some_and(from) {
                     match watch.stranded_check(ready(), report) {
                         Some(wake) => wake,
                         None => return CallbackProgression::Continue,

@@ -90,6 +90,15 @@ impl Waiter {
         }
     }
 
+    /// A waiter that never polls ([`WaitStrategy::Event`]) whatever the
+    /// config says: an observer's, which must not hold a core.
+    pub fn blocking(config: &StackConfig) -> Self {
+        Self {
+            strategy: WaitStrategy::Event,
+            ..Self::new(config)
+        }
+    }
+
     /// Like `WaitSet::wait_and_process`: until the callback stops or a signal
     /// comes. The callback keeps `due` up to date for a hybrid wait. `f` gets
     /// the attachment that fired, [`Woken::Polled`] when a polling wait saw

@@ -46,7 +46,7 @@ impl OrderedStop {
                 signal(&children[c].1, libc::SIGKILL);
             }
         }
-        let is_link = |role: &str| role == bus::half::LINK_ROLE;
+        let is_link = |role: &str| role == bus::split::LINK_ROLE;
         if clock_gone && self.others_signalled.is_none() {
             for (i, (role, child)) in children.iter().enumerate() {
                 if Some(i) != clock && !is_link(role) && statuses[i].is_none() {
@@ -80,7 +80,7 @@ impl LinkStop {
     pub fn new(children: &[(&str, Child)]) -> Option<Self> {
         let index = children
             .iter()
-            .position(|(r, _)| *r == bus::half::LINK_ROLE)?;
+            .position(|(r, _)| *r == bus::split::LINK_ROLE)?;
         Some(Self {
             index,
             stages_gone_at: None,

@@ -168,7 +168,7 @@ impl RespawnPolicy {
         let count = self.counts.entry(role).or_insert(0);
         let respawn = self.enabled
             && role != Role::ArmSim.name()
-            && role != bus::half::LINK_ROLE
+            && role != bus::split::LINK_ROLE
             && *count < MAX_RESPAWNS
             && clock_alive;
         respawn.then(|| {
@@ -257,7 +257,7 @@ impl Supervisor {
             if pgid == 0 {
                 pgid = child.id() as i32;
             }
-            children.push((bus::half::LINK_ROLE, child));
+            children.push((bus::split::LINK_ROLE, child));
         }
         let clock = children.iter().position(|(r, _)| *r == Role::ArmSim.name());
         let link_stop = LinkStop::new(&children);

@@ -4,7 +4,6 @@
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
-    bus::node::init_logging("link");
     let args = polyarm_link::LinkArgs::parse();
     bus::node::exit_code(polyarm_link::run(args))
 }

@@ -1,14 +1,25 @@
-//! The link's loop: discover every 100 ms, relay on every wake, watch the peer.
+//! The link's process, on [`bus::node::run_node`]: the iceoryx2 tunnel over
+//! Zenoh for the crossing topics. It relays on every wake (a local
+//! publisher's notify on a crossing topic, or the tunnel's own wake for what
+//! came from the other half), and discovers and checks the peer on a 100 ms
+//! tick.
 
+use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context};
-use bus::half::LINK_ROLE;
-use bus::node::CommonArgs;
+use bus::node::{run_node, CommonArgs, NodeProgram, Process, Wiring};
+use bus::open::CrossingPorts;
+use bus::ports::Inlet;
+use bus::runtime::{Flow, Stage, Wake};
+use bus::timer::PeriodicTimer;
 use bus::topics::Topic;
+use bus::Namespace;
+use config::StackConfig;
+use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
+use iceoryx2::service::local_threadsafe;
 use iceoryx2_integrations_zenoh_link_carrier::ZenohCarrier;
 use iceoryx2_link::Link;
 use iceoryx2_link_tunnel::Tunnel;
@@ -21,6 +32,11 @@ use crate::measure::{InboundReport, Measure};
 /// sides, and the link checks its peer.
 pub const DISCOVERY: Duration = Duration::from_millis(100);
 
+/// The node of the link's taps and listeners (see [`LinkProgram::open`]).
+const PROBE_NODE: &str = "link-probe";
+/// The node the tunnel owns (`iceoryx2_link::Link` takes it by value).
+const TUNNEL_NODE: &str = "link-tunnel";
+
 #[derive(Debug, clap::Parser)]
 #[command(
     name = "polyarm-link",
@@ -31,7 +47,8 @@ pub struct LinkArgs {
     pub common: CommonArgs,
 }
 
-/// What the link saw, written to `--report` at exit.
+/// What the link saw, written to `--report` at exit (in the envelope: the
+/// waits a signal interrupted are `runtime.interrupted_waits`).
 #[derive(Debug, Default, Serialize)]
 pub struct LinkReport {
     pub roles: Vec<config::Role>,
@@ -45,11 +62,11 @@ pub struct LinkReport {
     pub peer_losses: u64,
     /// Per topic carried in: count, latency, longest gap between arrivals.
     pub inbound: BTreeMap<String, InboundReport>,
+    /// Wake-ups of the loop: a local notify, the tunnel's wake, a tick.
     pub wakes: u64,
     pub discovery_errors: u64,
     pub propagation_errors: u64,
-    pub interrupted_waits: u64,
-    /// Why the link stopped.
+    /// Why the link stopped: "stopped", or the error that ended it.
     pub exit: String,
 }
 
@@ -60,128 +77,196 @@ pub struct LinkReport {
 /// A config without a carrier, a Zenoh session that cannot open, a bus
 /// failure, or the other half gone.
 pub fn run(args: LinkArgs) -> anyhow::Result<()> {
-    let config = args.common.load_config(&[])?;
-    let half = &config.link;
-    if !half.linked() {
-        bail!(
-            "link.carrier is \"none\": the whole stack runs on this host, there is nothing to link"
-        );
-    }
-    let ns = bus::Namespace::of(&config);
-    let crossing = bus::half::crossing(half);
-    let inbound: Vec<Topic> = crossing
-        .iter()
-        .filter(|t| !half.runs(t.publisher_role))
-        .copied()
-        .collect();
-    let mut report = LinkReport {
-        roles: half.roles.clone(),
-        crossing: crossing.iter().map(|t| ns.service_name(t)).collect(),
-        listen: half.listen.clone(),
-        connect: half.connect.clone(),
-        ..LinkReport::default()
-    };
-    let result = relay(&config, &crossing, &inbound, &mut report);
-    report.exit = match &result {
-        Ok(()) => "stopped".into(),
-        Err(e) => format!("{e:#}"),
-    };
-    bus::node::finish(args.common.report.as_deref(), &report, result.err())
+    run_node(&args.common, &[], LinkProgram::new)
 }
 
-/// Opens the tunnel over Zenoh for the `crossing` topics and relays until a
-/// termination request or a failure; measures what comes `inbound`.
-fn relay(
-    config: &config::StackConfig,
-    crossing: &[Topic],
-    inbound: &[Topic],
-    report: &mut LinkReport,
-) -> anyhow::Result<()> {
-    let half = &config.link;
-    let ns = &bus::Namespace::of(config);
-    // The tunnel counts a service as local only when another node holds a
-    // port on it, so the link's taps and listeners live on a node of their own.
-    let probe_node = ns.create_node("link-probe")?;
-    let ports = bus::open::crossing_ports(&probe_node, ns, crossing)?;
-    let node = ns.create_node(LINK_ROLE)?;
-    let (session, carrier) = open_carrier(half)?;
-    let iceoryx_config = node.config().clone();
-    let allowed: Vec<String> = crossing.iter().map(|t| ns.service_name(t)).collect();
-    let mut link = Link::new(node, Tunnel::new(carrier, &iceoryx_config))
-        .with_filter(move |name: &ServiceName| allowed.iter().any(|a| a == name.as_str()));
-    let wake = link
-        .listener()
-        .map_err(|e| anyhow!("{e:?}"))
-        .context("creating the tunnel's wake listener")?;
-    let waitset = WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow!("waitset: {e:?}"))?;
-    let attach = |e| anyhow!("waitset: {e:?}");
-    let _wake_guard = waitset.attach_notification(&wake).map_err(attach)?;
-    // Wake on what a local publisher sent; what comes from the peer wakes the carrier.
-    let mut guards = Vec::new();
-    for (topic, listener) in &ports.listeners {
-        if half.runs(topic.publisher_role) {
-            guards.push(waitset.attach_notification(listener).map_err(attach)?);
+/// The tunnel, on this half's iceoryx2 side and the Zenoh carrier.
+type TunnelLink = Link<ipc::Service, Tunnel<ZenohCarrier>>;
+
+/// The link of a half, as its configuration sets it up.
+pub struct LinkProgram {
+    config: StackConfig,
+    crossing: Vec<Topic>,
+    /// The crossing topics published on the other half: measured here.
+    inbound: Vec<Topic>,
+}
+
+impl LinkProgram {
+    fn new(config: &StackConfig) -> anyhow::Result<Self> {
+        let half = &config.link;
+        if !half.linked() {
+            bail!(
+                "link.carrier is \"none\": the whole stack runs on this host, there is nothing to link"
+            );
+        }
+        let crossing = bus::split::crossing(half);
+        let inbound = crossing
+            .iter()
+            .filter(|t| !half.runs(t.publisher_role))
+            .copied()
+            .collect();
+        Ok(Self {
+            config: config.clone(),
+            crossing,
+            inbound,
+        })
+    }
+}
+
+/// The link's ports, in the order they close: the tunnel's wake, the
+/// tunnel (with its node), the Zenoh session, the tick, the taps, their node.
+pub struct LinkPorts {
+    /// Signalled by the carrier when something came from the other half.
+    wake: Listener<local_threadsafe::Service>,
+    link: RefCell<TunnelLink>,
+    session: zenoh::Session,
+    tick: PeriodicTimer,
+    taps: CrossingPorts,
+    /// Of `taps.listeners`, the topics this half publishes: their notify
+    /// wakes the link (what comes from the peer wakes the carrier).
+    outbound: Vec<usize>,
+    _probe_node: Node<ipc::Service>,
+}
+
+impl NodeProgram for LinkProgram {
+    const PROCESS: Process = Process::Link;
+    type Ports = LinkPorts;
+    type Stage<'p> = LinkStage<'p>;
+    type Report = LinkReport;
+
+    /// Three nodes: `node` is the process's `link` (run_node's, without
+    /// ports), whose presence stands for the clock on the half without
+    /// arm_sim; the tunnel owns `link-tunnel` (it takes its node by value,
+    /// and an iceoryx2 node cannot be shared); and the taps and listeners
+    /// live on `link-probe`, because the tunnel counts a service as local
+    /// only when another node holds a port on it.
+    fn open(&self, _node: &Node<ipc::Service>, ns: &Namespace) -> anyhow::Result<LinkPorts> {
+        let half = &self.config.link;
+        let probe_node = ns.create_node(PROBE_NODE)?;
+        let taps = bus::open::crossing_ports(&probe_node, ns, &self.crossing)?;
+        let node = ns.create_node(TUNNEL_NODE)?;
+        let (session, carrier) = open_carrier(half)?;
+        let iceoryx_config = node.config().clone();
+        let allowed: Vec<String> = self.crossing.iter().map(|t| ns.service_name(t)).collect();
+        let mut link = Link::new(node, Tunnel::new(carrier, &iceoryx_config))
+            .with_filter(move |name: &ServiceName| allowed.iter().any(|a| a == name.as_str()));
+        let wake = link
+            .listener()
+            .map_err(|e| anyhow!("{e:?}"))
+            .context("creating the tunnel's wake listener")?;
+        let outbound = (taps.listeners.iter().enumerate())
+            .filter(|(_, (topic, _))| half.runs(topic.publisher_role))
+            .map(|(i, _)| i)
+            .collect();
+        Ok(LinkPorts {
+            wake,
+            link: RefCell::new(link),
+            session,
+            tick: PeriodicTimer::new(DISCOVERY).context("the link's discovery timer")?,
+            taps,
+            outbound,
+            _probe_node: probe_node,
+        })
+    }
+
+    fn wiring(ports: &LinkPorts) -> Wiring<'_> {
+        let mut inputs: Vec<&dyn Inlet> = vec![&ports.wake];
+        for &i in &ports.outbound {
+            inputs.push(&ports.taps.listeners[i].1);
+        }
+        Wiring {
+            inputs,
+            timer: Some(&ports.tick),
         }
     }
-    let _interval = waitset.attach_interval(DISCOVERY).map_err(attach)?;
 
-    let mut measure = Measure::new(inbound, half.runs(config::Role::ArmSim));
-    let mut last_discovery: Option<Instant> = None;
-    let mut peer = PeerWatch::new(config);
-    let mut failure: Option<anyhow::Error> = None;
-    let ended = loop {
-        let result = waitset.wait_and_process(|_| {
-            report.wakes += 1;
-            // Consume every wake, so that the next one is a new one.
-            let _ = wake.try_wait(|_| {});
-            for (_, listener) in &ports.listeners {
-                let _ = listener.try_wait(|_| {});
-            }
-            let now = Instant::now();
-            if last_discovery.is_none_or(|t| now - t >= DISCOVERY) {
-                last_discovery = Some(now);
-                if let Err(e) = link.discover() {
-                    report.discovery_errors += 1;
-                    tracing::warn!("link: discovery failed: {e}");
-                }
-                let peers = session.info().peers_zid().wait().count();
-                if let Err(e) = peer.check(now, peers > 0, config, report) {
-                    failure = Some(e);
-                    return CallbackProgression::Stop;
-                }
-            }
-            if let Err(e) = link.propagate() {
-                report.propagation_errors += 1;
-                tracing::warn!("link: propagation failed: {e}");
-            }
-            measure.drain(&ports);
-            CallbackProgression::Continue
-        });
-        match result {
-            Ok(WaitSetRunResult::Interrupt) => report.interrupted_waits += 1,
-            Ok(WaitSetRunResult::AllEventsHandled) => {}
-            Ok(WaitSetRunResult::TerminationRequest) | Ok(WaitSetRunResult::StopRequest) => {
-                break Ok(())
-            }
-            Err(e) => break Err(anyhow!("waitset: {e:?}")),
+    fn stage<'p>(self, ports: &'p LinkPorts, config: &StackConfig) -> anyhow::Result<LinkStage<'p>>
+    where
+        Self: 'p,
+    {
+        let half = &config.link;
+        let ns = Namespace::of(config);
+        let report = LinkReport {
+            roles: half.roles.clone(),
+            crossing: self.crossing.iter().map(|t| ns.service_name(t)).collect(),
+            listen: half.listen.clone(),
+            connect: half.connect.clone(),
+            exit: "stopped".into(),
+            ..LinkReport::default()
+        };
+        Ok(LinkStage {
+            ports,
+            measure: Measure::new(&self.inbound, half.runs(config::Role::ArmSim)),
+            peer: PeerWatch::new(config),
+            discovered: false,
+            config: self.config,
+            report,
+        })
+    }
+
+    /// What is still in flight goes out before the link does (the state
+    /// that says DONE, the last reference).
+    fn report(stage: LinkStage<'_>) -> LinkReport {
+        let LinkStage {
+            ports,
+            mut measure,
+            mut report,
+            ..
+        } = stage;
+        let _ = ports.link.borrow_mut().propagate();
+        measure.drain(&ports.taps);
+        report.inbound = measure.report();
+        tracing::info!(
+            "link: {} samples carried in, peer losses {}",
+            measure.received(),
+            report.peer_losses
+        );
+        report
+    }
+}
+
+/// The link's loop: on every wake relay and measure; on a tick (and the
+/// first wake) also discover and check the peer.
+pub struct LinkStage<'p> {
+    ports: &'p LinkPorts,
+    measure: Measure,
+    peer: PeerWatch,
+    discovered: bool,
+    config: StackConfig,
+    report: LinkReport,
+}
+
+impl Stage for LinkStage<'_> {
+    fn process(&mut self, wake: Wake) -> anyhow::Result<Flow> {
+        let ports = self.ports;
+        self.report.wakes += 1;
+        // Consume every wake, so that the next one is a new one.
+        let _ = ports.wake.try_wait(|_| {});
+        for (_, listener) in &ports.taps.listeners {
+            let _ = listener.try_wait(|_| {});
         }
-    };
-    // What is still in flight goes out before the link does (the state that
-    // says DONE, the last reference).
-    let _ = link.propagate();
-    measure.drain(&ports);
-    report.inbound = measure.report();
-    tracing::info!(
-        "link: {} samples carried in, peer losses {}",
-        measure.received(),
-        report.peer_losses
-    );
-    match failure {
-        Some(e) => Err(e),
-        None => ended,
+        let mut link = ports.link.borrow_mut();
+        if matches!(wake, Wake::Tick(_)) || !self.discovered {
+            self.discovered = true;
+            if let Err(e) = link.discover() {
+                self.report.discovery_errors += 1;
+                tracing::warn!("link: discovery failed: {e}");
+            }
+            let peers = ports.session.info().peers_zid().wait().count();
+            let checked =
+                self.peer
+                    .check(Instant::now(), peers > 0, &self.config, &mut self.report);
+            if let Err(e) = checked {
+                self.report.exit = format!("{e:#}");
+                return Err(e);
+            }
+        }
+        if let Err(e) = link.propagate() {
+            self.report.propagation_errors += 1;
+            tracing::warn!("link: propagation failed: {e}");
+        }
+        self.measure.drain(&ports.taps);
+        Ok(Flow::Continue)
     }
 }
 

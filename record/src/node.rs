@@ -327,7 +327,7 @@ impl Arrival {
     fn new(config: &StackConfig, started: Instant) -> Self {
         let half = &config.link;
         let node = if half.linked() && !half.runs(CLOCK_ROLE) {
-            bus::half::LINK_ROLE
+            bus::split::LINK_ROLE
         } else {
             CLOCK_ROLE.name()
         };

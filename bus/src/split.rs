@@ -1,4 +1,4 @@
-//! A stack split over two hosts, as the bus sees it: which topics cross to
+//! A stack split over two hosts (two halves), as the bus sees it: which topics cross to
 //! the other half, and the QoS a crossing topic needs. The half itself (its
 //! roles, carrier and endpoints) is `config::LinkConfig`.
 //!
