@@ -1,6 +1,7 @@
 //! The recorder, replay and `polyarm top` on real runs: the circle recorded
 //! by default and read back against its summary, replayed through both IKs,
-//! and a `top` attached to a running stack that leaves its counts alone.
+//! a recording made before protobuf still read, and a `top` attached to a
+//! running stack that leaves its counts alone.
 
 mod common;
 
@@ -9,6 +10,25 @@ use std::time::Duration;
 
 use common::*;
 use serde_json::Value;
+
+/// What the reference MCAP reader (`tools/mcap-check`) says of `file`.
+fn mcap_check(file: &std::path::Path) -> Value {
+    let py = venv_python("mcap-check-venv", "tools/mcap-check/requirements.txt");
+    let out = Command::new(py)
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tools/mcap-check/check.py"
+        ))
+        .arg(file)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
 
 fn replay(file: &std::path::Path, ik: &str, extra: &[&str]) -> Value {
     let mut args: Vec<std::ffi::OsString> = ["replay", "--json", "--ik", ik]
@@ -34,22 +54,9 @@ fn the_circle_recorded_read_back_and_replayed() {
     let file = dir.join("run.mcap");
 
     // The reference MCAP reader (Python, not the crate that wrote the file)
-    // reads every message, and each validates against its channel's schema.
-    let py = venv_python("mcap-check-venv", "tools/mcap-check/requirements.txt");
-    let out = Command::new(py)
-        .arg(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/tools/mcap-check/check.py"
-        ))
-        .arg(&file)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let check: Value = serde_json::from_slice(&out.stdout).unwrap();
+    // decompresses every chunk and decodes every message with the protobuf
+    // schema its channel holds.
+    let check = mcap_check(&file);
     assert_eq!(check["invalid"], 0, "{check:#}");
     assert_eq!(
         check["counts"], s["recording"]["file_messages"],
@@ -57,12 +64,34 @@ fn the_circle_recorded_read_back_and_replayed() {
     );
     assert_eq!(check["counts"].as_object().unwrap().len(), 9, "{check:#}");
     for (topic, enc) in check["encodings"].as_object().unwrap() {
-        assert_eq!(enc, &serde_json::json!(["json", "jsonschema"]), "{topic}");
+        assert_eq!(enc, &serde_json::json!(["protobuf", "protobuf"]), "{topic}");
     }
-    assert!(check["chunks"].as_u64().unwrap() >= 2, "{check:#}");
+    assert_eq!(
+        check["compression"],
+        serde_json::json!(["zstd"]),
+        "{check:#}"
+    );
+    let packed = check["chunk_bytes"].as_u64().unwrap();
+    assert!(
+        packed < check["chunk_bytes_uncompressed"].as_u64().unwrap(),
+        "{check:#}"
+    );
+    let state_fields = &check["fields"]["/arm/state"];
+    for f in ["cycle", "run_cycle", "phase", "stamps", "q", "qd"] {
+        assert!(
+            state_fields.as_array().unwrap().contains(&f.into()),
+            "{check:#}"
+        );
+    }
+    assert!(check["chunks"].as_u64().unwrap() >= 1, "{check:#}");
     assert_eq!(
         check["attachments"],
         serde_json::json!(["stack.toml", "task.toml"])
+    );
+    // The report's size is the file's.
+    assert_eq!(
+        s["recording"]["bytes"].as_u64().unwrap(),
+        std::fs::metadata(&file).unwrap().len()
     );
 
     let same = replay(&file, "polygon", &[]);
@@ -106,6 +135,63 @@ fn the_circle_recorded_read_back_and_replayed() {
     assert!(std::path::Path::new(live_file).exists());
     assert_no_leftovers(&ns);
     assert_no_leftovers(live["live_namespace"].as_str().unwrap());
+}
+
+/// A process this test started, ended (by its PID) and reaped when dropped.
+struct Spawned(std::process::Child);
+
+impl Drop for Spawned {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Beside two busy loops (as many as this machine's two cores) with the
+/// stages on SCHED_FIFO, the recorder, on the normal scheduler below them,
+/// still records every state and trace: as SCHED_IDLE it missed most of them.
+#[test]
+fn the_recording_is_complete_beside_two_busy_loops() {
+    let _guard = serial();
+    let ns = namespace("busy");
+    let busy: Vec<Spawned> = (0..2)
+        .map(|_| {
+            Spawned(
+                Command::new("sh")
+                    .args(["-c", "while :; do :; done"])
+                    .stdin(Stdio::null())
+                    .spawn()
+                    .unwrap(),
+            )
+        })
+        .collect();
+    let (code, s, _) = run_stack(
+        &ns,
+        &[
+            "--task",
+            "circle",
+            "--no-figures",
+            "--set",
+            "node.realtime=true",
+        ],
+    );
+    drop(busy);
+    assert_eq!(code, 0, "{s:#}");
+    if s["realtime"]["arm_sim"]["fifo_priority"].is_null() {
+        eprintln!("SCHED_FIFO refused here: the recorder runs SCHED_IDLE, not checked");
+        assert_no_leftovers(&ns);
+        return;
+    }
+    let rec = &s["recording"];
+    assert_eq!(rec["realtime"]["below_fifo_stages"], true, "{rec:#}");
+    assert_eq!(rec["state_gaps"], 0, "{rec:#}");
+    assert_eq!(rec["trace_gaps"], 0, "{rec:#}");
+    assert_eq!(
+        rec["file_messages"]["/arm/trace"], s["trace_rows"],
+        "{rec:#}"
+    );
+    assert_eq!(s["lost_cycles"], 0, "{s:#}");
+    assert_no_leftovers(&ns);
 }
 
 /// `polyarm top` attached for a whole run: it shows the stack at its rate,
@@ -205,6 +291,47 @@ fn polyarm_record_attaches_to_a_running_stack() {
         - 1;
     assert_eq!(rows, s["trace_rows"].as_u64().unwrap());
     assert_no_leftovers(&ns);
+}
+
+/// A recording made before protobuf (JSON messages, uncompressed chunks: a
+/// 50-cycle circle by commit 4574fa3) still exports and replays, and the
+/// reference reader still validates it against its JSON Schemas.
+#[test]
+fn a_recording_made_before_protobuf_still_reads() {
+    let dir = scratch(&namespace("oldrec"));
+    let file = dir.join("old.mcap");
+    std::fs::copy(
+        concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/recording-json-v1-circle.mcap"
+        ),
+        &file,
+    )
+    .unwrap();
+    let check = mcap_check(&file);
+    assert_eq!(check["invalid"], 0, "{check:#}");
+    assert_eq!(check["counts"]["/arm/trace"], 53, "{check:#}");
+    for (topic, enc) in check["encodings"].as_object().unwrap() {
+        assert_eq!(enc, &serde_json::json!(["json", "jsonschema"]), "{topic}");
+    }
+    let csv = dir.join("old.csv");
+    polyarm_ok(&[
+        "export".as_ref(),
+        "--csv".as_ref(),
+        "--out".as_ref(),
+        csv.as_os_str(),
+        file.as_os_str(),
+    ]);
+    let rows = std::fs::read_to_string(&csv).unwrap().lines().count();
+    assert_eq!(rows, 1 + 53);
+    let same = replay(&file, "polygon", &[]);
+    assert_eq!(same["cycles"], 51, "{same:#}");
+    assert_eq!(same["unanswered_cycles"], 0, "{same:#}");
+    assert!(
+        same["joint_ref_diff_rad"]["max"].as_f64().unwrap() < 1e-9,
+        "{same:#}"
+    );
+    let _ = std::fs::remove_dir_all(dir);
 }
 
 /// A file that is not a recording, or an export without a format, ends with

@@ -21,8 +21,10 @@ pub enum Scheduling {
     /// SCHED_FIFO at this priority, pinned to CPU `slot % cpus`, where
     /// `node.realtime` and the machine permit it.
     Realtime { slot: usize, priority: i32 },
-    /// SCHED_IDLE (nice 19 where that is refused): below every stage.
-    Idle,
+    /// Below every stage: the normal scheduler where the stages run
+    /// SCHED_FIFO, else SCHED_IDLE (nice 19 where that is refused)
+    /// ([`crate::sched::apply_observer`]).
+    Observer,
     /// As it was started.
     Inherited,
 }
@@ -59,7 +61,7 @@ impl Process {
                 slot: 0,
                 priority: 80,
             },
-            Process::Recorder => Scheduling::Idle,
+            Process::Recorder => Scheduling::Observer,
             Process::Link => Scheduling::Inherited,
         }
     }

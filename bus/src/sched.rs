@@ -3,7 +3,9 @@
 //! scheduler for every stage. The priorities follow the sense→act path:
 //! arm_sim 90, safety 85 (it shares its CPU with the planner, and FIFO never
 //! preempts an equal priority), planner and IK 80. No stage ever runs as SCHED_IDLE: the arm waits
-//! on all four, the planner and the IK through the lead.
+//! on all four, the planner and the IK through the lead. An observer (the
+//! recorder) stays below every stage: on the normal scheduler beside
+//! SCHED_FIFO stages, as SCHED_IDLE beside normal ones ([`apply_observer`]).
 //!
 //! The guard against a runaway real-time spinner is both: every spin of the
 //! default `hybrid` wait is bounded (`node.wake_early_us` and
@@ -35,6 +37,10 @@ pub struct Realtime {
     /// The niceness set where SCHED_IDLE was refused.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub niceness: Option<i32>,
+    /// An observer left on the normal scheduler because the stages run
+    /// SCHED_FIFO ([`apply_observer`]).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub below_fifo_stages: bool,
 }
 
 /// Niceness where SCHED_IDLE is refused: below every stage of the stack.
@@ -54,6 +60,32 @@ pub fn apply_idle() -> Realtime {
         sched_idle,
         niceness: niced.then_some(OBSERVER_NICE),
         ..Realtime::default()
+    }
+}
+
+/// For an observer (the recorder): below every stage, and through when the
+/// machine is busy. Where the stages run SCHED_FIFO (`node.realtime` and
+/// this machine permit it), the normal scheduler: any stage that wakes
+/// preempts it at once, and it shares the rest fairly with other work (as
+/// SCHED_IDLE, two busy loops beside the stack starved it of most of a run).
+/// Where the stages run on the normal scheduler themselves, [`apply_idle`].
+pub fn apply_observer(config: &StackConfig) -> Realtime {
+    if realtime_wanted(config) && fifo_permitted(TOP_PRIORITY).is_ok() {
+        Realtime {
+            below_fifo_stages: true,
+            ..Realtime::default()
+        }
+    } else {
+        apply_idle()
+    }
+}
+
+/// Whether the stages ask for SCHED_FIFO under `config.node.realtime`.
+fn realtime_wanted(config: &StackConfig) -> bool {
+    match config.node.realtime {
+        RealtimeMode::On => true,
+        RealtimeMode::Off => false,
+        RealtimeMode::Auto => realtime_choice(config).realtime,
     }
 }
 
@@ -169,12 +201,7 @@ pub fn realtime_choice(config: &StackConfig) -> RealtimeChoice {
 /// and returned, never fatal.
 pub fn apply_realtime(config: &StackConfig, slot: usize, priority: i32) -> Realtime {
     let mut granted = Realtime::default();
-    let wanted = match config.node.realtime {
-        RealtimeMode::On => true,
-        RealtimeMode::Off => false,
-        RealtimeMode::Auto => realtime_choice(config).realtime,
-    };
-    if !wanted {
+    if !realtime_wanted(config) {
         return granted;
     }
     let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());

@@ -1,22 +1,25 @@
-//! What each channel of a recording holds: its topic, its JSON Schema, and
-//! the JSON form of its messages. Wire messages keep every header field and
-//! name their payload's parts (`/planner/tracking` is the planner's own tip
-//! error, state by state); derived channels carry one plottable value per
-//! field. Non-finite numbers are written as `null` (JSON has no NaN).
+//! What each channel of a recording holds: its topic, its schema, and the
+//! form of its messages. Wire messages keep every header field and name
+//! their payload's parts (`/planner/tracking` is the planner's own tip error,
+//! state by state); derived channels carry one plottable value per field.
 //!
-//! Each JSON form is declared once, field by field with its description
-//! (`json_form!`): the struct that is serialised and its schema come from
-//! that one list. [`Channel::wire`] says how a wire channel's form covers its
-//! bus message, and the tests check it against `bus::messages::layout`, so a
-//! field added to a bus message fails them until the recorder records it or
-//! says why not.
+//! Each form is declared once, field by field with its description
+//! (`json_form!`): one struct that `foxglove::Encode` gives a protobuf schema
+//! and encoding (what the recorder writes, and what Foxglove reads, live or
+//! from a file), and that serde reads back (from protobuf through
+//! [`crate::proto`], or from the JSON of recordings made before protobuf).
+//! [`Channel::wire`] says how a wire channel's form covers its bus message,
+//! and the tests check it against `bus::messages::layout`, so a field added
+//! to a bus message fails them until the recorder records it or says why not.
 
-use serde_json::{json, Map, Value};
+use foxglove::prost_types::DescriptorProto;
+use foxglove::protobuf::ProtobufField;
 
-/// Message encoding of every channel (MCAP's well-known name).
-pub const MESSAGE_ENCODING: &str = "json";
-/// Schema encoding of every channel.
-pub const SCHEMA_ENCODING: &str = "jsonschema";
+/// Message and schema encoding of every channel (MCAP's well-known names).
+pub const MESSAGE_ENCODING: &str = "protobuf";
+pub const SCHEMA_ENCODING: &str = "protobuf";
+/// The message encoding of recordings made before protobuf (read, never written).
+pub const JSON_ENCODING: &str = "json";
 
 /// The channels of a recording, in the order they are created.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -71,9 +74,9 @@ impl Channel {
         }
     }
 
-    /// Schema name (`polyarm.v1.State`, …).
-    pub fn schema_name(self) -> String {
-        let name = match self {
+    /// The message's name in its package (`State`).
+    pub fn message_name(self) -> &'static str {
+        match self {
             Channel::State => "State",
             Channel::Setpoint => "Setpoint",
             Channel::Reference => "Reference",
@@ -83,11 +86,20 @@ impl Channel {
             Channel::Latency => "Latency",
             Channel::Qp => "Qp",
             Channel::Margins => "Margins",
-        };
-        format!("polyarm.v{}.{name}", bus::messages::PROTOCOL_VERSION)
+        }
     }
 
-    /// The fields of the channel's JSON form, in order.
+    /// The schemas' package, `polyarm.v<protocol version>`.
+    pub fn package() -> String {
+        format!("polyarm.v{}", bus::messages::PROTOCOL_VERSION)
+    }
+
+    /// Schema name: the message's full protobuf name (`polyarm.v1.State`).
+    pub fn schema_name(self) -> String {
+        format!("{}.{}", Self::package(), self.message_name())
+    }
+
+    /// The fields of the channel's form, in order.
     pub(crate) fn fields(self) -> &'static [Field] {
         match self {
             Channel::State => StateJson::FIELDS,
@@ -102,13 +114,32 @@ impl Channel {
         }
     }
 
-    /// The JSON Schema of the channel's messages.
-    pub fn schema(self) -> Value {
-        json!({
-            "title": self.schema_name(),
-            "type": "object",
-            "properties": properties(self.fields()),
-        })
+    /// The protobuf descriptor `foxglove::Encode` derives for the form.
+    fn descriptor(self) -> Option<DescriptorProto> {
+        match self {
+            Channel::State => StateJson::message_descriptor(),
+            Channel::Setpoint => SetpointJson::message_descriptor(),
+            Channel::Reference => ReferenceJson::message_descriptor(),
+            Channel::Command => CommandJson::message_descriptor(),
+            Channel::Trace => TraceJson::message_descriptor(),
+            Channel::Tracking => TrackingJson::message_descriptor(),
+            Channel::Latency => LatencyJson::message_descriptor(),
+            Channel::Qp => QpJson::message_descriptor(),
+            Channel::Margins => MarginsJson::message_descriptor(),
+        }
+    }
+
+    /// The channel's schema: a FileDescriptorSet that holds the message
+    /// [`Channel::schema_name`]. A live server that publishes the forms with
+    /// this schema (and `foxglove::Encode::encode`) shows what a file shows.
+    pub fn schema(self) -> Vec<u8> {
+        let mut message = self.descriptor().unwrap_or_default();
+        // The derive cannot see an `Option` through `json_form!`'s types:
+        // mark the optional fields as protoc would.
+        for f in self.fields().iter().filter(|f| f.kind == Kind::OptNum) {
+            crate::proto::mark_optional(&mut message, f.name);
+        }
+        crate::proto::schema_bytes(&Self::package(), self.message_name(), message)
     }
 
     /// The bus message a wire channel records (`None` for a derived channel).
@@ -144,57 +175,29 @@ impl Channel {
     }
 }
 
-/// The schema's `properties`: each field's schema, with its description.
-fn properties(fields: &[Field]) -> Value {
-    let mut props = Map::new();
-    for f in fields {
-        let mut s = f.kind.schema();
-        if !f.doc.is_empty() {
-            s["description"] = json!(f.doc);
-        }
-        props.insert(f.name.to_string(), s);
-    }
-    Value::Object(props)
-}
-
-/// One field of a JSON form: its name, what its schema says it is, and its
-/// description (also the field's doc comment).
+/// One field of a form: its name and what it is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct Field {
     pub name: &'static str,
     pub kind: Kind,
-    pub doc: &'static str,
 }
 
-/// What a field's schema says it is.
+/// What a field is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Kind {
     Int,
-    /// A number, or `null` where it was not finite.
+    /// A number (`null` in the JSON of old recordings where it was not finite).
     Num,
+    /// A number that may be absent (`optional` in the schema).
+    OptNum,
     Bool,
-    /// An array of numbers (or `null`s).
+    /// An array of numbers.
     Array,
     Xy,
     Stamps,
 }
 
-impl Kind {
-    fn schema(self) -> Value {
-        match self {
-            Kind::Int => json!({"type": "integer"}),
-            Kind::Num => json!({"type": ["number", "null"]}),
-            Kind::Bool => json!({"type": "boolean"}),
-            Kind::Array => json!({"type": "array", "items": Kind::Num.schema()}),
-            Kind::Xy => json!({"type": "object", "properties": properties(Xy::FIELDS)}),
-            Kind::Stamps => {
-                json!({"type": "object", "properties": properties(StampsJson::FIELDS)})
-            }
-        }
-    }
-}
-
-/// The [`Kind`] of each Rust type a JSON form's field has.
+/// The [`Kind`] of each Rust type a form's field has.
 trait JsonKind {
     const KIND: Kind;
 }
@@ -203,7 +206,8 @@ macro_rules! json_kind {
     ($kind:ident: $($t:ty),*) => { $(impl JsonKind for $t { const KIND: Kind = Kind::$kind; })* };
 }
 json_kind!(Int: u8, u32, u64, i64);
-json_kind!(Num: f64, Option<f64>);
+json_kind!(Num: f64);
+json_kind!(OptNum: Option<f64>);
 json_kind!(Bool: bool);
 json_kind!(Array: Vec<f64>);
 json_kind!(Xy: Xy);
@@ -214,26 +218,29 @@ impl<const N: usize> JsonKind for [f64; N] {
 }
 
 /// `json_form! { #[…] pub struct Name { field: Type = "description", … } }`
-/// (the description is optional): the struct, serialised in field order with
-/// each description as the field's doc, and `Name::FIELDS`, the schema's
-/// properties, from one list.
+/// (the description is optional): the struct, encoded in field order (the
+/// protobuf field numbers are the positions, from 1) with each description
+/// as the field's doc, and `Name::FIELDS`, from one list. Adding a field
+/// anywhere but at the end renumbers the ones after it: the reader follows
+/// the schema in each file, so old files still read.
 macro_rules! json_form {
     (
         $(#[$m:meta])*
         pub struct $name:ident { $($f:ident: $t:ty $(= $doc:literal)?),* $(,)? }
     ) => {
         $(#[$m])*
-        #[derive(::serde::Serialize, ::serde::Deserialize)]
+        #[derive(::serde::Serialize, ::serde::Deserialize, ::foxglove::Encode)]
         pub struct $name {
             $($(#[doc = $doc])? pub $f: $t,)*
         }
 
         impl $name {
-            /// The fields, in order, as the schema describes them.
+            /// The fields, in order. (Only the tests read those of the
+            /// nested forms, `Xy` and `StampsJson`.)
+            #[cfg_attr(not(test), allow(dead_code))]
             pub(crate) const FIELDS: &'static [$crate::channels::Field] = &[$($crate::channels::Field {
                 name: stringify!($f),
                 kind: <$t as $crate::channels::JsonKind>::KIND,
-                doc: concat!($($doc)?),
             }),*];
         }
     };
@@ -253,6 +260,7 @@ mod tests {
         layout, CommandHeader, ReferenceHeader, SetpointMsg, StateHeader, TraceHeader, TrackingMsg,
     };
     use serde::Serialize;
+    use serde_json::Value;
 
     use super::*;
     use crate::derive::Deriver;
@@ -263,7 +271,7 @@ mod tests {
             (ty, kind),
             ("u32" | "u64" | "i64", Kind::Int)
                 | ("u32", Kind::Bool)
-                | ("f64", Kind::Num)
+                | ("f64", Kind::Num | Kind::OptNum)
                 | ("[f64; 2]", Kind::Xy)
                 | ("[f64; 3]", Kind::Array)
                 | ("Stamps", Kind::Stamps)
@@ -334,61 +342,117 @@ mod tests {
         let json: Vec<&str> = StampsJson::FIELDS.iter().map(|f| f.name).collect();
         assert_eq!(json, bus);
         assert!(StampsJson::FIELDS.iter().all(|f| f.kind == Kind::Int));
+        assert_eq!(names(Xy::FIELDS), BTreeSet::from(["x", "y"]));
     }
 
-    fn keys<T: Serialize>(m: &T) -> BTreeSet<String> {
-        match serde_json::to_value(m).unwrap() {
-            Value::Object(o) => o.keys().cloned().collect(),
-            v => panic!("not an object: {v}"),
-        }
+    /// `m` encoded as its channel's protobuf and decoded with the schema.
+    fn round_trip<T: foxglove::Encode>(c: Channel, m: &T) -> Value {
+        let mut bytes = Vec::new();
+        m.encode(&mut bytes).unwrap();
+        crate::proto::Decoder::new(&c.schema(), &c.schema_name())
+            .unwrap()
+            .to_value(&bytes)
+            .unwrap()
     }
 
-    /// A serialised message has exactly the keys its schema describes.
+    fn check<T: foxglove::Encode + Serialize>(c: Channel, m: &T) {
+        let want = serde_json::to_value(m).unwrap();
+        let got = round_trip(c, m);
+        assert_eq!(got, want, "{}", c.topic());
+        let keys: BTreeSet<&str> = got
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(String::as_str)
+            .collect();
+        assert_eq!(keys, names(c.fields()), "{}", c.topic());
+    }
+
+    /// Every message decodes from its protobuf, with the schema the file
+    /// holds, to exactly what serde makes of it: each field of the form,
+    /// under its name, with its value (`null` for a non-finite or absent one).
     #[test]
-    fn each_message_serialises_to_its_schema_keys() {
-        let links = |n: u32| StateHeader {
-            links: n,
+    fn each_message_round_trips_through_its_schema() {
+        let state = StateHeader {
+            links: 2,
+            cycle: 7,
+            run_cycle: -1,
             ..Default::default()
         };
-        let command = CommandHeader::default();
-        let trace = TraceHeader::default();
-        let serialised = [
-            (Channel::State, keys(&StateJson::new(&links(1), &[0.0; 2]))),
-            (
-                Channel::Setpoint,
-                keys(&SetpointJson::new(&SetpointMsg::default())),
-            ),
-            (
-                Channel::Reference,
-                keys(&ReferenceJson::new(&ReferenceHeader::default(), &[])),
-            ),
-            (Channel::Command, keys(&CommandJson::new(&command, &[]))),
-            (Channel::Trace, keys(&TraceJson::new(&trace, &[]))),
-            (
-                Channel::Tracking,
-                keys(&TrackingJson::new(&TrackingMsg::default())),
-            ),
-            (Channel::Latency, keys(&Deriver::latency(&command))),
-            (Channel::Qp, keys(&Deriver::qp(&command))),
-            (
-                Channel::Margins,
-                keys(&Deriver::new(vec![], vec![]).margins(&trace, &[])),
-            ),
-        ];
-        assert_eq!(serialised.len(), Channel::ALL.len());
-        for (c, got) in serialised {
-            let schema = c.schema();
-            let want: BTreeSet<String> = schema["properties"]
-                .as_object()
-                .unwrap()
-                .keys()
-                .cloned()
-                .collect();
-            assert_eq!(got, want, "{}", c.topic());
-        }
-        assert_eq!(
-            keys(&Xy::default()),
-            names(Xy::FIELDS).into_iter().map(String::from).collect()
+        let mut command = CommandHeader {
+            links: 1,
+            run_cycle: 3,
+            ..Default::default()
+        };
+        command.stamps.state_ns = 1_000;
+        command.stamps.safety_ns = 9_000;
+        let trace = TraceHeader {
+            links: 1,
+            clearance_m: f64::NAN,
+            self_clearance_m: 0.25,
+            tip: [0.5, -0.25],
+            ..Default::default()
+        };
+        let setpoint = SetpointMsg {
+            line: [1.0, -2.0, 3.5],
+            position: [0.1, 0.2],
+            ..Default::default()
+        };
+        check(
+            Channel::State,
+            &StateJson::new(&state, &[0.1, -0.2, 0.3, 0.4]),
         );
+        check(Channel::Setpoint, &SetpointJson::new(&setpoint));
+        check(
+            Channel::Reference,
+            &ReferenceJson::new(&ReferenceHeader::default(), &[]),
+        );
+        check(Channel::Command, &CommandJson::new(&command, &[0.5]));
+        check(
+            Channel::Trace,
+            &TraceJson::new(&trace, &[0.1, 0.2, 0.3, 0.4]),
+        );
+        check(
+            Channel::Tracking,
+            &TrackingJson::new(&TrackingMsg {
+                undisturbed: 1,
+                ..Default::default()
+            }),
+        );
+        check(Channel::Latency, &Deriver::latency(&command));
+        check(Channel::Qp, &Deriver::qp(&command));
+        let deriver = Deriver::new(vec![-1.0], vec![1.0]);
+        check(
+            Channel::Margins,
+            &deriver.margins(&trace, &[0.1, 0.2, 0.3, 0.4]),
+        );
+    }
+
+    /// Each schema names its message and its nested types absolutely, in
+    /// the package of the protocol version.
+    #[test]
+    fn each_schema_is_one_message_of_the_package() {
+        use prost::Message;
+        for c in Channel::ALL {
+            let set = foxglove::prost_types::FileDescriptorSet::decode(&c.schema()[..]).unwrap();
+            assert_eq!(set.file.len(), 1);
+            let file = &set.file[0];
+            assert_eq!(file.package(), Channel::package());
+            assert_eq!(file.message_type.len(), 1);
+            let m = &file.message_type[0];
+            assert_eq!(m.name(), c.message_name());
+            for f in m.field.iter().filter(|f| f.type_name.is_some()) {
+                assert!(
+                    f.type_name().starts_with(&format!(".{}.", c.schema_name())),
+                    "{f:?}"
+                );
+            }
+            let names: Vec<&str> = m.field.iter().map(|f| f.name()).collect();
+            let forms: Vec<&str> = c.fields().iter().map(|f| f.name).collect();
+            assert_eq!(names, forms, "{}", c.topic());
+            for (f, form) in m.field.iter().zip(c.fields()) {
+                assert_eq!(f.proto3_optional(), form.kind == Kind::OptNum, "{f:?}");
+            }
+        }
     }
 }

@@ -2,13 +2,14 @@
 //! every topic of a namespace and writes each message, and the derived
 //! channels, to an MCAP file until the run is done or it is asked to stop.
 //!
-//! It runs on [`bus::node::run_node`] like every process: SCHED_IDLE (nice 19
-//! where that is refused, [`bus::sched::apply_idle`]) so that a stage of the
-//! stack that wakes preempts it at once, and the runtime's clock check ends
-//! it once arm_sim's node is gone. It drains its subscribers on a 5 ms timer;
-//! a subscriber buffers 128 samples, so it may fall behind by a tenth of a
-//! second at 1 kHz without losing one. Gaps in the state and trace cycles
-//! count any loss.
+//! It runs on [`bus::node::run_node`] like every process, below every stage
+//! ([`bus::sched::apply_observer`]): on the normal scheduler beside SCHED_FIFO
+//! stages, so that a stage that wakes preempts it at once while other work
+//! on the machine cannot starve it; SCHED_IDLE beside stages on the normal
+//! scheduler. The runtime's clock check ends it once arm_sim's node is gone.
+//! It drains its subscribers on a 5 ms timer; a subscriber buffers 128
+//! samples, so it may fall behind by a tenth of a second at 1 kHz without
+//! losing one. Gaps in the state and trace cycles count any loss.
 
 use std::cell::RefCell;
 use std::collections::BTreeMap;
@@ -61,15 +62,16 @@ pub struct Args {
     /// Create this file once every topic is tapped (for a launcher to wait on).
     #[arg(long)]
     pub ready: Option<PathBuf>,
-    /// Stop writing messages past this size (they are counted): a soak must
-    /// not fill the disk. 6 links at 1 kHz take about 4 MiB a second.
+    /// Stop writing messages past this many MiB of them, before compression
+    /// (the skipped ones are counted): a soak must not fill the disk. 6 links
+    /// at 1 kHz take about 1.6 MiB a second before compression.
     #[arg(long, default_value_t = 4096)]
     pub limit_mib: u64,
 }
 
-/// The recorder's end-of-run report. How it was scheduled (SCHED_IDLE, or
-/// the niceness) is in the envelope's `realtime`, what its loop saw in
-/// `runtime`.
+/// The recorder's end-of-run report. How it was scheduled (below SCHED_FIFO
+/// stages, SCHED_IDLE, or the niceness) is in the envelope's `realtime`,
+/// what its loop saw in `runtime`.
 #[derive(Debug, Default, Serialize)]
 pub struct Report {
     pub file: String,
@@ -365,7 +367,7 @@ struct Tape {
 }
 
 impl Tape {
-    fn write<T: Serialize>(&mut self, channel: Channel, mono_ns: u64, msg: &T) {
+    fn write<T: foxglove::Encode>(&mut self, channel: Channel, mono_ns: u64, msg: &T) {
         if self.error.is_none() {
             if let Err(e) = self.sink.write(channel, self.clock.at(mono_ns), msg) {
                 self.error = Some(e);

@@ -1,13 +1,16 @@
 //! Reading a recording back: its messages per channel, decoded; its
 //! attachments; its index. Figures, the CSV export and replay read through here.
+//! A message decodes by its channel's encoding: protobuf with the schema in
+//! the file, or the JSON of recordings made before protobuf.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{anyhow, Context};
+use anyhow::{anyhow, bail, Context};
 use serde::de::DeserializeOwned;
 
-use crate::channels::{Channel, TraceJson};
+use crate::channels::{Channel, TraceJson, JSON_ENCODING, MESSAGE_ENCODING};
+use crate::proto::Decoder;
 
 /// One `/arm/trace` row: a running tick of the arm.
 pub type TraceRow = TraceJson;
@@ -100,6 +103,7 @@ impl Recording {
     /// A damaged file or a message that does not decode as `T`.
     pub fn decode<T: DeserializeOwned>(&self, channel: Channel) -> anyhow::Result<Vec<(u64, T)>> {
         let mut out = Vec::new();
+        let mut decoders = BTreeMap::new();
         let stream = mcap::MessageStream::new(&self.bytes)
             .map_err(|e| anyhow!("{}: {e}", self.path.display()))?;
         for message in stream {
@@ -107,7 +111,7 @@ impl Recording {
             if m.channel.topic != channel.topic() {
                 continue;
             }
-            let v: T = serde_json::from_slice(&m.data).with_context(|| {
+            let v: T = decode_one(&m, &mut decoders).with_context(|| {
                 format!(
                     "{}: a {} message does not decode",
                     self.path.display(),
@@ -139,6 +143,34 @@ impl Recording {
             anyhow::bail!("{} holds no running tick", self.path.display());
         }
         Ok(rows)
+    }
+}
+
+/// One message by its channel's encoding; a channel's protobuf decoder is
+/// made once, from the schema the file holds.
+fn decode_one<T: DeserializeOwned>(
+    m: &mcap::Message<'_>,
+    decoders: &mut BTreeMap<u16, Decoder>,
+) -> anyhow::Result<T> {
+    match m.channel.message_encoding.as_str() {
+        MESSAGE_ENCODING => {
+            let decoder = match decoders.entry(m.channel.id) {
+                std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
+                std::collections::btree_map::Entry::Vacant(e) => {
+                    let schema = m
+                        .channel
+                        .schema
+                        .as_ref()
+                        .ok_or_else(|| anyhow!("a protobuf channel without a schema"))?;
+                    e.insert(Decoder::new(&schema.data, &schema.name)?)
+                }
+            };
+            Ok(serde_json::from_value(decoder.to_value(&m.data)?)?)
+        }
+        JSON_ENCODING => Ok(serde_json::from_slice(&m.data)?),
+        other => bail!(
+            "message encoding '{other}' (polyarm reads {MESSAGE_ENCODING}, and {JSON_ENCODING} from older recordings)"
+        ),
     }
 }
 

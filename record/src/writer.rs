@@ -1,5 +1,6 @@
-//! The recording file: an MCAP writer with one JSON channel per
-//! [`Channel`], the stack's config and task attached, and a size limit.
+//! The recording file: an MCAP writer (the `mcap` crate's, zstd-compressed
+//! chunks) with one protobuf channel per [`Channel`], the stack's config and
+//! task attached, and a size limit.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -10,8 +11,11 @@ use serde::Serialize;
 
 use crate::channels::{Channel, MESSAGE_ENCODING, SCHEMA_ENCODING};
 
-/// Chunk size: about a quarter second of a 6-link stack at 1 kHz.
+/// Chunk size before compression: about 1.5 s of a 6-link stack at 1 kHz;
+/// a chunk is compressed whole when it is full, on the recorder's thread.
 const CHUNK_BYTES: u64 = 1 << 20;
+/// zstd's level: its default, which compresses a chunk in a few ms.
+const ZSTD_LEVEL: u32 = 3;
 
 /// Why a recording could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -29,6 +33,10 @@ pub struct SinkCounts {
     pub messages: BTreeMap<String, u64>,
     /// Messages not written because the size limit was reached.
     pub over_limit: u64,
+    /// The messages' bytes before compression, with their record headers
+    /// (what the limit bounds).
+    pub message_bytes: u64,
+    /// The file's size once closed.
     pub bytes: u64,
 }
 
@@ -44,9 +52,10 @@ pub struct McapSink {
 }
 
 impl McapSink {
-    /// Creates `path`, chunked and indexed, uncompressed (no C compressor:
-    /// see the workspace manifest), with every channel and its schema. Stops
-    /// writing messages once about `limit_bytes` are written (it counts them).
+    /// Creates `path`, chunked, zstd-compressed and indexed, with every
+    /// channel and its schema. Stops writing messages once about
+    /// `limit_bytes` of them (before compression) are written, and counts
+    /// the ones it skips.
     ///
     /// # Errors
     /// [`RecordError::Create`] when the file or a record cannot be written.
@@ -57,7 +66,10 @@ impl McapSink {
         };
         let file = File::create(path).map_err(|e| err(e.to_string()))?;
         let mut writer = mcap::WriteOptions::new()
-            .compression(None)
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_level(ZSTD_LEVEL)
+            // One thread, the recorder's: it must not take the stages' CPUs.
+            .compression_threads(0)
             .chunk_size(Some(CHUNK_BYTES))
             .profile("")
             .library(format!("polyarm {}", env!("CARGO_PKG_VERSION")))
@@ -65,7 +77,7 @@ impl McapSink {
             .map_err(|e| err(e.to_string()))?;
         let mut channel_ids = BTreeMap::new();
         for c in Channel::ALL {
-            let schema = serde_json::to_vec(&c.schema()).map_err(|e| err(e.to_string()))?;
+            let schema = c.schema();
             let sid = writer
                 .add_schema(&c.schema_name(), SCHEMA_ENCODING, &schema)
                 .map_err(|e| err(e.to_string()))?;
@@ -131,22 +143,25 @@ impl McapSink {
             .map_err(|e| self.write_err(e))
     }
 
-    /// Writes one message as JSON, stamped `time_ns` (log and publish time).
+    /// Writes one message in its protobuf encoding, stamped `time_ns` (log
+    /// and publish time).
     ///
     /// # Errors
     /// [`RecordError::Write`] when the message cannot be encoded or written.
-    pub fn write<T: Serialize>(
+    pub fn write<T: foxglove::Encode>(
         &mut self,
         channel: Channel,
         time_ns: u64,
         message: &T,
     ) -> Result<(), RecordError> {
-        if self.counts.bytes >= self.limit_bytes {
+        if self.counts.message_bytes >= self.limit_bytes {
             self.counts.over_limit += 1;
             return Ok(());
         }
         self.buffer.clear();
-        serde_json::to_writer(&mut self.buffer, message).map_err(|e| self.write_err(e))?;
+        message
+            .encode(&mut self.buffer)
+            .map_err(|e| self.write_err(e))?;
         let channel_id = self.channel_ids[&channel];
         self.sequence = self.sequence.wrapping_add(1);
         self.writer
@@ -161,7 +176,7 @@ impl McapSink {
             )
             .map_err(|e| self.write_err(e))?;
         // Record overhead: opcode, length, header fields.
-        self.counts.bytes += self.buffer.len() as u64 + 31;
+        self.counts.message_bytes += self.buffer.len() as u64 + 31;
         *self
             .counts
             .messages
@@ -176,6 +191,18 @@ impl McapSink {
     /// [`RecordError::Write`].
     pub fn finish(mut self) -> Result<SinkCounts, RecordError> {
         self.writer.finish().map_err(|e| self.write_err(e))?;
-        Ok(self.counts)
+        let Self {
+            path,
+            writer,
+            mut counts,
+            ..
+        } = self;
+        let mut file = writer.into_inner();
+        std::io::Write::flush(&mut file).map_err(|e| RecordError::Write {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
+        counts.bytes = std::fs::metadata(&path).map_or(0, |m| m.len());
+        Ok(counts)
     }
 }

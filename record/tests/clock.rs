@@ -69,11 +69,18 @@ fn the_recorder_waits_for_the_clock_and_ends_once_it_is_gone() {
     assert_eq!(report["file"], path("run.mcap").display().to_string());
     assert!(report["elapsed_s"].as_f64().unwrap() > 1.0, "{report:#}");
     assert!(report.get("sched_idle").is_none(), "{report:#}");
+    // Below every stage: beside SCHED_FIFO stages (this machine permits
+    // them) on the normal scheduler, else SCHED_IDLE or nice 19.
     let realtime = &report["realtime"];
-    assert!(
-        realtime["sched_idle"] == true || realtime["niceness"] == 19,
-        "{report:#}"
-    );
+    let fifo = bus::sched::fifo_permitted(bus::sched::TOP_PRIORITY).is_ok();
+    if fifo {
+        assert_eq!(realtime["below_fifo_stages"], true, "{report:#}");
+    } else {
+        assert!(
+            realtime["sched_idle"] == true || realtime["niceness"] == 19,
+            "{report:#}"
+        );
+    }
     let rec = record::Recording::open(&path("run.mcap")).unwrap();
     assert!(rec.counts().unwrap().values().all(|n| *n == 0));
     let _ = ns.clean();

@@ -6,7 +6,7 @@
 //! 1. logging, the configuration (with `--set` overrides), the program;
 //! 2. the process's node in its namespace, and its ports;
 //! 3. its scheduling ([`Process::scheduling`]): SCHED_FIFO and a CPU for a
-//!    stage where the machine permits it, SCHED_IDLE for the recorder;
+//!    stage where the machine permits it, below every stage for the recorder;
 //! 4. the runtime ([`crate::runtime::Runtime`]) until the stage stops;
 //! 5. the report: the program's own, with what the runtime saw and the
 //!    scheduling granted ([`Envelope`]), written to `--report`;
@@ -22,7 +22,7 @@ use crate::namespace::Namespace;
 use crate::ports::Inlet;
 use crate::process::{Process, Scheduling};
 use crate::runtime::{RuntimeBuilder, RuntimeReport, Stage};
-use crate::sched::{apply_idle, apply_realtime, Realtime};
+use crate::sched::{apply_observer, apply_realtime, Realtime};
 use crate::timer::PeriodicTimer;
 
 /// What a program's stage waits on: the inputs that wake it and, for the
@@ -105,7 +105,7 @@ pub fn run_node<P: NodeProgram>(
     let mut runtime = RuntimeBuilder::new(process, &config).create()?;
     let realtime = match process.scheduling() {
         Scheduling::Realtime { slot, priority } => apply_realtime(&config, slot, priority),
-        Scheduling::Idle => apply_idle(),
+        Scheduling::Observer => apply_observer(&config),
         Scheduling::Inherited => Realtime::default(),
     };
     let mut stage = program.stage(&ports, &config)?;

@@ -1,5 +1,6 @@
-//! The JSON form of each channel's messages, declared field by field with
-//! `json_form!`, and how a wire message becomes its form.
+//! The form of each channel's messages (protobuf in a file, JSON in one
+//! made before protobuf), declared field by field with `json_form!`, and how
+//! a wire message becomes its form.
 
 use bus::messages::{
     CommandHeader, ReferenceHeader, SetpointMsg, Stamps, StateHeader, TraceHeader, TrackingMsg,
@@ -122,7 +123,7 @@ impl SetpointJson {
         }
     }
 
-    /// The wire message again (fields the JSON form leaves out are 0).
+    /// The wire message again (fields the form leaves out are 0).
     pub fn to_msg(&self) -> SetpointMsg {
         SetpointMsg {
             cycle: self.cycle,
