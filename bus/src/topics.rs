@@ -14,7 +14,11 @@
 //!   every cycle in order, so a scheduling stall of up to 128 cycles (128 ms at
 //!   1 kHz; stalls of 20–70 ms were measured on the 2-core VM this was built on)
 //!   shows up as late cycles, not as lost ones. A longer one overwrites the
-//!   oldest sample instead of blocking the publisher.
+//!   oldest sample instead of blocking the publisher. The observers' places
+//!   are no deeper: iceoryx2 sizes every place of a service at its largest
+//!   queue, so seconds of history for the recorder would multiply every
+//!   topic's segment; it keeps up by its scheduling instead
+//!   ([`crate::sched::apply_observer`]).
 //! - `history_size = 0`: a late joiner must not act on an old cycle.
 //! - `max_subscribers`: the real consumers, the recorder, `polyarm top`, and
 //!   one spare for another observer (the `iox2` tool or a test). Observers

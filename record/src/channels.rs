@@ -130,8 +130,7 @@ impl Channel {
     }
 
     /// The channel's schema: a FileDescriptorSet that holds the message
-    /// [`Channel::schema_name`]. A live server that publishes the forms with
-    /// this schema (and `foxglove::Encode::encode`) shows what a file shows.
+    /// [`Channel::schema_name`].
     pub fn schema(self) -> Vec<u8> {
         let mut message = self.descriptor().unwrap_or_default();
         // The derive cannot see an `Option` through `json_form!`'s types:
@@ -140,6 +139,14 @@ impl Channel {
             crate::proto::mark_optional(&mut message, f.name);
         }
         crate::proto::schema_bytes(&Self::package(), self.message_name(), message)
+    }
+
+    /// [`Channel::schema`] as the `foxglove` crate takes it, for a live
+    /// channel (`foxglove::ChannelBuilder::schema`, message encoding
+    /// [`MESSAGE_ENCODING`]) that logs what `foxglove::Encode::encode` makes
+    /// of the forms: it then shows what the file shows.
+    pub fn foxglove_schema(self) -> foxglove::Schema {
+        foxglove::Schema::new(self.schema_name(), SCHEMA_ENCODING, self.schema())
     }
 
     /// The bus message a wire channel records (`None` for a derived channel).
@@ -441,6 +448,12 @@ mod tests {
             assert_eq!(file.message_type.len(), 1);
             let m = &file.message_type[0];
             assert_eq!(m.name(), c.message_name());
+            let live = c.foxglove_schema();
+            assert_eq!(
+                (live.name.as_str(), live.encoding.as_str()),
+                (c.schema_name().as_str(), "protobuf")
+            );
+            assert_eq!(live.data.as_ref(), c.schema().as_slice());
             for f in m.field.iter().filter(|f| f.type_name.is_some()) {
                 assert!(
                     f.type_name().starts_with(&format!(".{}.", c.schema_name())),

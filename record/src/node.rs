@@ -64,7 +64,7 @@ pub struct Args {
     pub ready: Option<PathBuf>,
     /// Stop writing messages past this many MiB of them, before compression
     /// (the skipped ones are counted): a soak must not fill the disk. 6 links
-    /// at 1 kHz take about 1.6 MiB a second before compression.
+    /// at 1 kHz take about 1.3 MiB a second before compression.
     #[arg(long, default_value_t = 4096)]
     pub limit_mib: u64,
 }

@@ -11,10 +11,10 @@ use serde::Serialize;
 
 use crate::channels::{Channel, MESSAGE_ENCODING, SCHEMA_ENCODING};
 
-/// Chunk size before compression: about 1.5 s of a 6-link stack at 1 kHz;
+/// Chunk size before compression: about 0.8 s of a 6-link stack at 1 kHz;
 /// a chunk is compressed whole when it is full, on the recorder's thread.
 const CHUNK_BYTES: u64 = 1 << 20;
-/// zstd's level: its default, which compresses a chunk in a few ms.
+/// zstd's default level.
 const ZSTD_LEVEL: u32 = 3;
 
 /// Why a recording could not be written.
