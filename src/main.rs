@@ -13,6 +13,7 @@ mod replay_cmd;
 mod replay_live;
 mod search_cmd;
 mod top_cmd;
+mod view_cmd;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -44,6 +45,8 @@ enum Command {
     Replay(replay_cmd::ReplayArgs),
     /// Live view of a running stack: rates, CPU, per-hop latency, QP-active, stale and lost cycles.
     Top(top_cmd::TopArgs),
+    /// Serve a running stack live to Foxglove over WebSocket (3D scene and plots, docs/live.md).
+    View(view_cmd::ViewArgs),
     /// Solve one target with the polygon, network or pseudo-inverse IK.
     Ik(ik_cmd::IkArgs),
     /// The planner's stage search alone, with its cost (`--compare`: against the arc-first search).
@@ -76,6 +79,7 @@ enum Role {
     Safety,
     ArmSim,
     Recorder,
+    Viewer,
 }
 
 fn node(role: Role, args: Vec<OsString>) -> ExitCode {
@@ -86,6 +90,7 @@ fn node(role: Role, args: Vec<OsString>) -> ExitCode {
         Role::Safety => safety::node::run(safety::node::Args::parse_from(argv("safety"))),
         Role::ArmSim => arm_sim::node::run(arm_sim::node::Args::parse_from(argv("arm_sim"))),
         Role::Recorder => record::node::run(record::node::Args::parse_from(argv("recorder"))),
+        Role::Viewer => live::node::run(live::node::Args::parse_from(argv("viewer"))),
     };
     bus::node::exit_code(result)
 }
@@ -122,6 +127,7 @@ fn command() -> anyhow::Result<ExitCode> {
         Some(Command::Export(args)) => record_cmd::export(args),
         Some(Command::Replay(args)) => replay_cmd::run(args),
         Some(Command::Top(args)) => top_cmd::run(args),
+        Some(Command::View(args)) => view_cmd::run(args),
         Some(Command::Clean { namespace }) => clean_cmd::run(&namespace),
         None => launch::run(launch::RunArgs::parse_from(["polyarm run"])),
     }

@@ -11,6 +11,9 @@ pub enum Process {
     Stage(Role),
     /// The recorder: it taps every topic, and the stack never waits on it.
     Recorder,
+    /// The live viewer (`polyarm run --live`, `polyarm view`): it taps every
+    /// topic and serves it to Foxglove clients; the stack never waits on it.
+    Viewer,
     /// The link of a half of a split stack to the other half.
     Link,
 }
@@ -33,6 +36,7 @@ impl Process {
         match self {
             Process::Stage(role) => role.name(),
             Process::Recorder => "recorder",
+            Process::Viewer => "viewer",
             Process::Link => crate::split::LINK_ROLE,
         }
     }
@@ -60,6 +64,8 @@ impl Process {
                 priority: 80,
             },
             Process::Recorder => Scheduling::Idle,
+            // Below every stage, so a stage that wakes preempts it at once.
+            Process::Viewer => Scheduling::Idle,
             Process::Link => Scheduling::Inherited,
         }
     }

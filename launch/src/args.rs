@@ -8,6 +8,8 @@ use crate::split_args::SplitArgs;
 
 /// Default task of `polyarm run` and of `cargo run --release`.
 pub const DEFAULT_TASK: &str = "bottle";
+/// Where `--live` listens when it is given no address.
+pub const DEFAULT_LIVE_ADDR: &str = "127.0.0.1:8765";
 
 #[derive(Debug, clap::Parser)]
 #[command(name = "polyarm run")]
@@ -60,6 +62,11 @@ pub struct RunArgs {
     /// Do not record: no `run.mcap`, and so no figures.
     #[arg(long)]
     pub no_record: bool,
+    /// Serve the run live to Foxglove over WebSocket on ADDR (default
+    /// 127.0.0.1:8765: this host only; give 0.0.0.0:PORT to serve others),
+    /// from an observer process beside the recorder (docs/live.md).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = DEFAULT_LIVE_ADDR)]
+    pub live: Option<std::net::SocketAddr>,
     /// Seconds between endurance samples (VmRSS per process, /dev/shm files).
     #[arg(long, default_value_t = 60.0)]
     pub sample_every: f64,

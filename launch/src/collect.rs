@@ -46,6 +46,9 @@ pub fn collect(
     if let Some(mut child) = launched.recorder {
         crate::recorder::await_recorder(&mut child);
     }
+    if let Some(mut live) = launched.live {
+        crate::live::await_viewer(&mut live.child);
+    }
     // Every child is gone: remove what the namespace holds in /dev/shm and /tmp/iceoryx2.
     let namespace = bus::Namespace::of(config);
     if let Err(e) = namespace.clean() {
@@ -59,7 +62,7 @@ pub fn collect(
         launched.recording.as_deref(),
         &reports,
     );
-    let summary = crate::summary::merge(&crate::summary::RunInfo {
+    let mut summary = crate::summary::merge(&crate::summary::RunInfo {
         files: &read_back.files,
         figure_error: read_back.figure_error.as_deref(),
         plan_ms: *plan_ms,
@@ -83,6 +86,9 @@ pub fn collect(
         roles: &launched.roles,
         link: &read_json(&files.dir.join("link.json")),
     });
+    if args.live.is_some() {
+        summary["live"] = read_json(&files.dir.join("viewer.json"));
+    }
     write_and_print(args, &files.dir, &summary)
 }
 

@@ -23,6 +23,7 @@ pub mod figures;
 pub mod folder;
 pub mod footprint;
 pub mod interrupt;
+pub mod live;
 pub mod prepare;
 pub mod recorder;
 pub mod reports;

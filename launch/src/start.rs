@@ -1,5 +1,5 @@
-//! The start of `polyarm run`: the recorder first, so that it taps every
-//! topic before the loop closes, then this half's processes; and the lines
+//! The start of `polyarm run`: the recorder (and with `--live` the viewer)
+//! first, so that it taps every topic before the loop closes, then this half's processes; and the lines
 //! that say what runs where.
 
 use std::path::PathBuf;
@@ -21,6 +21,8 @@ pub struct Launched {
     /// `polyarm node recorder`, and the file it writes (none with `--no-record`).
     pub recorder: Option<Child>,
     pub recording: Option<PathBuf>,
+    /// `polyarm node viewer` with `--live`.
+    pub live: Option<crate::live::Live>,
     /// The roles started, the link included.
     pub roles: Vec<String>,
     /// The IK that runs: a solver's name, or `external`.
@@ -54,17 +56,47 @@ pub(crate) fn start(
     } else {
         config.ik.solver.name()
     };
-    let recording = (!args.no_record && !args.floor).then(|| files.dir.join("run.mcap"));
-    let recorder = match &recording {
-        Some(path) => Some(crate::recorder::start_recorder(
+    // The viewer first: a taken port ends the run before anything else started.
+    let mut live = match args.live {
+        Some(listen) if !args.floor => Some(crate::live::start_viewer(
             &spawner.exe,
             &files.dir,
             &files.config,
-            &[files.config.clone(), files.task.clone()],
-            path,
+            &files.task,
+            listen,
         )?),
+        _ => None,
+    };
+    let recording = (!args.no_record && !args.floor).then(|| files.dir.join("run.mcap"));
+    let recorder = match &recording {
+        Some(path) => {
+            let started = crate::recorder::start_recorder(
+                &spawner.exe,
+                &files.dir,
+                &files.config,
+                &[files.config.clone(), files.task.clone()],
+                path,
+            );
+            match started {
+                Ok(child) => Some(child),
+                Err(e) => {
+                    if let Some(l) = live.as_mut() {
+                        crate::live::end_viewer(&mut l.child);
+                    }
+                    return Err(e);
+                }
+            }
+        }
         None => None,
     };
+    if let Some(l) = &live {
+        if !args.json && !args.quiet {
+            eprintln!(
+                "polyarm: live view on ws://{} (Foxglove: Open connection → Foxglove WebSocket; layout tools/foxglove/polyarm-live.json)",
+                l.addr
+            );
+        }
+    }
     let here: Vec<&'static str> = Role::ALL
         .into_iter()
         .filter(|r| config.link.runs(*r) && !(external_ik && *r == Role::Ik))
@@ -76,11 +108,21 @@ pub(crate) fn start(
         config.link.linked(),
         started,
         RespawnPolicy::new(args.respawn),
-    )?;
+    );
+    let supervisor = match supervisor {
+        Ok(s) => s,
+        Err(e) => {
+            if let Some(l) = live.as_mut() {
+                crate::live::end_viewer(&mut l.child);
+            }
+            return Err(e);
+        }
+    };
     let launched = Launched {
         started,
         recorder,
         recording,
+        live,
         roles: supervisor.roles(),
         ik_name,
     };

@@ -193,6 +193,7 @@ fn run_combo(args: &BenchArgs, c: &Combo, label: &str, dir: &Path) -> anyhow::Re
         json: false,
         no_figures: true,
         no_record: !(args.recorder_cost && c.build == Build::This && c.kind == "stack"),
+        live: None,
         sample_every: 60.0,
         quiet: true,
         respawn: false,

@@ -1,0 +1,29 @@
+//! The live view of a running stack (`polyarm run --live`, `polyarm view`):
+//! an observer process that taps every topic of a namespace, as the
+//! recorder does, and serves what it sees to Foxglove (or Lichtblick) over
+//! the Foxglove WebSocket protocol, through the official `foxglove` SDK.
+//!
+//! What a viewer gets ([`channels`] lists every channel): the arm, the
+//! obstacles, the safety margin d_safe and the inspection points as a 3D
+//! scene (`foxglove.SceneUpdate` and a `foxglove.FrameTransform` tree, in
+//! the task's frame, [`draw`]), downsampled to [`node::SCENE_HZ`]; a mirror
+//! of `arm/state`, and plots of tip error, clearance, joint velocities
+//! against their limits, sense→act latency and lead margin at the full
+//! rate ([`plots`]). Every message is protobuf with its schema advertised.
+//!
+//! It is an observer: SCHED_IDLE (nice 19 where refused) like the recorder,
+//! its server on one worker thread that inherits that, subscribers only
+//! (no listener, so no publisher's notify ever wakes it), polled on a 5 ms
+//! timer. It must never publish on the stack's topics, run inside a stage
+//! of the stack, or hold a sample longer than one drain. A slow client
+//! loses its oldest messages (the SDK's per-client backlog), never the stack.
+
+pub mod channels;
+mod clock;
+pub mod draw;
+pub mod node;
+pub mod plots;
+mod server;
+mod world;
+
+pub use node::{run, Args, Report};

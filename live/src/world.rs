@@ -1,0 +1,83 @@
+//! What the viewer knows of the task before it joins the bus: the arm, the
+//! obstacles and inspection points in metres (the task's frame), d_safe,
+//! and the limits the plots are drawn against.
+
+use anyhow::Context;
+use config::StackConfig;
+use kinematics::collision::nearest_obstacle_to_link;
+use kinematics::Arm;
+use nalgebra::Vector2;
+
+use crate::plots::Limits;
+
+/// The task's world as the scene draws it.
+#[derive(Debug, Clone)]
+pub struct World {
+    pub arm: Arm,
+    /// Obstacle polylines, m (a single point is a point obstacle).
+    pub obstacles: Vec<Vec<Vector2<f64>>>,
+    /// Points the tip must visit, m.
+    pub inspect: Vec<Vector2<f64>>,
+    /// d_safe (`safety.clearance_m`), m.
+    pub d_safe_m: f64,
+    /// Link–obstacle pairs nearer than this get a barrier row (`safety.activation_m`), m.
+    pub activation_m: f64,
+    pub limits: Limits,
+    /// The task's name, or empty without one.
+    pub task: String,
+}
+
+impl World {
+    /// The world of `task` (a built-in name or a file; none: the arm alone) on `config`.
+    ///
+    /// # Errors
+    /// A task that does not load or does not fit the configuration's arm.
+    pub fn new(config: &StackConfig, task: Option<&str>) -> anyhow::Result<Self> {
+        let arm = Arm::new(config.links, config.link_length)?;
+        let (qmin, qmax) = config.position_limits()?;
+        let limits = Limits {
+            qmin,
+            qmax,
+            vmax: config.velocity_limits(),
+            d_safe_m: config.safety.clearance_m,
+        };
+        let mut world = World {
+            arm,
+            obstacles: Vec::new(),
+            inspect: Vec::new(),
+            d_safe_m: config.safety.clearance_m,
+            activation_m: config.safety.activation_m,
+            limits,
+            task: String::new(),
+        };
+        if let Some(name) = task {
+            let spec = scene::TaskSpec::load(name).with_context(|| format!("task {name}"))?;
+            let scene = scene::Scene::new(&spec, arm).with_context(|| format!("task {name}"))?;
+            world.obstacles = scene.obstacles;
+            world.inspect = scene.inspect;
+            world.task = spec.name;
+        }
+        Ok(world)
+    }
+
+    /// The arm for a state of `links` links: the configured one, or one of
+    /// that many links of the same length when the state says otherwise.
+    pub fn arm_for(&self, links: usize) -> Option<Arm> {
+        if links == self.arm.links() {
+            Some(self.arm)
+        } else {
+            Arm::new(links, self.arm.link_length()).ok()
+        }
+    }
+
+    /// Whether link i (`points[i]`–`points[i + 1]`) is near enough an
+    /// obstacle to have a barrier row in the safety filter: the nearest
+    /// pairs within `activation_m` get one.
+    pub fn has_barrier_row(&self, a0: Vector2<f64>, a1: Vector2<f64>) -> bool {
+        match nearest_obstacle_to_link(a0, a1, &self.obstacles) {
+            Some((d, _, _)) => d <= self.activation_m,
+            // Touching one (no normal) counts, no obstacle does not.
+            None => !self.obstacles.is_empty(),
+        }
+    }
+}
