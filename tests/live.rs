@@ -24,10 +24,17 @@ use serde_json::Value;
 const ADDR: &str = "127.0.0.1:8765";
 /// A run and a client that take longer than this are killed (by PID) and fail.
 const LIMIT: Duration = Duration::from_secs(240);
+/// Task time: the circle's 3 s and 0.1 s of settling, then the arm holds
+/// still at its end for 1.9 s, so that the last state a client sees is at
+/// the end even when the viewer (SCHED_IDLE) was starved for a while there.
+const DURATION_S: &str = "5";
+/// Task cycles from which the arm holds still (3.2 s at 1 kHz).
+const HOLD_FROM: u64 = 3200;
 /// The tip the client decoded against the one of the run's final joints:
-/// the same f64s through two implementations of the same sum of cosines and
-/// sines, so far below any drawing's resolution.
-const TIP_TOLERANCE_M: f64 = 1e-9;
+/// the same joints (the arm at rest, its error halved every cycle for over
+/// a thousand cycles) through two implementations of the same sum of sines
+/// and cosines: far below any drawing's resolution.
+const TIP_TOLERANCE_M: f64 = 1e-6;
 
 fn find_tool(tool: &str) -> Option<PathBuf> {
     let path = std::env::var("PATH").unwrap_or_default();
@@ -151,6 +158,7 @@ fn run_with_client(net: &NetNs, ns: &str) -> (i32, Value, Value) {
     let mut run = net
         .command(POLYARM)
         .args(["run", "--task", "circle", "--live", ADDR, "--no-figures"])
+        .args(["--duration", DURATION_S])
         .args(["--set", &format!("namespace=\"{ns}\"")])
         .arg("--out")
         .arg(&dir)
@@ -236,8 +244,14 @@ fn an_independent_client_sees_the_circle_run_live() {
         "{states} {drained} {published}"
     );
     assert_eq!(c["messages"]["/arm/state"].as_u64(), Some(states));
-    // The last state it decoded is the run's end: DONE, at the final joints.
-    assert_eq!(c["done_seen"], true, "{c}");
+    // The last state it decoded is from the hold at the end (the DONE one
+    // unless the viewer was starved then), at the run's final joints.
+    let run_cycle = last["run_cycle"].as_u64().unwrap_or(0);
+    assert!(
+        run_cycle >= HOLD_FROM,
+        "the last state the client saw is of task cycle {run_cycle}, before the hold at the end: {}",
+        s["live"]
+    );
     let final_joints: Vec<f64> = s["final_joints"]
         .as_array()
         .unwrap()

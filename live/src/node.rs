@@ -29,6 +29,8 @@ use crate::world::World;
 const POLL: Duration = Duration::from_millis(5);
 /// The 3D scene's rate, per second of the stack's clock (the plots: every message).
 pub const SCENE_HZ: u64 = 50;
+/// At the end, how long the clients' queues may take to go out.
+const FLUSH: Duration = Duration::from_millis(300);
 /// How often the world and the viewer's own counts go out.
 const SLOW: Duration = Duration::from_secs(1);
 /// The default address: this host only. Another is given explicitly.
@@ -191,7 +193,17 @@ impl NodeProgram for Viewer {
         })
     }
 
+    /// Whatever stopped it: a last drain and drawing, a moment for the
+    /// clients' queues to go out, then the server closed.
     fn report(mut stage: ViewStage<'_>) -> Report {
+        if stage.view.drain(stage.taps) {
+            stage.view.report.done_seen = true;
+        }
+        stage.view.last_scene_ns = 0;
+        stage.view.draw();
+        if stage.server.clients() > 0 {
+            std::thread::sleep(FLUSH.min(stage.linger));
+        }
         stage.server.stop();
         let mut report = stage.view.report.clone();
         report.elapsed_s = stage.started.elapsed().as_secs_f64();
@@ -339,10 +351,12 @@ impl View {
         let Some((_, state_ns)) = self.latest.state else {
             return;
         };
-        if state_ns != 0 && state_ns < self.last_scene_ns + 1_000_000_000 / SCENE_HZ {
+        // A drawing at least 1/SCENE_HZ of the stack's clock after the last
+        // (the first, and the last one at the end, whenever).
+        if self.last_scene_ns != 0 && state_ns < self.last_scene_ns + 1_000_000_000 / SCENE_HZ {
             return;
         }
-        self.last_scene_ns = state_ns;
+        self.last_scene_ns = state_ns.max(1);
         let Some(arm) = self.world.arm_for(self.latest.q.len()) else {
             return;
         };

@@ -69,6 +69,7 @@ function onState(m) {
   result.done_seen ||= m.phase === 2;
   result.last_state = {
     cycle: m.cycle,
+    run_cycle: m.run_cycle ?? m.runCycle,
     phase: m.phase,
     links: m.links,
     q: m.q,
