@@ -1,5 +1,5 @@
-//! The viewer's two clocks: the wall-clock time of the stack's stamps, and
-//! whether the stack's clock node has come at all.
+//! The viewer's clocks: the wall-clock time of the stack's stamps, whether
+//! the stack's clock node has come at all, and the CPU time it used.
 
 use std::time::{Duration, Instant};
 
@@ -75,4 +75,16 @@ impl Arrival {
         }
         !self.seen && self.started.elapsed() > NEVER_CAME
     }
+}
+
+/// User + system CPU time of this process (every thread), s; 0 if unreadable.
+pub(crate) fn process_cpu_s() -> f64 {
+    // SAFETY: getrusage writes into the zeroed struct it is given.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: RUSAGE_SELF with a valid pointer.
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) } != 0 {
+        return 0.0;
+    }
+    let s = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    s(usage.ru_utime) + s(usage.ru_stime)
 }

@@ -81,6 +81,10 @@ pub struct Report {
     pub backlog: usize,
     pub done_seen: bool,
     pub elapsed_s: f64,
+    /// CPU time of the whole process (drain, encoding, the server's
+    /// thread), user + system, s, and as a share of one CPU over `elapsed_s`.
+    pub cpu_s: f64,
+    pub cpu_percent: f64,
 }
 
 /// Serves until the run is done (and the linger), a termination request,
@@ -207,6 +211,10 @@ impl NodeProgram for Viewer {
         stage.server.stop();
         let mut report = stage.view.report.clone();
         report.elapsed_s = stage.started.elapsed().as_secs_f64();
+        report.cpu_s = crate::clock::process_cpu_s();
+        if report.elapsed_s > 0.0 {
+            report.cpu_percent = 100.0 * report.cpu_s / report.elapsed_s;
+        }
         report
     }
 }
