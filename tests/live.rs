@@ -299,21 +299,46 @@ fn a_taken_port_is_a_one_line_error() {
     use std::io::BufRead;
     let _ = std::io::BufReader::new(holder.stdout.take().unwrap()).read_line(&mut line);
     assert_eq!(line.trim(), "up");
-    let out = net
+    let view = net
         .command(POLYARM)
         .args(["view", "--namespace", &ns, "--live", ADDR])
         .output()
         .unwrap();
+    // `polyarm run --live` on it: the viewer starts first, so nothing else does.
+    let dir = scratch(&ns);
+    let run = net
+        .command(POLYARM)
+        .args(["run", "--task", "circle", "--live", ADDR])
+        .args(["--set", &format!("namespace=\"{ns}\"")])
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .unwrap();
     let _ = holder.kill();
     let _ = holder.wait();
-    let err = String::from_utf8_lossy(&out.stderr);
-    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
-    assert_eq!(out.status.code(), Some(1), "{err}");
-    assert_eq!(lines.len(), 1, "{err}");
-    assert!(
-        lines[0].contains("cannot listen on 127.0.0.1:8765"),
-        "{err}"
-    );
+    for out in [&view, &run] {
+        let err = String::from_utf8_lossy(&out.stderr);
+        let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
+        assert_eq!(out.status.code(), Some(1), "{err}");
+        assert_eq!(lines.len(), 1, "{err}");
+        assert!(
+            lines[0].contains("cannot listen on 127.0.0.1:8765"),
+            "{err}"
+        );
+    }
+    let started: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .flat_map(|run_dir| {
+            std::fs::read_dir(run_dir.path())
+                .into_iter()
+                .flatten()
+                .flatten()
+        })
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "log") && !p.ends_with("viewer.log"))
+        .collect();
+    assert!(started.is_empty(), "started beside the viewer: {started:?}");
     clean(&ns);
     assert_no_leftovers(&ns);
 }
