@@ -52,7 +52,14 @@ impl World {
         };
         if let Some(name) = task {
             let spec = scene::TaskSpec::load(name).with_context(|| format!("task {name}"))?;
+            // A task written for its own arm (as `polyarm run` gives the
+            // stack) is drawn with that arm, whatever the configuration says.
+            let arm = Arm::new(
+                spec.links.unwrap_or(config.links),
+                spec.link_length.unwrap_or(config.link_length),
+            )?;
             let scene = scene::Scene::new(&spec, arm).with_context(|| format!("task {name}"))?;
+            world.arm = arm;
             world.obstacles = scene.obstacles;
             world.inspect = scene.inspect;
             world.task = spec.name;
