@@ -88,3 +88,26 @@ impl World {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_task_gives_the_arm_and_a_link_near_an_obstacle_has_a_row() {
+        let config = StackConfig::default();
+        // The circle is written for 3 links, the default configuration has 6.
+        let w = World::new(&config, Some("circle")).expect("circle");
+        assert_eq!((w.arm.links(), w.task.as_str()), (3, "circle"));
+        assert!(w.obstacles.is_empty());
+        let near = World {
+            obstacles: vec![vec![Vector2::new(0.0, 0.3), Vector2::new(1.0, 0.3)]],
+            ..w
+        };
+        let (a0, a1) = (Vector2::zeros(), Vector2::new(1.0, 0.0));
+        assert!(near.has_barrier_row(a0, a1));
+        let far = (Vector2::new(0.0, -5.0), Vector2::new(1.0, -5.0));
+        assert!(!near.has_barrier_row(far.0, far.1));
+        assert!(World::new(&config, Some("no-such-task")).is_err());
+    }
+}

@@ -5,7 +5,7 @@
 //
 //   node client.mjs --url ws://127.0.0.1:8765 --out result.json
 //
-// It retries the connection until --connect-timeout-s, subscribes to the
+// It retries the connection every --retry-ms (50) until --connect-timeout-s, subscribes to the
 // scene, the state channel and the transforms, and when the server closes
 // the connection (or --max-s passes) writes what it saw as JSON:
 // per-topic counts and schemas, the last state (cycle, phase, joints, tip),
@@ -25,7 +25,7 @@ const SUBPROTOCOL = "foxglove.sdk.v1";
 const WANTED = ["/scene/arm", "/scene/world", "/arm/state", "/tf", "/plot/tracking"];
 
 function args() {
-  const out = { url: "", out: "", connectTimeoutS: 60, maxS: 300 };
+  const out = { url: "", out: "", connectTimeoutS: 60, maxS: 300, retryMs: 50 };
   const argv = process.argv.slice(2);
   for (let i = 0; i < argv.length; i += 2) {
     const [k, v] = [argv[i], argv[i + 1]];
@@ -33,6 +33,7 @@ function args() {
     else if (k === "--out") out.out = v;
     else if (k === "--connect-timeout-s") out.connectTimeoutS = Number(v);
     else if (k === "--max-s") out.maxS = Number(v);
+    else if (k === "--retry-ms") out.retryMs = Number(v);
     else throw new Error(`unknown argument ${k}`);
   }
   if (!out.url || !out.out) throw new Error("usage: client.mjs --url WS_URL --out FILE");
@@ -171,7 +172,7 @@ function connect() {
       result.error = `no server at ${opts.url} within ${opts.connectTimeoutS} s`;
       finish(2);
     }
-    setTimeout(connect, 50);
+    setTimeout(connect, opts.retryMs);
   });
   attach(ws);
 }

@@ -94,7 +94,10 @@ pub(super) fn plan_combos(args: &BenchArgs) -> Vec<Combo> {
                             // Alternate which build goes first, so that a
                             // drift of the machine falls on both alike.
                             let mut pair = vec![combo("stack", Build::This, ik)];
-                            if args.baseline.is_some() || args.recorder_cost {
+                            if args.baseline.is_some()
+                                || args.recorder_cost
+                                || args.live_cost.is_some()
+                            {
                                 pair.push(combo("stack", Build::Baseline, ik));
                                 // Per combination, round by round; and between
                                 // neighbouring combinations of one round.
@@ -167,6 +170,7 @@ pub(super) fn entry(c: &Combo, s: &Value, hgrm: Vec<String>) -> Value {
         "cpu_share": num("cpu_share"),
         "realtime": num("realtime"),
         "recording": num("recording"),
+        "live": num("live"),
         "hgrm": hgrm,
     })
 }

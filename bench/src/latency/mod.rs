@@ -82,6 +82,11 @@ pub struct BenchArgs {
     /// bench run records.
     #[arg(long, conflicts_with = "baseline")]
     pub recorder_cost: bool,
+    /// The live viewer's cost: every stack combination runs with `--live
+    /// ADDR` and, as the baseline, without it, alternating; no run records.
+    /// Connect a client of your own to ADDR: each run serves anew.
+    #[arg(long, value_name = "ADDR", conflicts_with_all = ["baseline", "recorder_cost"])]
+    pub live_cost: Option<std::net::SocketAddr>,
 }
 
 /// Runs every combination; exit 0 if every run reported (lost cycles are data).
@@ -193,7 +198,9 @@ fn run_combo(args: &BenchArgs, c: &Combo, label: &str, dir: &Path) -> anyhow::Re
         json: false,
         no_figures: true,
         no_record: !(args.recorder_cost && c.build == Build::This && c.kind == "stack"),
-        live: None,
+        live: args
+            .live_cost
+            .filter(|_| c.build == Build::This && c.kind == "stack"),
         sample_every: 60.0,
         quiet: true,
         respawn: false,
@@ -229,10 +236,13 @@ fn report(
         "latency_note": "ns, corrected for coordinated omission at the cycle period; latency_ns_raw is uncorrected",
         "runs": runs,
         "max_rate_held": max_rate_held(&runs),
-        "baseline": match (&args.baseline, args.recorder_cost) {
-            (Some(b), _) => Some(b.display().to_string()),
-            (None, true) => Some("this build without the recorder (this: with it)".to_string()),
-            (None, false) => None,
+        "baseline": match (&args.baseline, args.recorder_cost, args.live_cost) {
+            (Some(b), _, _) => Some(b.display().to_string()),
+            (None, true, _) => Some("this build without the recorder (this: with it)".to_string()),
+            (None, false, Some(addr)) => Some(format!(
+                "this build without the live viewer (this: with it, on {addr})"
+            )),
+            (None, false, None) => None,
         },
         "rounds": args.rounds,
         "versus_baseline": versus_baseline(&runs),
