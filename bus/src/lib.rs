@@ -18,6 +18,7 @@ pub mod listener_inlet;
 pub mod messages;
 pub mod namespace;
 pub mod node;
+pub mod observer;
 pub mod open;
 pub mod ports;
 pub mod process;

@@ -3,6 +3,9 @@
 
 use config::Role;
 
+/// Role name of the process that owns the clock.
+pub const CLOCK_ROLE: Role = Role::ArmSim;
+
 /// Which process this is: one of the stack's four stages, or an observer
 /// beside them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

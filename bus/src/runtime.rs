@@ -30,7 +30,7 @@ use crate::process::Process;
 use crate::timer::PeriodicTimer;
 pub use crate::wait::Due;
 use crate::wait::{Waiter, Woken};
-use config::{Role, StackConfig};
+use config::StackConfig;
 
 /// How long without input before the runtime checks that the clock is alive.
 pub const SILENCE: Duration = Duration::from_millis(100);
@@ -51,8 +51,7 @@ pub fn stranded_check(config: &StackConfig) -> Duration {
     Duration::from_secs_f64(0.5e-3 * config.lead_ms).clamp(STRANDED_CHECK_MIN, STRANDED_CHECK_MAX)
 }
 
-/// Role name of the process that owns the clock.
-pub const CLOCK_ROLE: Role = Role::ArmSim;
+pub use crate::process::CLOCK_ROLE;
 
 /// Whether the runtime should keep calling the stage.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -179,12 +178,7 @@ impl<'a> RuntimeBuilder<'a> {
     /// The node whose end means the clock is gone: `arm_sim`, or on a half
     /// of a split stack without it, the link to the half that has it.
     fn clock_node(&self) -> &'static str {
-        let half = &self.config.link;
-        if half.linked() && !half.runs(CLOCK_ROLE) {
-            crate::split::LINK_ROLE
-        } else {
-            CLOCK_ROLE.name()
-        }
+        crate::observer::clock_node(self.config)
     }
 
     /// # Errors

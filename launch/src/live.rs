@@ -10,8 +10,6 @@ use anyhow::{bail, Context};
 
 /// How long the viewer may take to tap every topic and listen.
 const READY_TIMEOUT: Duration = Duration::from_secs(10);
-/// After the stack is gone, how long the viewer may take to close (its linger included).
-const CLOSE_GRACE: Duration = Duration::from_secs(10);
 
 /// A running viewer and the address it listens on.
 pub struct Live {
@@ -86,26 +84,9 @@ fn read_ready(path: &Path) -> Option<SocketAddr> {
 }
 
 /// Waits for the viewer to end once the stack is gone; asks it to stop
-/// (SIGTERM), then kills it, if it does not.
+/// (SIGTERM), then kills it, if it does not (as the recorder).
 pub fn await_viewer(child: &mut Child) {
-    let since = Instant::now();
-    let mut asked = false;
-    loop {
-        if let Ok(Some(_)) = child.try_wait() {
-            return;
-        }
-        if since.elapsed() > CLOSE_GRACE && !asked {
-            // SAFETY: the PID is this launcher's own child, not yet reaped.
-            unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-            asked = true;
-        }
-        if since.elapsed() > 2 * CLOSE_GRACE {
-            let _ = child.kill();
-            let _ = child.wait();
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    crate::recorder::await_observer(child);
 }
 
 /// Ends a viewer the run will not use (a later start failed): SIGTERM, then

@@ -75,6 +75,12 @@ pub fn start_recorder(
 /// Waits for the recorder to close its file once the stack is gone; asks it
 /// to stop (SIGTERM), then kills it, if it does not.
 pub fn await_recorder(child: &mut Child) {
+    await_observer(child);
+}
+
+/// Waits for an observer (the recorder, the viewer) to end once the stack is
+/// gone: SIGTERM after [`CLOSE_GRACE`], SIGKILL after twice that.
+pub fn await_observer(child: &mut Child) {
     let since = Instant::now();
     let mut asked = false;
     loop {

@@ -21,8 +21,8 @@ use anyhow::Context;
 use bus::iceoryx2::prelude::*;
 use bus::messages::phase;
 use bus::node::{run_node, CommonArgs, NodeProgram, Process, Wiring};
-use bus::runtime::{Flow, Stage, Wake, CLOCK_ROLE};
-use bus::time::now_ns;
+use bus::observer::{ClockArrival, WallClock};
+use bus::runtime::{Flow, Stage, Wake};
 use bus::timer::PeriodicTimer;
 use bus::Namespace;
 use config::StackConfig;
@@ -38,10 +38,6 @@ use crate::writer::{McapSink, RecordError, SinkCounts};
 const POLL: Duration = Duration::from_millis(5);
 /// After the DONE state, how long the last commands and traces may take.
 const LINGER: Duration = Duration::from_millis(300);
-/// With no clock in the namespace yet after this long, the recording ends.
-const NEVER_CAME: Duration = Duration::from_secs(60);
-/// How often it looks for the clock's node until it has come.
-const ARRIVAL_CHECK: Duration = Duration::from_millis(500);
 
 /// `recorder --out FILE` + the common arguments.
 #[derive(Debug, clap::Parser)]
@@ -84,26 +80,6 @@ pub struct Report {
     pub trace_gaps: u64,
     pub done_seen: bool,
     pub elapsed_s: f64,
-}
-
-/// Wall-clock time of a CLOCK_MONOTONIC stamp, so viewers show real dates.
-struct WallClock {
-    offset_ns: i128,
-}
-
-impl WallClock {
-    fn new() -> Self {
-        let wall = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos() as i128);
-        WallClock {
-            offset_ns: wall - now_ns() as i128,
-        }
-    }
-    fn at(&self, mono_ns: u64) -> u64 {
-        let mono = if mono_ns == 0 { now_ns() } else { mono_ns };
-        (mono as i128 + self.offset_ns).max(0) as u64
-    }
 }
 
 /// Records until the run is done, a termination request, the clock's node
@@ -237,7 +213,7 @@ impl NodeProgram for Recorder {
             },
             deriver: self.deriver,
             done_at: None,
-            arrival: Arrival::new(config, self.started),
+            arrival: ClockArrival::new(config, self.started),
             started: self.started,
             closing: self.closing,
         })
@@ -257,7 +233,7 @@ pub struct RecordStage<'p> {
     deriver: Deriver,
     /// When the DONE state came.
     done_at: Option<Instant>,
-    arrival: Arrival,
+    arrival: ClockArrival,
     started: Instant,
     closing: Rc<RefCell<Option<RecordError>>>,
 }
@@ -310,49 +286,6 @@ impl RecordStage<'_> {
         }
         report.elapsed_s = self.started.elapsed().as_secs_f64();
         report
-    }
-}
-
-/// Whether the clock's node has come, for a recorder started before the
-/// stack; the runtime ends the recording once that node has gone.
-struct Arrival {
-    namespace: Namespace,
-    /// The node the runtime's clock check watches: arm_sim, or on the half
-    /// of a split stack without it, the link.
-    node: &'static str,
-    started: Instant,
-    checked_at: Instant,
-    seen: bool,
-}
-
-impl Arrival {
-    fn new(config: &StackConfig, started: Instant) -> Self {
-        let half = &config.link;
-        let node = if half.linked() && !half.runs(CLOCK_ROLE) {
-            bus::split::LINK_ROLE
-        } else {
-            CLOCK_ROLE.name()
-        };
-        Self {
-            namespace: Namespace::of(config),
-            node,
-            started,
-            checked_at: Instant::now(),
-            seen: false,
-        }
-    }
-
-    /// Looks every [`ARRIVAL_CHECK`] until the node is seen (an unreadable
-    /// node list counts as seen); true once it has not come for [`NEVER_CAME`].
-    fn never_came(&mut self) -> bool {
-        if self.seen {
-            return false;
-        }
-        if self.checked_at.elapsed() > ARRIVAL_CHECK {
-            self.checked_at = Instant::now();
-            self.seen = self.namespace.find_node(self.node) != Some(false);
-        }
-        !self.seen && self.started.elapsed() > NEVER_CAME
     }
 }
 
