@@ -1,7 +1,5 @@
-//! The viewer's clocks: the wall-clock time of the stack's stamps, whether
-//! the stack's clock node has come at all, and the CPU time it used.
-
-pub(crate) use bus::observer::{ClockArrival as Arrival, WallClock};
+//! The viewer's CPU time (the wall clock and the clock's arrival are
+//! `bus::observer`'s, shared with the recorder).
 
 /// User + system CPU time of this process (every thread), s; 0 if unreadable.
 pub(crate) fn process_cpu_s() -> f64 {

@@ -19,11 +19,11 @@ use nalgebra::Vector2;
 use serde::Serialize;
 
 use crate::channels::Channels;
-use crate::clock::{Arrival, WallClock};
 use crate::draw::{arm_scene, stamp, transform, world_scene, ArmPose, ROOT_FRAME, TASK_FRAME};
 use crate::plots::{ArmState, JointVelocity, Latency, Margins, Tracking, ViewerStats};
 use crate::server::{Server, BACKLOG};
 use crate::world::World;
+use bus::observer::{ClockArrival, WallClock};
 
 /// How often the subscribers are drained.
 const POLL: Duration = Duration::from_millis(5);
@@ -192,7 +192,7 @@ impl NodeProgram for Viewer {
             slow_at: None,
             done_at: None,
             linger: self.linger,
-            arrival: Arrival::new(config, self.started),
+            arrival: ClockArrival::new(config, self.started),
             started: self.started,
         })
     }
@@ -227,7 +227,7 @@ pub struct ViewStage<'p> {
     slow_at: Option<Instant>,
     done_at: Option<Instant>,
     linger: Duration,
-    arrival: Arrival,
+    arrival: ClockArrival,
     started: Instant,
 }
 

@@ -4,6 +4,7 @@
 //! recorder derives (`record::derive`), computed here the same way.
 
 use bus::messages::{flags, CommandHeader, StateHeader, TraceHeader, TrackingMsg};
+use bus::time::{position_margin_rad, stamp_gap_us as us};
 
 /// `/arm/state`: the mirror of one `arm/state` message.
 #[derive(Debug, Clone, Default, PartialEq, foxglove::Encode)]
@@ -91,12 +92,8 @@ pub struct Margins {
 impl Margins {
     /// From a trace and the joints' position limits.
     pub fn new(h: &TraceHeader, payload: &[f64], limits: &Limits) -> Self {
-        let n = (payload.len() / 4)
-            .min(limits.qmin.len())
-            .min(limits.qmax.len());
-        let position_margin_rad = (0..n)
-            .map(|i| (payload[i] - limits.qmin[i]).min(limits.qmax[i] - payload[i]))
-            .fold(f64::INFINITY, f64::min);
+        let q = &payload[..payload.len() / 4];
+        let position_margin_rad = position_margin_rad(q, &limits.qmin, &limits.qmax);
         Margins {
             cycle: h.cycle,
             t_s: h.t_s,
@@ -158,14 +155,6 @@ pub struct Latency {
     pub brake: bool,
     /// The filter's compute time, µs.
     pub safety_compute_us: f64,
-}
-
-fn us(later: u64, earlier: u64) -> f64 {
-    if later == 0 || earlier == 0 {
-        f64::NAN
-    } else {
-        (later as f64 - earlier as f64) * 1e-3
-    }
 }
 
 impl From<&CommandHeader> for Latency {

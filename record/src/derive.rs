@@ -3,6 +3,7 @@
 //! limits. (The tip error is the planner's own, on `/planner/tracking`.)
 
 use bus::messages::{flags, CommandHeader, TraceHeader};
+use bus::time::{position_margin_rad, stamp_gap_us as us};
 
 use crate::channels::{LatencyJson, MarginsJson, QpJson};
 
@@ -10,14 +11,6 @@ use crate::channels::{LatencyJson, MarginsJson, QpJson};
 pub struct Deriver {
     qmin: Vec<f64>,
     qmax: Vec<f64>,
-}
-
-fn us(later: u64, earlier: u64) -> f64 {
-    if later == 0 || earlier == 0 {
-        f64::NAN
-    } else {
-        (later as f64 - earlier as f64) * 1e-3
-    }
 }
 
 impl Deriver {
@@ -28,10 +21,8 @@ impl Deriver {
 
     /// The margins of a trace's state to its limits.
     pub fn margins(&self, h: &TraceHeader, payload: &[f64]) -> MarginsJson {
-        let n = (payload.len() / 4).min(self.qmin.len());
-        let position_margin_rad = (0..n)
-            .map(|i| (payload[i] - self.qmin[i]).min(self.qmax[i] - payload[i]))
-            .fold(f64::INFINITY, f64::min);
+        let q = &payload[..payload.len() / 4];
+        let position_margin_rad = position_margin_rad(q, &self.qmin, &self.qmax);
         let finite = |v: f64| v.is_finite().then_some(v);
         MarginsJson {
             cycle: h.cycle,

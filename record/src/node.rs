@@ -11,10 +11,8 @@
 //! samples, so it may fall behind by a tenth of a second at 1 kHz without
 //! losing one. Gaps in the state and trace cycles count any loss.
 
-use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
@@ -71,6 +69,10 @@ pub struct Args {
 #[derive(Debug, Default, Serialize)]
 pub struct Report {
     pub file: String,
+    /// The file could not be closed: the process fails with this, after the
+    /// report is written (`NodeProgram::ending_failure`).
+    #[serde(skip)]
+    close_error: Option<RecordError>,
     #[serde(flatten)]
     pub counts: SinkCounts,
     /// Messages of the running phase per wire topic (warm-up excluded).
@@ -89,14 +91,7 @@ pub struct Report {
 /// Bad configuration, a bus failure (every observer place taken), or a file
 /// that cannot be written or closed.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let closing = Rc::new(RefCell::new(None));
-    run_node(&args.common, &[], |config| {
-        Recorder::new(&args, config, Rc::clone(&closing))
-    })?;
-    match closing.take() {
-        Some(e) => Err(e.into()),
-        None => Ok(()),
-    }
+    run_node(&args.common, &[], |config| Recorder::new(&args, config))
 }
 
 /// The recorder as its arguments and configuration set it up, before it
@@ -108,17 +103,10 @@ pub struct Recorder {
     limit_bytes: u64,
     deriver: Deriver,
     started: Instant,
-    /// Where the file's closing failure goes: the report is made after the
-    /// loop and cannot fail itself, and the file must still make the exit 1.
-    closing: Rc<RefCell<Option<RecordError>>>,
 }
 
 impl Recorder {
-    fn new(
-        args: &Args,
-        config: &StackConfig,
-        closing: Rc<RefCell<Option<RecordError>>>,
-    ) -> anyhow::Result<Self> {
+    fn new(args: &Args, config: &StackConfig) -> anyhow::Result<Self> {
         let (qmin, qmax) = config.position_limits()?;
         Ok(Self {
             out: args.out.clone(),
@@ -127,7 +115,6 @@ impl Recorder {
             limit_bytes: args.limit_mib << 20,
             deriver: Deriver::new(qmin, qmax),
             started: Instant::now(),
-            closing,
         })
     }
 
@@ -215,7 +202,6 @@ impl NodeProgram for Recorder {
             done_at: None,
             arrival: ClockArrival::new(config, self.started),
             started: self.started,
-            closing: self.closing,
         })
     }
 
@@ -223,6 +209,11 @@ impl NodeProgram for Recorder {
     /// failure): the last drain, then the file closed.
     fn report(stage: RecordStage<'_>) -> Report {
         stage.close()
+    }
+
+    /// A file that could not be closed fails the process.
+    fn ending_failure(report: &mut Report) -> Option<anyhow::Error> {
+        report.close_error.take().map(Into::into)
     }
 }
 
@@ -235,7 +226,6 @@ pub struct RecordStage<'p> {
     done_at: Option<Instant>,
     arrival: ClockArrival,
     started: Instant,
-    closing: Rc<RefCell<Option<RecordError>>>,
 }
 
 impl Stage for RecordStage<'_> {
@@ -270,7 +260,8 @@ impl Stage for RecordStage<'_> {
 
 impl RecordStage<'_> {
     /// Drains the taps a last time and closes the file; a failure to close
-    /// it goes to `closing`. A write failure of the last drain is not one.
+    /// it goes into the report (`close_error`). A write failure of the last
+    /// drain is not one.
     fn close(mut self) -> Report {
         self.tape.drain(self.taps, &self.deriver);
         let Tape {
@@ -282,7 +273,7 @@ impl RecordStage<'_> {
                 report.counts = counts;
                 tracing::info!(bytes = report.counts.bytes, "recording closed");
             }
-            Err(e) => *self.closing.borrow_mut() = Some(e),
+            Err(e) => report.close_error = Some(e),
         }
         report.elapsed_s = self.started.elapsed().as_secs_f64();
         report

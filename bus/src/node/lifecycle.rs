@@ -69,6 +69,14 @@ pub trait NodeProgram: Sized {
 
     /// The report of a stage that has stopped (or failed).
     fn report(stage: Self::Stage<'_>) -> Self::Report;
+
+    /// A failure in ending the stage that the report holds (a file that
+    /// cannot be closed), taken out before the report is written: the
+    /// report still goes out, and the process exits 1 with it. None by
+    /// default.
+    fn ending_failure(_report: &mut Self::Report) -> Option<anyhow::Error> {
+        None
+    }
 }
 
 /// A process's report as it is written: its program's own fields, and the
@@ -112,10 +120,12 @@ pub fn run_node<P: NodeProgram>(
     tracing::info!(namespace = %ns, "{} up", process.name());
     let wiring = P::wiring(&ports);
     let result = runtime.run(&mut stage, &wiring.inputs, wiring.timer);
+    let mut report = P::report(stage);
+    let failure = result.err().or_else(|| P::ending_failure(&mut report));
     let envelope = Envelope {
-        report: P::report(stage),
+        report,
         runtime: runtime.report().clone(),
         realtime,
     };
-    finish(common.report.as_deref(), &envelope, result.err())
+    finish(common.report.as_deref(), &envelope, failure)
 }
