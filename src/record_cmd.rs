@@ -17,7 +17,8 @@ pub struct RecordArgs {
     /// give the margins channel, and it is attached for replay.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// The task file to attach (the run folder's `task.toml`), for replay.
+    /// The task file (the run folder's `task.toml`): attached for replay,
+    /// and its obstacles and inspection points drawn in the scene channels.
     #[arg(long)]
     pub task: Option<PathBuf>,
     /// The MCAP file to write.
@@ -45,6 +46,8 @@ pub fn record(args: RecordArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(t) = &args.task {
         argv.push("--attach".into());
+        argv.push(t.clone().into_os_string());
+        argv.push("--task".into());
         argv.push(t.clone().into_os_string());
     }
     use clap::Parser;

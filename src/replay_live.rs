@@ -146,6 +146,7 @@ pub fn play(
         &exe,
         run,
         config_path,
+        task_path,
         &[config_path.clone(), task_path.clone()],
         &out,
     )?;
@@ -171,7 +172,7 @@ pub fn play(
     drop(state_out);
     drop(setpoint_out);
     drop(node);
-    launch::recorder::await_recorder(&mut recorder);
+    launch::recorder::await_observer(&mut recorder);
     let _ = ns.clean();
     result?;
     Ok((out, name))

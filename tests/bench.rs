@@ -39,7 +39,8 @@ fn short_bench_report_is_self_consistent() {
             "--duration",
             "2",
             "--lead",
-            "0,1",
+            // Lockstep, and 2 ms: one period at 500 Hz.
+            "0,2ms",
         ])
         .args([
             "--set",

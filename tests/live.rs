@@ -1,9 +1,10 @@
 //! The live view against a client the project did not write: `polyarm run
 //! --task circle --live ADDR` while `tools/ws-client` (node, with
 //! `@foxglove/ws-protocol`, `ws` and `protobufjs`, pinned) connects,
-//! subscribes to the scene and to `/arm/state`, decodes every message with
-//! the schema its channel advertised, and reports what it saw; this test
-//! holds that against the run's summary.
+//! subscribes to every channel, decodes every message with the schema its
+//! channel advertised, and reports what it saw; this test holds that
+//! against the run's summary and its recording: the schema names are the
+//! ones expected, and each channel the file holds too has the file's schema.
 //!
 //! Network: only inside a network namespace this test makes (root and
 //! iproute2's `ip`, as in tests/zenoh_cross_host.rs); the server listens on
@@ -14,9 +15,10 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
+use common::netns::{find_tool, wait_until, NetNs};
 use common::*;
 use serde_json::Value;
 
@@ -35,70 +37,13 @@ const HOLD_FROM: u64 = 3200;
 /// a thousand cycles) through two implementations of the same sum of sines
 /// and cosines: far below any drawing's resolution.
 const TIP_TOLERANCE_M: f64 = 1e-6;
-
-fn find_tool(tool: &str) -> Option<PathBuf> {
-    let path = std::env::var("PATH").unwrap_or_default();
-    let found = path
-        .split(':')
-        .chain(["/usr/local/sbin", "/usr/sbin", "/sbin", "/usr/bin", "/bin"])
-        .map(|d| Path::new(d).join(tool))
-        .find(|p| p.is_file());
-    found
-}
+/// The last state's joints against the run's final ones: the same numbers
+/// (the arm at rest), through protobuf and JSON; 1e-6 rad is 1e-6 m at a
+/// 1-m link's end.
+const JOINT_TOLERANCE_RAD: f64 = 1e-6;
 
 fn client_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/ws-client")
-}
-
-/// A network namespace of this test's own, deleted when dropped.
-struct NetNs {
-    ip: PathBuf,
-    name: String,
-}
-
-impl NetNs {
-    /// Makes one with its loopback up, or says why it cannot.
-    fn new(tag: &str) -> Result<Self, String> {
-        // SAFETY: geteuid has no preconditions.
-        if unsafe { libc::geteuid() } != 0 {
-            return Err("a network namespace needs root".into());
-        }
-        let ip = find_tool("ip").ok_or("ip (iproute2) is not installed")?;
-        let name = format!("pa{}{tag}", std::process::id() % 100_000);
-        let ns = NetNs { ip, name };
-        ns.ip(&["netns", "add", &ns.name])?;
-        ns.ip(&["-n", &ns.name, "link", "set", "lo", "up"])?;
-        Ok(ns)
-    }
-
-    fn ip(&self, args: &[&str]) -> Result<(), String> {
-        let out = Command::new(&self.ip)
-            .args(args)
-            .output()
-            .map_err(|e| e.to_string())?;
-        if out.status.success() {
-            Ok(())
-        } else {
-            Err(format!(
-                "ip {args:?}: {}",
-                String::from_utf8_lossy(&out.stderr).trim()
-            ))
-        }
-    }
-
-    /// `program args` inside the namespace (`ip netns exec` execs it: the
-    /// child's PID is the program's).
-    fn command(&self, program: &str) -> Command {
-        let mut c = Command::new(&self.ip);
-        c.args(["netns", "exec", &self.name, program]);
-        c
-    }
-}
-
-impl Drop for NetNs {
-    fn drop(&mut self) {
-        let _ = self.ip(&["netns", "del", &self.name]);
-    }
 }
 
 /// Why this machine cannot run the test, if it cannot.
@@ -115,21 +60,6 @@ fn unavailable() -> Option<String> {
         return Some(why.into());
     }
     None
-}
-
-/// Waits for `child` up to the deadline; kills it by PID past it.
-fn wait(child: &mut Child, what: &str, deadline: Instant) -> i32 {
-    loop {
-        if let Ok(Some(status)) = child.try_wait() {
-            return status.code().unwrap_or(-1);
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("{what} did not end within {} s", LIMIT.as_secs());
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
 }
 
 fn read(path: &Path) -> Value {
@@ -181,11 +111,54 @@ fn run_with_client(net: &NetNs, ns: &str) -> (i32, Value, Value) {
         .spawn()
         .unwrap();
     let deadline = Instant::now() + LIMIT;
-    let code = wait(&mut run, "polyarm run --live", deadline);
-    let client_code = wait(&mut client, "the ws-client", deadline);
+    let code = wait_until(&mut run, "polyarm run --live", deadline);
+    let client_code = wait_until(&mut client, "the ws-client", deadline);
     let log = std::fs::read_to_string(dir.join("client.log")).unwrap_or_default();
     assert_eq!(client_code, 0, "the client: {log} {}", read(&client_out));
     (code, read(&summary), read(&client_out))
+}
+
+/// Standard base64 (RFC 4648, padded), as the protocol carries a protobuf schema.
+fn base64(bytes: &[u8]) -> String {
+    const ABC: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut out = String::new();
+    for chunk in bytes.chunks(3) {
+        let b = [
+            chunk[0],
+            *chunk.get(1).unwrap_or(&0),
+            *chunk.get(2).unwrap_or(&0),
+        ];
+        let n = (u32::from(b[0]) << 16) | (u32::from(b[1]) << 8) | u32::from(b[2]);
+        for i in 0..4 {
+            if i <= chunk.len() {
+                out.push(ABC[(n >> (18 - 6 * i) & 63) as usize] as char);
+            } else {
+                out.push('=');
+            }
+        }
+    }
+    out
+}
+
+/// Each channel the run's recording holds too was advertised live with the
+/// file's schema name and bytes; the live view has all of the file's but
+/// the four wire mirrors it only draws and plots from.
+fn same_schemas_as_the_file(advertised: &serde_json::Map<String, Value>, s: &Value) {
+    let file = s["recording"]["file"].as_str().expect("the run recorded");
+    let rec = record::Recording::open(Path::new(file)).unwrap();
+    let mut file_only = Vec::new();
+    for ch in rec.channels().unwrap() {
+        let Some(a) = advertised.get(&ch.topic) else {
+            file_only.push(ch.topic);
+            continue;
+        };
+        assert_eq!(a["schema_name"], ch.schema_name.as_str(), "{}", ch.topic);
+        assert_eq!(a["schema_encoding"], ch.schema_encoding.as_str());
+        assert_eq!(a["encoding"], ch.message_encoding.as_str());
+        assert_eq!(a["schema"], base64(&ch.schema).as_str(), "{}", ch.topic);
+    }
+    file_only.sort();
+    assert_eq!(file_only, common::channels::FILE_ONLY);
 }
 
 #[test]
@@ -205,17 +178,21 @@ fn an_independent_client_sees_the_circle_run_live() {
     let ns = namespace("live");
     let (code, s, c) = run_with_client(&net, &ns);
     assert_eq!(code, 0, "run not ok: {}", s["problems"]);
-    // Every channel the client decoded was advertised with a protobuf schema.
-    for topic in ["/arm/state", "/scene/arm", "/scene/world", "/tf"] {
-        let a = &c["advertised"][topic];
+    // Every channel advertised with a protobuf schema, under the name the
+    // client expects (polyarm.v1.* or foxglove.*), and none other.
+    assert_eq!(c["unexpected_schemas"], serde_json::json!([]), "{c}");
+    let advertised = c["advertised"].as_object().unwrap();
+    assert_eq!(advertised.len(), 10, "{c}");
+    for (topic, a) in advertised {
         assert_eq!(a["encoding"], "protobuf", "{topic}: {a}");
         assert_eq!(a["schema_encoding"], "protobuf", "{topic}: {a}");
+        assert!(
+            c["messages"][topic].as_u64() > Some(0),
+            "{topic}: none decoded"
+        );
     }
-    assert_eq!(
-        c["advertised"]["/scene/arm"]["schema_name"],
-        "foxglove.SceneUpdate"
-    );
     assert_eq!(c["decode_errors"], 0, "{}", c["error"]);
+    same_schemas_as_the_file(advertised, &s);
     // The arm's joint count, in the state and as the scene drew it.
     let links = s["links"].as_u64().unwrap();
     assert_eq!(links, 3);
@@ -258,10 +235,20 @@ fn an_independent_client_sees_the_circle_run_live() {
         .iter()
         .map(|v| v.as_f64().unwrap())
         .collect();
+    for (i, q) in last["q"].as_array().unwrap().iter().enumerate() {
+        let off = (q.as_f64().unwrap() - final_joints[i]).abs();
+        assert!(
+            off <= JOINT_TOLERANCE_RAD,
+            "joint {i}: {q} vs {}",
+            final_joints[i]
+        );
+    }
+    // The last drawing of the arm (at the end the newest state is drawn)
+    // has its tip at the final joints' tip.
     let want = tip(&final_joints, 1.0);
     let got = [
-        last["tip"][0].as_f64().unwrap(),
-        last["tip"][1].as_f64().unwrap(),
+        c["arm_scene"]["tip"][0].as_f64().unwrap(),
+        c["arm_scene"]["tip"][1].as_f64().unwrap(),
     ];
     let off = ((got[0] - want[0]).powi(2) + (got[1] - want[1]).powi(2)).sqrt();
     assert!(

@@ -30,6 +30,37 @@ fn mcap_check(file: &std::path::Path) -> Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
+/// The scene's drawings in the file against the grid replayed over the
+/// file's own states: the arm is drawn on the first state at or past each
+/// step of a 20 ms grid (1/SCENE_HZ of the stack's clock) from the first
+/// state, restarted after a stall longer than a step, and on the last state
+/// if it was not; the world and the root frame on a 1 s grid the same way.
+/// So the counts are exact. Each drawing has the tip's transform and, once
+/// the planner tracks, the target's; each world the root's.
+fn check_scene(check: &Value, file: &std::path::Path) {
+    use observe::scene::{due, ARM_PERIOD_NS, WORLD_PERIOD_NS};
+    let rec = record::Recording::open(file).unwrap();
+    let states: Vec<record::channels::StateJson> =
+        rec.messages(record::channels::Channel::State).unwrap();
+    let (mut next_arm, mut next_world) = (None, None);
+    let (mut arm, mut world, mut last_drawn) = (0u64, 0u64, false);
+    for st in &states {
+        let ns = st.stamps.state_ns;
+        world += u64::from(due(&mut next_world, ns, WORLD_PERIOD_NS));
+        last_drawn = due(&mut next_arm, ns, ARM_PERIOD_NS);
+        arm += u64::from(last_drawn);
+    }
+    arm += u64::from(!states.is_empty() && !last_drawn);
+    let count = |t: &str| check["counts"][t].as_u64().unwrap_or(0);
+    assert_eq!(count("/scene/arm"), arm, "over {} states", states.len());
+    assert_eq!(count("/scene/world"), world, "over {} states", states.len());
+    let tf = count("/tf");
+    assert!(
+        tf >= arm + world && tf <= 2 * arm + world,
+        "{tf} transforms for {arm} drawings and {world} worlds"
+    );
+}
+
 fn replay(file: &std::path::Path, ik: &str, extra: &[&str]) -> Value {
     let mut args: Vec<std::ffi::OsString> = ["replay", "--json", "--ik", ik]
         .iter()
@@ -62,7 +93,13 @@ fn the_circle_recorded_read_back_and_replayed() {
         check["counts"], s["recording"]["file_messages"],
         "{check:#}"
     );
-    assert_eq!(check["counts"].as_object().unwrap().len(), 9, "{check:#}");
+    assert_eq!(check["counts"].as_object().unwrap().len(), 13, "{check:#}");
+    assert_eq!(
+        check["schemas"],
+        common::channels::recording_schemas(),
+        "{check:#}"
+    );
+    check_scene(&check, &file);
     for (topic, enc) in check["encodings"].as_object().unwrap() {
         assert_eq!(enc, &serde_json::json!(["protobuf", "protobuf"]), "{topic}");
     }
@@ -84,6 +121,16 @@ fn the_circle_recorded_read_back_and_replayed() {
         );
     }
     assert!(check["chunks"].as_u64().unwrap() >= 1, "{check:#}");
+    // Every chunk holds messages, so the file's time range (the chunks'
+    // first start) is the run's, as a viewer reads it.
+    assert_eq!(check["chunks_without_messages"], 0, "{check:#}");
+    let first = check["log_times"]
+        .as_object()
+        .unwrap()
+        .values()
+        .filter_map(|t| t[0].as_u64())
+        .min();
+    assert_eq!(check["first_chunk_start"].as_u64(), first, "{check:#}");
     assert_eq!(
         check["attachments"],
         serde_json::json!(["stack.toml", "task.toml"])
@@ -326,6 +373,59 @@ fn a_recording_made_before_protobuf_still_reads() {
     assert_eq!(rows, 1 + 53);
     let same = replay(&file, "polygon", &[]);
     assert_eq!(same["cycles"], 51, "{same:#}");
+    assert_eq!(same["unanswered_cycles"], 0, "{same:#}");
+    assert!(
+        same["joint_ref_diff_rad"]["max"].as_f64().unwrap() < 1e-9,
+        "{same:#}"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// A protobuf recording made before the scene and the shared channels (a
+/// 50-cycle circle by commit 31e6f44: nine channels, no scene) still
+/// validates, exports and replays: export and replay read by topic, and the
+/// topics they read kept their names and schemas.
+#[test]
+fn a_recording_made_before_the_shared_channels_still_reads() {
+    let dir = scratch(&namespace("pbrec"));
+    let file = dir.join("old.mcap");
+    std::fs::copy(
+        concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/recording-protobuf-31e6f44-circle.mcap"
+        ),
+        &file,
+    )
+    .unwrap();
+    let check = mcap_check(&file);
+    assert_eq!(check["invalid"], 0, "{check:#}");
+    assert_eq!(check["counts"].as_object().unwrap().len(), 9, "{check:#}");
+    assert!(check["counts"]["/scene/arm"].is_null(), "{check:#}");
+    let traces = check["counts"]["/arm/trace"].as_u64().unwrap();
+    assert_eq!(traces, 51, "{check:#}");
+    // The derived channels gained fields since (the brake, the lead margin,
+    // d_safe): the file's messages read, each new field at its default.
+    use record::channels::{Channel, LatencyJson, MarginsJson, QpJson};
+    let rec = record::Recording::open(&file).unwrap();
+    let qp: Vec<QpJson> = rec.messages(Channel::Qp).unwrap();
+    let latency: Vec<LatencyJson> = rec.messages(Channel::Latency).unwrap();
+    let margins: Vec<MarginsJson> = rec.messages(Channel::Margins).unwrap();
+    assert_eq!((qp.len(), latency.len(), margins.len()), (78, 78, 51));
+    assert!(qp.iter().all(|m| m.brake == 0));
+    assert!(latency.iter().all(|m| m.lead_margin_us == 0.0));
+    assert!(margins.iter().all(|m| m.d_safe_m == 0.0));
+    let csv = dir.join("old.csv");
+    polyarm_ok(&[
+        "export".as_ref(),
+        "--csv".as_ref(),
+        "--out".as_ref(),
+        csv.as_os_str(),
+        file.as_os_str(),
+    ]);
+    let rows = std::fs::read_to_string(&csv).unwrap().lines().count() as u64;
+    assert_eq!(rows, 1 + traces);
+    let same = replay(&file, "polygon", &[]);
+    assert!(same["cycles"].as_u64().unwrap() >= 45, "{same:#}");
     assert_eq!(same["unanswered_cycles"], 0, "{same:#}");
     assert!(
         same["joint_ref_diff_rad"]["max"].as_f64().unwrap() < 1e-9,

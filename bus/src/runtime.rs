@@ -51,8 +51,6 @@ pub fn stranded_check(config: &StackConfig) -> Duration {
     Duration::from_secs_f64(0.5e-3 * config.lead_ms).clamp(STRANDED_CHECK_MIN, STRANDED_CHECK_MAX)
 }
 
-pub use crate::process::CLOCK_ROLE;
-
 /// Whether the runtime should keep calling the stage.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Flow {

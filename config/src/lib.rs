@@ -16,9 +16,9 @@ mod validate;
 pub use link::{valid_name, Carrier, LinkConfig, NAME_RULE};
 pub use role::{Role, UnknownRole};
 pub use stack::{
-    fnv1a, ArmConfig, IkConfig, IkSolver, LimitsConfig, NodeConfig, PerJoint, RealtimeMode,
-    SafetyConfig, StackConfig, DEFAULT_DEADLINE_MS, DEFAULT_LEAD_CYCLES, DEFAULT_LEAD_MS,
-    MAX_DEADLINE_CYCLES, MAX_LEAD_CYCLES,
+    fnv1a, ms_to_cycles, ArmConfig, IkConfig, IkSolver, LimitsConfig, NodeConfig, PerJoint,
+    RealtimeMode, SafetyConfig, StackConfig, DEFAULT_DEADLINE_MS, DEFAULT_LEAD_CYCLES,
+    DEFAULT_LEAD_MS, MAX_DEADLINE_CYCLES, MAX_LEAD_CYCLES,
 };
 
 use serde::{Deserialize, Serialize};

@@ -427,7 +427,7 @@ pub fn fnv1a(bytes: &[u8]) -> u64 {
 
 /// `ms` at `rate_hz` in whole periods, rounded up (a hair of rounding below
 /// a whole number of periods counts as that number).
-fn ms_to_cycles(ms: f64, rate_hz: f64) -> u32 {
+pub fn ms_to_cycles(ms: f64, rate_hz: f64) -> u32 {
     let cycles = (ms * 1e-3 * rate_hz - 1e-9).ceil();
     if cycles.is_finite() && cycles > 0.0 {
         cycles.min(f64::from(u32::MAX)) as u32

@@ -44,10 +44,10 @@ pub fn collect(
     } = prepared;
     let wall_s = launched.started.elapsed().as_secs_f64();
     if let Some(mut child) = launched.recorder {
-        crate::recorder::await_recorder(&mut child);
+        crate::recorder::await_observer(&mut child);
     }
     if let Some(mut live) = launched.live {
-        crate::live::await_viewer(&mut live.child);
+        crate::recorder::await_observer(&mut live.child);
     }
     // Every child is gone: remove what the namespace holds in /dev/shm and /tmp/iceoryx2.
     let namespace = bus::Namespace::of(config);

@@ -82,25 +82,3 @@ pub fn start_viewer(
 fn read_ready(path: &Path) -> Option<SocketAddr> {
     std::fs::read_to_string(path).ok()?.trim().parse().ok()
 }
-
-/// Waits for the viewer to end once the stack is gone; asks it to stop
-/// (SIGTERM), then kills it, if it does not (as the recorder).
-pub fn await_viewer(child: &mut Child) {
-    crate::recorder::await_observer(child);
-}
-
-/// Ends a viewer the run will not use (a later start failed): SIGTERM, then
-/// the kill if it lingers.
-pub fn end_viewer(child: &mut Child) {
-    // SAFETY: the PID is this launcher's own child, not yet reaped.
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-    let since = Instant::now();
-    while since.elapsed() < Duration::from_secs(2) {
-        if let Ok(Some(_)) = child.try_wait() {
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let _ = child.kill();
-    let _ = child.wait();
-}

@@ -14,7 +14,8 @@ const READY_TIMEOUT: Duration = Duration::from_secs(10);
 /// After the stack is gone, how long the recorder may take to close its file.
 const CLOSE_GRACE: Duration = Duration::from_secs(10);
 
-/// Starts `polyarm node recorder` for a run and waits until it taps every topic.
+/// Starts `polyarm node recorder` for a run and waits until it taps every
+/// topic; `task` is the task file its scene channels draw.
 ///
 /// # Errors
 /// The recorder cannot start, or exits or stalls before it is ready.
@@ -22,6 +23,7 @@ pub fn start_recorder(
     exe: &Path,
     run_dir: &Path,
     config_path: &Path,
+    task: &Path,
     attach: &[PathBuf],
     out: &Path,
 ) -> anyhow::Result<Child> {
@@ -36,7 +38,9 @@ pub fn start_recorder(
         .arg("--out")
         .arg(out)
         .arg("--ready")
-        .arg(&ready);
+        .arg(&ready)
+        .arg("--task")
+        .arg(task);
     for a in attach {
         cmd.arg("--attach").arg(a);
     }
@@ -72,27 +76,36 @@ pub fn start_recorder(
     Ok(child)
 }
 
-/// Waits for the recorder to close its file once the stack is gone; asks it
-/// to stop (SIGTERM), then kills it, if it does not.
-pub fn await_recorder(child: &mut Child) {
-    await_observer(child);
-}
-
 /// Waits for an observer (the recorder, the viewer) to end once the stack is
 /// gone: SIGTERM after [`CLOSE_GRACE`], SIGKILL after twice that.
 pub fn await_observer(child: &mut Child) {
+    stop_observer(child, CLOSE_GRACE, 2 * CLOSE_GRACE);
+}
+
+/// Ends an observer the run will not use (a later start failed): SIGTERM
+/// now, SIGKILL if it lingers past [`END_GRACE`].
+pub fn end_observer(child: &mut Child) {
+    stop_observer(child, Duration::ZERO, END_GRACE);
+}
+
+/// How long an observer ended by [`end_observer`] has to stop.
+const END_GRACE: Duration = Duration::from_secs(2);
+
+/// Waits for `child` to end: SIGTERM once `ask_after` has passed, SIGKILL
+/// once `kill_after` has.
+fn stop_observer(child: &mut Child, ask_after: Duration, kill_after: Duration) {
     let since = Instant::now();
     let mut asked = false;
     loop {
         if let Ok(Some(_)) = child.try_wait() {
             return;
         }
-        if since.elapsed() > CLOSE_GRACE && !asked {
+        if since.elapsed() >= ask_after && !asked {
             // SAFETY: the PID is this launcher's own child, not yet reaped.
             unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
             asked = true;
         }
-        if since.elapsed() > 2 * CLOSE_GRACE {
+        if since.elapsed() > kill_after {
             let _ = child.kill();
             let _ = child.wait();
             return;

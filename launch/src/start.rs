@@ -74,15 +74,14 @@ pub(crate) fn start(
                 &spawner.exe,
                 &files.dir,
                 &files.config,
+                &files.task,
                 &[files.config.clone(), files.task.clone()],
                 path,
             );
             match started {
                 Ok(child) => Some(child),
                 Err(e) => {
-                    if let Some(l) = live.as_mut() {
-                        crate::live::end_viewer(&mut l.child);
-                    }
+                    end_observers(live.as_mut().map(|l| &mut l.child), None);
                     return Err(e);
                 }
             }
@@ -112,9 +111,7 @@ pub(crate) fn start(
     let supervisor = match supervisor {
         Ok(s) => s,
         Err(e) => {
-            if let Some(l) = live.as_mut() {
-                crate::live::end_viewer(&mut l.child);
-            }
+            end_observers(live.as_mut().map(|l| &mut l.child), recorder);
             return Err(e);
         }
     };
@@ -184,4 +181,14 @@ pub(crate) fn announce(prepared: &Prepared, files: &RunFiles, ik_name: &str) {
         "polyarm: scheduling: {}",
         bus::sched::realtime_choice(config).line
     );
+}
+
+/// Neither observer outlives a stack that did not start.
+fn end_observers(viewer: Option<&mut std::process::Child>, recorder: Option<std::process::Child>) {
+    if let Some(v) = viewer {
+        crate::recorder::end_observer(v);
+    }
+    if let Some(mut r) = recorder {
+        crate::recorder::end_observer(&mut r);
+    }
 }

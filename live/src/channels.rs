@@ -1,58 +1,102 @@
 //! Every channel the live server advertises, on its own SDK context (so
-//! nothing else in the process can log to its clients). Topic, schema and
-//! rate: the 3D scene at [`crate::node::SCENE_HZ`], the world once a second
-//! (a client that joins late still gets it), the rest at the full rate.
+//! nothing else in the process can log to its clients). Each is one of
+//! `observe::channels::Channel::LIVE`, built with that channel's topic and
+//! schema: the channels the recording also holds advertise exactly what
+//! the file holds.
 
 use std::sync::Arc;
 
 use foxglove::messages::{FrameTransform, SceneUpdate};
-use foxglove::{Channel, Context};
-
-use crate::plots::{ArmState, JointVelocity, Latency, Margins, Tracking, ViewerStats};
-
-/// The topics, as a client (and the layout in `tools/foxglove/`) names them.
-pub mod topic {
-    /// `foxglove.SceneUpdate`: obstacles, d_safe band, inspection points; 1 Hz.
-    pub const WORLD: &str = "/scene/world";
-    /// `foxglove.SceneUpdate`: links, joints, tip and planned tip; downsampled.
-    pub const ARM: &str = "/scene/arm";
-    /// `foxglove.FrameTransform`: world → task, task → tip, task → target.
-    pub const TF: &str = "/tf";
-    /// `polyarm.ArmState`: every `arm/state` message.
-    pub const STATE: &str = "/arm/state";
-    pub const TRACKING: &str = "/plot/tracking";
-    pub const MARGINS: &str = "/plot/margins";
-    pub const JOINT_VELOCITY: &str = "/plot/joint_velocity";
-    pub const LATENCY: &str = "/plot/latency";
-    pub const STATS: &str = "/live/stats";
-}
+use foxglove::{Context, Encode};
+use observe::channels::{
+    Channel, JointVelocityJson, LatencyJson, MarginsJson, QpJson, StateJson, TrackingJson,
+    ViewerStatsJson,
+};
 
 /// The server's channels.
 pub struct Channels {
-    pub world: Channel<SceneUpdate>,
-    pub arm: Channel<SceneUpdate>,
-    pub tf: Channel<FrameTransform>,
-    pub state: Channel<ArmState>,
-    pub tracking: Channel<Tracking>,
-    pub margins: Channel<Margins>,
-    pub joint_velocity: Channel<JointVelocity>,
-    pub latency: Channel<Latency>,
-    pub stats: Channel<ViewerStats>,
+    pub world: foxglove::Channel<SceneUpdate>,
+    pub arm: foxglove::Channel<SceneUpdate>,
+    pub tf: foxglove::Channel<FrameTransform>,
+    pub state: foxglove::Channel<StateJson>,
+    pub tracking: foxglove::Channel<TrackingJson>,
+    pub latency: foxglove::Channel<LatencyJson>,
+    pub qp: foxglove::Channel<QpJson>,
+    pub margins: foxglove::Channel<MarginsJson>,
+    pub joint_velocity: foxglove::Channel<JointVelocityJson>,
+    pub stats: foxglove::Channel<ViewerStatsJson>,
+}
+
+/// `channel` on `ctx`, with its topic and schema.
+fn build<T: Encode>(ctx: &Arc<Context>, channel: Channel) -> foxglove::Channel<T> {
+    ctx.channel_builder(channel.topic())
+        .schema(channel.foxglove_schema())
+        .build()
 }
 
 impl Channels {
-    /// Advertises every channel on `ctx`.
+    /// Advertises every channel of [`Channel::LIVE`] on `ctx`.
     pub fn new(ctx: &Arc<Context>) -> Self {
         Channels {
-            world: ctx.channel_builder(topic::WORLD).build(),
-            arm: ctx.channel_builder(topic::ARM).build(),
-            tf: ctx.channel_builder(topic::TF).build(),
-            state: ctx.channel_builder(topic::STATE).build(),
-            tracking: ctx.channel_builder(topic::TRACKING).build(),
-            margins: ctx.channel_builder(topic::MARGINS).build(),
-            joint_velocity: ctx.channel_builder(topic::JOINT_VELOCITY).build(),
-            latency: ctx.channel_builder(topic::LATENCY).build(),
-            stats: ctx.channel_builder(topic::STATS).build(),
+            world: build(ctx, Channel::SceneWorld),
+            arm: build(ctx, Channel::SceneArm),
+            tf: build(ctx, Channel::Tf),
+            state: build(ctx, Channel::State),
+            tracking: build(ctx, Channel::Tracking),
+            latency: build(ctx, Channel::Latency),
+            qp: build(ctx, Channel::Qp),
+            margins: build(ctx, Channel::Margins),
+            joint_velocity: build(ctx, Channel::JointVelocity),
+            stats: build(ctx, Channel::ViewerStats),
+        }
+    }
+}
+
+/// One advertised channel, as a client sees it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Advertised {
+    pub topic: String,
+    pub message_encoding: String,
+    pub schema_name: String,
+    pub schema_encoding: String,
+    pub schema: Vec<u8>,
+}
+
+/// What a server of the viewer advertises: its channels built on a context
+/// of their own, read back from it.
+pub fn advertised() -> Vec<Advertised> {
+    let ctx = Context::new();
+    let _channels = Channels::new(&ctx);
+    Channel::LIVE
+        .iter()
+        .filter_map(|c| ctx.get_channel_by_topic(c.topic()))
+        .map(|raw| {
+            let schema = raw.schema();
+            Advertised {
+                topic: raw.topic().to_string(),
+                message_encoding: raw.message_encoding().to_string(),
+                schema_name: schema.map_or_else(String::new, |s| s.name.clone()),
+                schema_encoding: schema.map_or_else(String::new, |s| s.encoding.clone()),
+                schema: schema.map_or_else(Vec::new, |s| s.data.to_vec()),
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every live channel is advertised once, protobuf, under its schema.
+    #[test]
+    fn every_live_channel_is_advertised_with_its_schema() {
+        let ads = advertised();
+        assert_eq!(ads.len(), Channel::LIVE.len());
+        for (a, c) in ads.iter().zip(Channel::LIVE) {
+            assert_eq!(a.topic, c.topic());
+            assert_eq!(a.message_encoding, "protobuf");
+            assert_eq!(a.schema_name, c.schema_name());
+            assert_eq!(a.schema, c.schema());
         }
     }
 }

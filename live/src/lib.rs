@@ -6,10 +6,13 @@
 //! What a viewer gets ([`channels`] lists every channel): the arm, the
 //! obstacles, the safety margin d_safe and the inspection points as a 3D
 //! scene (`foxglove.SceneUpdate` and a `foxglove.FrameTransform` tree, in
-//! the task's frame, [`draw`]), downsampled to [`node::SCENE_HZ`]; a mirror
-//! of `arm/state`, and plots of tip error, clearance, joint velocities
-//! against their limits, sense→act latency and lead margin at the full
-//! rate ([`plots`]). Every message is protobuf with its schema advertised.
+//! the task's frame), downsampled to `observe::scene::SCENE_HZ`; the
+//! `arm/state` mirror, the planner's tracking and the derived channels
+//! (latency and lead margin, QP activity, margins, joint velocity against
+//! its limit) at the full rate. Each of those channels, and the drawing,
+//! is the `observe` crate's, the recorder's too: a live session shows what
+//! `run.mcap` holds, on the same topics with the same schemas. Only the
+//! viewer's own counts (`/live/stats`) are live alone.
 //!
 //! It is an observer, scheduled like the recorder (`Scheduling::Observer`:
 //! the normal scheduler beside SCHED_FIFO stages, else SCHED_IDLE),
@@ -21,10 +24,7 @@
 
 pub mod channels;
 mod clock;
-pub mod draw;
 pub mod node;
-pub mod plots;
 mod server;
-mod world;
 
 pub use node::{run, Args, Report};

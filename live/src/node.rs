@@ -9,29 +9,30 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use bus::iceoryx2::prelude::*;
-use bus::messages::{flags, phase};
+use bus::messages::phase;
 use bus::node::{run_node, CommonArgs, NodeProgram, Process, Wiring};
+use bus::observer::{ClockArrival, WallClock};
 use bus::runtime::{Flow, Stage, Wake};
 use bus::timer::PeriodicTimer;
 use bus::Namespace;
 use config::StackConfig;
-use nalgebra::Vector2;
+use observe::channels::{Channel, StateJson, TrackingJson, ViewerStatsJson};
+use observe::derive::{Deriver, Limits};
+use observe::scene::{Drawn, Scene};
+use observe::world::World;
 use serde::Serialize;
 
 use crate::channels::Channels;
-use crate::draw::{arm_scene, stamp, transform, world_scene, ArmPose, ROOT_FRAME, TASK_FRAME};
-use crate::plots::{ArmState, JointVelocity, Latency, Margins, Tracking, ViewerStats};
 use crate::server::{Server, BACKLOG};
-use crate::world::World;
-use bus::observer::{ClockArrival, WallClock};
 
 /// How often the subscribers are drained.
 const POLL: Duration = Duration::from_millis(5);
-/// The 3D scene's rate, per second of the stack's clock (the plots: every message).
-pub const SCENE_HZ: u64 = 50;
+/// The 3D scene's rate, per second of the stack's clock (the plots: every
+/// message): the recorder's too.
+pub use observe::scene::SCENE_HZ;
 /// At the end, how long the clients' queues may take to go out.
 const FLUSH: Duration = Duration::from_millis(300);
-/// How often the world and the viewer's own counts go out.
+/// How often the viewer's own counts go out.
 const SLOW: Duration = Duration::from_secs(1);
 /// The default address: this host only. Another is given explicitly.
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
@@ -73,7 +74,8 @@ pub struct Report {
     /// Missing state and trace cycles: the viewer's taps overflowed.
     pub state_gaps: u64,
     pub trace_gaps: u64,
-    /// Drawings of the arm sent (at most [`SCENE_HZ`] a second of the stack's clock).
+    /// Drawings of the arm made (at most [`SCENE_HZ`] a second of the
+    /// stack's clock), sent to the clients connected then, if any.
     pub scenes: u64,
     /// Most clients connected at once.
     pub clients_max: u64,
@@ -100,6 +102,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 /// The viewer before it joins the bus: its world and where it will listen.
 pub struct Viewer {
     world: World,
+    limits: Limits,
     listen: SocketAddr,
     ready: Option<PathBuf>,
     linger: Duration,
@@ -113,6 +116,7 @@ impl Viewer {
         }
         Ok(Viewer {
             world: World::new(config, args.task.as_deref())?,
+            limits: Limits::of(config)?,
             listen: args.listen,
             ready: args.ready.clone(),
             linger: Duration::from_secs_f64(args.linger_s.min(3600.0)),
@@ -173,20 +177,16 @@ impl NodeProgram for Viewer {
             backlog: BACKLOG,
             ..Report::default()
         };
-        let n = self.world.arm.links();
         Ok(ViewStage {
             taps: &ports.taps,
             view: View {
-                world: self.world,
+                scene: Scene::new(self.world),
+                deriver: Deriver::new(self.limits),
                 channels,
                 clock: WallClock::new(),
                 report,
                 last_state: None,
                 last_trace: None,
-                latest: Latest::default(),
-                points: Vec::with_capacity(n + 1),
-                binding: Vec::with_capacity(n),
-                last_scene_ns: 0,
             },
             server,
             slow_at: None,
@@ -203,8 +203,7 @@ impl NodeProgram for Viewer {
         if stage.view.drain(stage.taps) {
             stage.view.report.done_seen = true;
         }
-        stage.view.last_scene_ns = 0;
-        stage.view.draw();
+        stage.view.finish_scene();
         if stage.server.clients() > 0 {
             std::thread::sleep(FLUSH.min(stage.linger));
         }
@@ -237,7 +236,6 @@ impl Stage for ViewStage<'_> {
             return Ok(Flow::Continue);
         }
         let done = self.view.drain(self.taps);
-        self.view.draw();
         let clients = self.server.clients() as u64;
         let report = &mut self.view.report;
         report.clients_max = report.clients_max.max(clients);
@@ -264,32 +262,31 @@ impl Stage for ViewStage<'_> {
     }
 }
 
-/// The newest of each input the scene is drawn from.
-#[derive(Default)]
-struct Latest {
-    /// The newest state: its cycle, stamp and joint angles.
-    state: Option<(u64, u64)>,
-    q: Vec<f64>,
-    /// The planner's newest target.
-    target: Option<Vector2<f64>>,
-    /// A command since the last drawing had the QP run.
-    qp_ran: bool,
-}
-
 /// What the loop sends, and what it counts on the way.
 struct View {
-    world: World,
+    scene: Scene,
+    deriver: Deriver,
     channels: Channels,
     clock: WallClock,
     report: Report,
     last_state: Option<u64>,
     last_trace: Option<u64>,
-    latest: Latest,
-    /// The arm's points and its links' colours, reused every drawing.
-    points: Vec<Vector2<f64>>,
-    binding: Vec<bool>,
-    /// The stack's clock at the last drawing, ns.
-    last_scene_ns: u64,
+}
+
+/// Sends one drawing of the scene on its channel, if a client listens.
+fn send_drawn(ch: &Channels, channel: Channel, wall_ns: u64, drawn: Drawn<'_>) {
+    match (channel, drawn) {
+        (Channel::SceneWorld, Drawn::Scene(m)) if ch.world.has_sinks() => {
+            ch.world.log_with_time(m, wall_ns);
+        }
+        (Channel::SceneArm, Drawn::Scene(m)) if ch.arm.has_sinks() => {
+            ch.arm.log_with_time(m, wall_ns);
+        }
+        (Channel::Tf, Drawn::Transform(m)) if ch.tf.has_sinks() => {
+            ch.tf.log_with_time(m, wall_ns);
+        }
+        _ => {}
+    }
 }
 
 impl View {
@@ -297,22 +294,26 @@ impl View {
     fn drain(&mut self, taps: &bus::open::Taps) -> bool {
         let mut done = false;
         let ch = &self.channels;
+        let clock = &self.clock;
         taps.setpoint.drain(|_| {});
         taps.reference.drain(|_, _| {});
         taps.tracking.drain(|m| {
             self.report.tracking += 1;
-            self.latest.target = Some(Vector2::new(m.target[0], m.target[1]));
+            self.scene.on_tracking(m);
             if ch.tracking.has_sinks() {
                 ch.tracking
-                    .log_with_time(&Tracking::from(m), self.clock.at(m.state_ns));
+                    .log_with_time(&TrackingJson::new(m), clock.at(m.state_ns));
             }
         });
         taps.command.drain(|h, _| {
             self.report.commands += 1;
-            self.latest.qp_ran |= h.flags & flags::QP_ACTIVE != 0;
+            self.scene.on_command(h);
+            let at = clock.at(h.stamps.safety_ns);
             if ch.latency.has_sinks() {
-                ch.latency
-                    .log_with_time(&Latency::from(h), self.clock.at(h.stamps.safety_ns));
+                ch.latency.log_with_time(&Deriver::latency(h), at);
+            }
+            if ch.qp.has_sinks() {
+                ch.qp.log_with_time(&Deriver::qp(h), at);
             }
         });
         taps.trace.drain(|h, p| {
@@ -322,8 +323,8 @@ impl View {
             }
             self.last_trace = Some(h.cycle);
             if ch.margins.has_sinks() {
-                let m = Margins::new(h, p, &self.world.limits);
-                ch.margins.log_with_time(&m, self.clock.at(h.state_ns));
+                let m = self.deriver.margins(h, p);
+                ch.margins.log_with_time(&m, clock.at(h.state_ns));
             }
         });
         taps.state.drain(|h, p| {
@@ -333,92 +334,42 @@ impl View {
             }
             self.last_state = Some(h.cycle);
             done |= h.phase == phase::DONE;
-            let n = (h.links as usize).min(p.len() / 2);
-            self.latest.state = Some((h.cycle, h.stamps.state_ns));
-            self.latest.q.clear();
-            self.latest.q.extend_from_slice(&p[..n]);
-            let at = self.clock.at(h.stamps.state_ns);
+            let at = clock.at(h.stamps.state_ns);
             if ch.state.has_sinks() {
-                let tip = self.world.arm_for(n).map_or([f64::NAN; 2], |arm| {
-                    let t = arm.tip(&p[..n]);
-                    [t.x, t.y]
-                });
-                ch.state.log_with_time(&ArmState::new(h, p, tip), at);
+                ch.state.log_with_time(&StateJson::new(h, p), at);
             }
             if ch.joint_velocity.has_sinks() {
-                let v = JointVelocity::new(h, p, &self.world.limits);
+                let v = self.deriver.joint_velocity(h, p);
                 ch.joint_velocity.log_with_time(&v, at);
             }
+            let mut out = |c: Channel, at: u64, d: Drawn<'_>| send_drawn(ch, c, at, d);
+            self.scene.on_state(h, p, clock, &mut out);
         });
+        self.report.scenes = self.scene.drawings;
         done
     }
 
-    /// Draws the arm at its newest state, at most [`SCENE_HZ`] a second of
-    /// the stack's clock.
-    fn draw(&mut self) {
-        let Some((_, state_ns)) = self.latest.state else {
-            return;
-        };
-        // A drawing at least 1/SCENE_HZ of the stack's clock after the last
-        // (the first, and the last one at the end, whenever).
-        if self.last_scene_ns != 0 && state_ns < self.last_scene_ns + 1_000_000_000 / SCENE_HZ {
-            return;
-        }
-        self.last_scene_ns = state_ns.max(1);
-        let Some(arm) = self.world.arm_for(self.latest.q.len()) else {
-            return;
-        };
-        arm.joint_positions_into(&self.latest.q, &mut self.points);
-        self.binding.clear();
-        for seg in self.points.windows(2) {
-            let row = self.world.has_barrier_row(seg[0], seg[1]);
-            self.binding.push(row && self.latest.qp_ran);
-        }
-        self.latest.qp_ran = false;
-        let at = stamp(self.clock.at(state_ns));
+    /// The newest state drawn, if it was not: the last pose stays on screen.
+    fn finish_scene(&mut self) {
         let ch = &self.channels;
-        if ch.arm.has_sinks() {
-            let pose = ArmPose {
-                points: &self.points,
-                binding: &self.binding,
-                target: self.latest.target,
-            };
-            ch.arm.log_with_time(&arm_scene(&self.world, &pose, at), at);
-        }
-        if ch.tf.has_sinks() {
-            if let Some(&tip) = self.points.last() {
-                ch.tf
-                    .log_with_time(&transform(TASK_FRAME, "tip", tip, at), at);
-            }
-            if let Some(target) = self.latest.target {
-                let t = transform(TASK_FRAME, "target", target, at);
-                ch.tf.log_with_time(&t, at);
-            }
-        }
-        self.report.scenes += 1;
+        let mut out = |c: Channel, at: u64, d: Drawn<'_>| send_drawn(ch, c, at, d);
+        self.scene.finish(&self.clock, &mut out);
+        self.report.scenes = self.scene.drawings;
     }
 
-    /// The world (for clients that joined since) and the viewer's counts.
+    /// The viewer's counts, once a second.
     fn slow(&mut self, clients: u64) {
-        let at = stamp(self.clock.at(0));
         let ch = &self.channels;
-        if ch.world.has_sinks() {
-            ch.world.log_with_time(&world_scene(&self.world, at), at);
-        }
-        if ch.tf.has_sinks() {
-            let root = transform(ROOT_FRAME, TASK_FRAME, Vector2::zeros(), at);
-            ch.tf.log_with_time(&root, at);
-        }
         if ch.stats.has_sinks() {
             let r = &self.report;
-            let stats = ViewerStats {
+            let stats = ViewerStatsJson {
                 states: r.states,
                 state_gaps: r.state_gaps,
                 trace_gaps: r.trace_gaps,
                 scenes: r.scenes,
                 clients,
             };
-            ch.stats.log_with_time(&stats, at);
+            ch.stats.log_with_time(&stats, self.clock.at(0));
         }
     }
 }

@@ -1,6 +1,8 @@
 //! The recorder process (`polyarm node recorder`, `polyarm record`): taps
-//! every topic of a namespace and writes each message, and the derived
-//! channels, to an MCAP file until the run is done or it is asked to stop.
+//! every topic of a namespace and writes each message, the derived
+//! channels and the 3D scene (drawn as the live view draws it,
+//! `observe::scene`) to an MCAP file until the run is done or it is asked
+//! to stop.
 //!
 //! It runs on [`bus::node::run_node`] like every process, below every stage
 //! ([`bus::sched::apply_observer`]): on the normal scheduler beside SCHED_FIFO
@@ -26,10 +28,13 @@ use bus::Namespace;
 use config::StackConfig;
 use serde::Serialize;
 
+use observe::scene::{Drawn, Scene};
+use observe::world::World;
+
 use crate::channels::{
     Channel, CommandJson, ReferenceJson, SetpointJson, StateJson, TraceJson, TrackingJson,
 };
-use crate::derive::Deriver;
+use crate::derive::{Deriver, Limits};
 use crate::writer::{McapSink, RecordError, SinkCounts};
 
 /// How often the subscribers are drained.
@@ -61,6 +66,10 @@ pub struct Args {
     /// at 1 kHz take about 1.3 MiB a second before compression.
     #[arg(long, default_value_t = 4096)]
     pub limit_mib: u64,
+    /// The task (built-in name or file) whose obstacles and inspection
+    /// points the scene channels draw; without one, the arm alone.
+    #[arg(long)]
+    pub task: Option<String>,
 }
 
 /// The recorder's end-of-run report. How it was scheduled (below SCHED_FIFO
@@ -102,18 +111,19 @@ pub struct Recorder {
     ready: Option<PathBuf>,
     limit_bytes: u64,
     deriver: Deriver,
+    world: World,
     started: Instant,
 }
 
 impl Recorder {
     fn new(args: &Args, config: &StackConfig) -> anyhow::Result<Self> {
-        let (qmin, qmax) = config.position_limits()?;
         Ok(Self {
             out: args.out.clone(),
             attach: args.attach.clone(),
             ready: args.ready.clone(),
             limit_bytes: args.limit_mib << 20,
-            deriver: Deriver::new(qmin, qmax),
+            deriver: Deriver::new(Limits::of(config)?),
+            world: World::new(config, args.task.as_deref())?,
             started: Instant::now(),
         })
     }
@@ -197,6 +207,7 @@ impl NodeProgram for Recorder {
                 last_state: None,
                 last_trace: None,
                 error: None,
+                scene: Scene::new(self.world),
             },
             deriver: self.deriver,
             done_at: None,
@@ -264,6 +275,7 @@ impl RecordStage<'_> {
     /// drain is not one.
     fn close(mut self) -> Report {
         self.tape.drain(self.taps, &self.deriver);
+        self.tape.finish_scene();
         let Tape {
             sink, mut report, ..
         } = self.tape;
@@ -288,9 +300,37 @@ struct Tape {
     last_state: Option<u64>,
     last_trace: Option<u64>,
     error: Option<RecordError>,
+    scene: Scene,
+}
+
+/// Writes one drawing of the scene (its wall-clock time given) into `sink`.
+fn write_drawn(
+    sink: &mut McapSink,
+    error: &mut Option<RecordError>,
+    channel: Channel,
+    wall_ns: u64,
+    drawn: Drawn<'_>,
+) {
+    if error.is_some() {
+        return;
+    }
+    let written = match drawn {
+        Drawn::Scene(m) => sink.write(channel, wall_ns, m),
+        Drawn::Transform(m) => sink.write(channel, wall_ns, m),
+    };
+    if let Err(e) = written {
+        *error = Some(e);
+    }
 }
 
 impl Tape {
+    /// The newest state drawn, if it was not: the file ends on the last pose.
+    fn finish_scene(&mut self) {
+        let (sink, error) = (&mut self.sink, &mut self.error);
+        let mut out = |c: Channel, at: u64, d: Drawn<'_>| write_drawn(sink, error, c, at, d);
+        self.scene.finish(&self.clock, &mut out);
+    }
+
     fn write<T: foxglove::Encode>(&mut self, channel: Channel, mono_ns: u64, msg: &T) {
         if self.error.is_none() {
             if let Err(e) = self.sink.write(channel, self.clock.at(mono_ns), msg) {
@@ -309,7 +349,9 @@ impl Tape {
         }
     }
 
-    /// Writes everything pending; whether a DONE state was among it.
+    /// Writes everything pending; whether a DONE state was among it. The
+    /// planner's tracking and the commands go before the states, as in the
+    /// live view, so that a drawing has the newest target and QP activity.
     fn drain(&mut self, taps: &bus::open::Taps, deriver: &Deriver) -> bool {
         let mut done = false;
         taps.setpoint.drain(|m| {
@@ -320,20 +362,6 @@ impl Tape {
                 &SetpointJson::new(m),
             );
         });
-        taps.state.drain(|h, p| {
-            if let Some(last) = self.last_state {
-                self.report.state_gaps += h.cycle.saturating_sub(last + 1);
-            }
-            self.last_state = Some(h.cycle);
-            done |= h.phase == phase::DONE;
-            if h.phase != phase::WARMUP {
-                self.running(Channel::State, 0);
-            }
-            self.write(Channel::State, h.stamps.state_ns, &StateJson::new(h, p));
-        });
-        taps.tracking.drain(|m| {
-            self.write(Channel::Tracking, m.state_ns, &TrackingJson::new(m));
-        });
         taps.reference.drain(|h, p| {
             self.running(Channel::Reference, h.run_cycle);
             self.write(
@@ -342,7 +370,12 @@ impl Tape {
                 &ReferenceJson::new(h, p),
             );
         });
+        taps.tracking.drain(|m| {
+            self.scene.on_tracking(m);
+            self.write(Channel::Tracking, m.state_ns, &TrackingJson::new(m));
+        });
         taps.command.drain(|h, p| {
+            self.scene.on_command(h);
             self.running(Channel::Command, h.run_cycle);
             self.write(
                 Channel::Command,
@@ -361,6 +394,22 @@ impl Tape {
             self.write(Channel::Trace, h.state_ns, &TraceJson::new(h, p));
             let margins = deriver.margins(h, p);
             self.write(Channel::Margins, h.state_ns, &margins);
+        });
+        taps.state.drain(|h, p| {
+            if let Some(last) = self.last_state {
+                self.report.state_gaps += h.cycle.saturating_sub(last + 1);
+            }
+            self.last_state = Some(h.cycle);
+            done |= h.phase == phase::DONE;
+            if h.phase != phase::WARMUP {
+                self.running(Channel::State, 0);
+            }
+            let ns = h.stamps.state_ns;
+            self.write(Channel::State, ns, &StateJson::new(h, p));
+            self.write(Channel::JointVelocity, ns, &deriver.joint_velocity(h, p));
+            let (sink, error) = (&mut self.sink, &mut self.error);
+            let mut out = |c: Channel, at: u64, d: Drawn<'_>| write_drawn(sink, error, c, at, d);
+            self.scene.on_state(h, p, &self.clock, &mut out);
         });
         done
     }

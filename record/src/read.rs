@@ -15,6 +15,17 @@ use crate::proto::Decoder;
 /// One `/arm/trace` row: a running tick of the arm.
 pub type TraceRow = TraceJson;
 
+/// One channel of a file, as it declares itself.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FileChannel {
+    pub topic: String,
+    pub message_encoding: String,
+    /// The schema's name, encoding and bytes (empty without a schema).
+    pub schema_name: String,
+    pub schema_encoding: String,
+    pub schema: Vec<u8>,
+}
+
 /// A recording, read whole into memory.
 pub struct Recording {
     path: PathBuf,
@@ -67,6 +78,31 @@ impl Recording {
                     c.topic.clone(),
                     stats.channel_message_counts.get(id).copied().unwrap_or(0),
                 )
+            })
+            .collect())
+    }
+
+    /// Every channel of the file with its schema, in channel-id order.
+    ///
+    /// # Errors
+    /// As [`Recording::open`].
+    pub fn channels(&self) -> anyhow::Result<Vec<FileChannel>> {
+        let summary = self.summary()?;
+        Ok(summary
+            .channels
+            .values()
+            .map(|c| FileChannel {
+                topic: c.topic.clone(),
+                message_encoding: c.message_encoding.clone(),
+                schema_name: c
+                    .schema
+                    .as_ref()
+                    .map_or_else(String::new, |s| s.name.clone()),
+                schema_encoding: c
+                    .schema
+                    .as_ref()
+                    .map_or_else(String::new, |s| s.encoding.clone()),
+                schema: c.schema.as_ref().map_or_else(Vec::new, |s| s.data.to_vec()),
             })
             .collect())
     }

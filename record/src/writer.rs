@@ -1,6 +1,6 @@
 //! The recording file: an MCAP writer (the `mcap` crate's, zstd-compressed
-//! chunks) with one protobuf channel per [`Channel`], the stack's config and
-//! task attached, and a size limit.
+//! chunks) with one protobuf channel per channel of [`Channel::FILE`], the
+//! stack's config and task attached, and a size limit.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -52,8 +52,8 @@ pub struct McapSink {
 }
 
 impl McapSink {
-    /// Creates `path`, chunked, zstd-compressed and indexed, with every
-    /// channel and its schema. Stops writing messages once about
+    /// Creates `path`, chunked, zstd-compressed and indexed; every channel
+    /// and its schema go in before the first message. Stops writing messages once about
     /// `limit_bytes` of them (before compression) are written, and counts
     /// the ones it skips.
     ///
@@ -65,7 +65,7 @@ impl McapSink {
             reason: e,
         };
         let file = File::create(path).map_err(|e| err(e.to_string()))?;
-        let mut writer = mcap::WriteOptions::new()
+        let writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(ZSTD_LEVEL)
             // One thread, the recorder's: it must not take the stages' CPUs.
@@ -75,26 +75,39 @@ impl McapSink {
             .library(format!("polyarm {}", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::with_capacity(1 << 20, file))
             .map_err(|e| err(e.to_string()))?;
-        let mut channel_ids = BTreeMap::new();
-        for c in Channel::ALL {
-            let schema = c.schema();
-            let sid = writer
-                .add_schema(&c.schema_name(), SCHEMA_ENCODING, &schema)
-                .map_err(|e| err(e.to_string()))?;
-            let cid = writer
-                .add_channel(sid, c.topic(), MESSAGE_ENCODING, &BTreeMap::new())
-                .map_err(|e| err(e.to_string()))?;
-            channel_ids.insert(c, cid);
-        }
         Ok(McapSink {
             path: path.to_path_buf(),
             writer,
-            channel_ids,
+            channel_ids: BTreeMap::new(),
             sequence: 0,
             limit_bytes,
             buffer: Vec::with_capacity(4096),
             counts: SinkCounts::default(),
         })
+    }
+
+    /// Every channel and its schema, on the first message (or at the
+    /// finish): written before, they would open a chunk that the metadata
+    /// and attachments (which MCAP keeps outside chunks) close again with no
+    /// message in it, and a chunk index without messages has a start time
+    /// of 0, which viewers take for the file's start (1970).
+    fn register_channels(&mut self) -> Result<(), RecordError> {
+        if !self.channel_ids.is_empty() {
+            return Ok(());
+        }
+        for c in Channel::FILE {
+            let schema = c.schema();
+            let sid = self
+                .writer
+                .add_schema(&c.schema_name(), SCHEMA_ENCODING, &schema)
+                .map_err(|e| self.write_err(e))?;
+            let cid = self
+                .writer
+                .add_channel(sid, c.topic(), MESSAGE_ENCODING, &BTreeMap::new())
+                .map_err(|e| self.write_err(e))?;
+            self.channel_ids.insert(c, cid);
+        }
+        Ok(())
     }
 
     fn write_err(&self, e: impl std::fmt::Display) -> RecordError {
@@ -147,7 +160,8 @@ impl McapSink {
     /// and publish time).
     ///
     /// # Errors
-    /// [`RecordError::Write`] when the message cannot be encoded or written.
+    /// [`RecordError::Write`] when the message cannot be encoded or
+    /// written, or its channel is not one a recording has (the viewer's own).
     pub fn write<T: foxglove::Encode>(
         &mut self,
         channel: Channel,
@@ -158,11 +172,17 @@ impl McapSink {
             self.counts.over_limit += 1;
             return Ok(());
         }
+        self.register_channels()?;
         self.buffer.clear();
         message
             .encode(&mut self.buffer)
             .map_err(|e| self.write_err(e))?;
-        let channel_id = self.channel_ids[&channel];
+        let Some(&channel_id) = self.channel_ids.get(&channel) else {
+            return Err(self.write_err(format!(
+                "{} is not a channel of a recording",
+                channel.topic()
+            )));
+        };
         self.sequence = self.sequence.wrapping_add(1);
         self.writer
             .write_to_known_channel(
@@ -190,6 +210,7 @@ impl McapSink {
     /// # Errors
     /// [`RecordError::Write`].
     pub fn finish(mut self) -> Result<SinkCounts, RecordError> {
+        self.register_channels()?;
         self.writer.finish().map_err(|e| self.write_err(e))?;
         let Self {
             path,

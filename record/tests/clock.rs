@@ -28,6 +28,7 @@ fn args(name: &str, dir: &std::path::Path) -> record::node::Args {
         attach: Vec::new(),
         ready: Some(dir.join("ready")),
         limit_mib: 16,
+        task: None,
     }
 }
 
@@ -136,7 +137,12 @@ fn the_recorder_drains_on_its_ticks_and_ends_after_the_done_state() {
     assert_eq!(report["state_gaps"], 0, "{report:#}");
     assert_eq!(report["runtime"]["clock_gone"], false, "{report:#}");
     let rec = record::Recording::open(&dir.join("run.mcap")).unwrap();
-    assert_eq!(rec.counts().unwrap().values().sum::<u64>(), 101);
+    let counts = rec.counts().unwrap();
+    assert_eq!(counts["/arm/state"], 101, "{counts:?}");
+    assert_eq!(counts["/derived/joint_velocity"], 101, "{counts:?}");
+    // Every state stamped 0 and of no links: the world once, no arm.
+    assert_eq!(counts["/scene/world"], 1, "{counts:?}");
+    assert_eq!(counts["/scene/arm"], 0, "{counts:?}");
     drop((state, clock));
     let _ = ns.clean();
     let _ = std::fs::remove_dir_all(&dir);

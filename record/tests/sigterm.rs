@@ -23,6 +23,7 @@ fn sigterm_closes_the_recording() {
         attach: Vec::new(),
         ready: Some(path("ready")),
         limit_mib: 16,
+        task: None,
     };
     let recorder = std::thread::spawn(move || record::node::run(args));
     let since = Instant::now();

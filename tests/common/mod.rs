@@ -9,6 +9,9 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
+pub mod channels;
+pub mod netns;
+
 pub const POLYARM: &str = env!("CARGO_BIN_EXE_polyarm");
 
 /// The stack tests of one test binary run one at a time. Each needs four
@@ -74,6 +77,11 @@ pub fn polyarm_ok<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> std::process::Output
 /// repository) installed; made if missing or stale, as `.ci/run` makes it.
 /// Fails, saying what to install, when python3 or its venv module is missing.
 pub fn venv_python(venv: &str, requirements: &str) -> PathBuf {
+    // Two tests of one file may ask at once: one makes it, the other waits.
+    static MAKING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _making = MAKING
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let venv = root.join("target").join(venv);
     let py = venv.join("bin/python");
@@ -383,6 +391,10 @@ pub fn check_recording(s: &serde_json::Value, dir: &std::path::Path) {
     assert_eq!(count("/derived/latency"), count("/safety/command"));
     assert_eq!(count("/derived/qp"), count("/safety/command"));
     assert_eq!(count("/derived/margins"), traces);
+    // And a joint-velocity row per state; the scene is drawn (tests/record.rs
+    // checks its rate).
+    assert_eq!(count("/derived/joint_velocity"), count("/arm/state"));
+    assert!(count("/scene/arm") >= 1 && count("/scene/world") >= 1 && count("/tf") >= 2);
     // The planner's tracking, state by state: read back, it gives the
     // summary's figures exactly (one message per state the planner tracked).
     let tip = &rec["tip"];

@@ -20,23 +20,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use crate::common::netns::find_tool;
 use crate::common::{assert_no_leftovers, POLYARM};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Mode {
     Namespaces,
     Domains,
-}
-
-/// `tool` on PATH or in the sbin directories a non-login shell may leave out.
-fn find_tool(tool: &str) -> Option<PathBuf> {
-    let path = std::env::var("PATH").unwrap_or_default();
-    let found = path
-        .split(':')
-        .chain(["/usr/local/sbin", "/usr/sbin", "/sbin", "/usr/bin", "/bin"])
-        .map(|d| Path::new(d).join(tool))
-        .find(|p| p.is_file());
-    found
 }
 
 fn tool(name: &str) -> PathBuf {

@@ -7,7 +7,8 @@ FileDescriptorSet in its schema (`mcap-protobuf-support`, Google's
 does not name, fails; a JSON channel (recordings made before protobuf)
 validates against its JSON Schema. Compressed chunks (zstd, lz4) are read by
 `mcap` itself. Prints one JSON object: message counts per topic, encodings,
-chunk compression and sizes, attachment names, the schema's field names per
+schema names, the first and last log time per topic (ns), chunk
+compression and sizes, attachment names, the schema's field names per
 topic, and the number of messages that failed.
 
     python check.py run.mcap
@@ -68,7 +69,7 @@ class Checker:
 
 def main(path):
     counts, invalid, first_error = {}, 0, None
-    encodings = {}
+    encodings, schemas, log_times = {}, {}, {}
     checker = Checker()
     with open(path, "rb") as f:
         reader = make_reader(f)
@@ -77,6 +78,9 @@ def main(path):
             topic = channel.topic
             counts[topic] = counts.get(topic, 0) + 1
             encodings[topic] = [channel.message_encoding, schema.encoding if schema else None]
+            schemas[topic] = schema.name if schema else None
+            first, last = log_times.get(topic, [message.log_time, message.log_time])
+            log_times[topic] = [min(first, message.log_time), max(last, message.log_time)]
             try:
                 checker.check(schema, channel, message)
             except Exception as e:  # any failure to decode is one invalid message
@@ -90,7 +94,13 @@ def main(path):
             {
                 "counts": counts,
                 "encodings": encodings,
+                "schemas": schemas,
+                "log_times": log_times,
                 "chunks": len(chunks),
+                # A chunk index with no message has start and end time 0,
+                # which a viewer takes for the file's start (1970).
+                "chunks_without_messages": sum(1 for c in chunks if not c.message_index_offsets),
+                "first_chunk_start": min((c.message_start_time for c in chunks), default=None),
                 "compression": sorted({c.compression for c in chunks}),
                 "chunk_bytes": sum(c.compressed_size for c in chunks),
                 "chunk_bytes_uncompressed": sum(c.uncompressed_size for c in chunks),

@@ -5,11 +5,13 @@
 //
 //   node client.mjs --url ws://127.0.0.1:8765 --out result.json
 //
-// It retries the connection every --retry-ms (50) until --connect-timeout-s, subscribes to the
-// scene, the state channel and the transforms, and when the server closes
-// the connection (or --max-s passes) writes what it saw as JSON:
-// per-topic counts and schemas, the last state (cycle, phase, joints, tip),
-// the arm's links as the scene drew them, and the cycles it missed.
+// It retries the connection every --retry-ms (50) until --connect-timeout-s,
+// subscribes to every channel it expects, and when the server closes the
+// connection (or --max-s passes) writes what it saw as JSON: per-topic
+// counts, encodings, schema names and schemas (base64, as advertised), the
+// channels whose schema name was not the one expected, the last state
+// (cycle, phase, joints), the arm's links and tip as the scene drew them,
+// and the cycles it missed.
 
 import { createRequire } from "node:module";
 import { writeFileSync } from "node:fs";
@@ -22,7 +24,20 @@ require("protobufjs/ext/descriptor");
 
 // The subprotocol of the Foxglove SDK's server (inline schemas in `advertise`).
 const SUBPROTOCOL = "foxglove.sdk.v1";
-const WANTED = ["/scene/arm", "/scene/world", "/arm/state", "/tf", "/plot/tracking"];
+// Every channel of the live view and the schema it must carry: polyarm's
+// own (the recording's too) or Foxglove's.
+const EXPECTED = {
+  "/scene/world": "foxglove.SceneUpdate",
+  "/scene/arm": "foxglove.SceneUpdate",
+  "/tf": "foxglove.FrameTransform",
+  "/arm/state": "polyarm.v1.State",
+  "/planner/tracking": "polyarm.v1.Tracking",
+  "/derived/latency": "polyarm.v1.Latency",
+  "/derived/qp": "polyarm.v1.Qp",
+  "/derived/margins": "polyarm.v1.Margins",
+  "/derived/joint_velocity": "polyarm.v1.JointVelocity",
+  "/live/stats": "polyarm.v1.ViewerStats",
+};
 
 function args() {
   const out = { url: "", out: "", connectTimeoutS: 60, maxS: 300, retryMs: 50 };
@@ -44,6 +59,7 @@ const result = {
   connected: false,
   server_name: null,
   advertised: {},
+  unexpected_schemas: [],
   messages: {},
   decode_errors: 0,
   states: 0,
@@ -74,8 +90,6 @@ function onState(m) {
     phase: m.phase,
     links: m.links,
     q: m.q,
-    // protobufjs keeps the descriptor's field names (snake_case here).
-    tip: [m.tip_x ?? m.tipX, m.tip_y ?? m.tipY],
   };
 }
 
@@ -126,8 +140,12 @@ function attach(ws) {
         encoding: ch.encoding,
         schema_name: ch.schemaName,
         schema_encoding: ch.schemaEncoding ?? null,
+        schema: ch.schema,
       };
-      if (!WANTED.includes(ch.topic) || ch.encoding !== "protobuf") continue;
+      if (EXPECTED[ch.topic] !== ch.schemaName) {
+        result.unexpected_schemas.push(`${ch.topic}: ${ch.schemaName}`);
+      }
+      if (!(ch.topic in EXPECTED) || ch.encoding !== "protobuf") continue;
       const root = protobuf.Root.fromDescriptor(Buffer.from(ch.schema, "base64"));
       const type = root.lookupType(ch.schemaName);
       bySubscription.set(client.subscribe(ch.id), { topic: ch.topic, type });

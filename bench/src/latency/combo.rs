@@ -63,6 +63,18 @@ impl Combo {
     }
 }
 
+/// The leads of `--lead` in periods of `rate`, each once (`2,2ms` at
+/// 1 kHz is one lead), in the order given.
+fn leads_at(args: &BenchArgs, rate: f64) -> Vec<u32> {
+    let mut leads: Vec<u32> = Vec::with_capacity(args.lead.len());
+    for l in args.lead.iter().map(|l| l.cycles_at(rate)) {
+        if !leads.contains(&l) {
+            leads.push(l);
+        }
+    }
+    leads
+}
+
 /// Every run of the bench, round by round: per rate, n, wait strategy and
 /// lead the floor, the ring (with a lead), and the stack per IK (and build).
 pub(super) fn plan_combos(args: &BenchArgs) -> Vec<Combo> {
@@ -73,7 +85,7 @@ pub(super) fn plan_combos(args: &BenchArgs) -> Vec<Combo> {
         for &rate in &args.rates {
             for &links in &args.links {
                 for &wait in &args.wait {
-                    for &lead in &args.lead {
+                    for lead in leads_at(args, rate) {
                         let combo = |kind, build, ik| Combo {
                             kind,
                             build,

@@ -20,6 +20,9 @@ use launch::RunArgs;
 use crate::report::{add_floor_ratios, markdown, max_rate_held, versus_baseline};
 
 mod combo;
+mod lead;
+
+pub use lead::Lead;
 
 use combo::{entry, plan_combos, ring_entry, Build, Combo};
 
@@ -46,11 +49,13 @@ pub struct BenchArgs {
     /// Wait strategies of the processes.
     #[arg(long, value_delimiter = ',', value_enum, default_value = "hybrid")]
     pub wait: Vec<WaitStrategy>,
-    /// Leads (`lead_cycles`): 0 is lockstep, four hops per cycle; with a lead
-    /// the planner and the IK work ahead and the sense→act path is two hops.
-    /// The floor of each runs with the same lead.
-    #[arg(long, value_delimiter = ',', default_value = "0,1")]
-    pub lead: Vec<u32>,
+    /// Leads, each in periods (`2`) or as a time (`2ms`, the stack's
+    /// default at every rate), rounded up to whole periods per rate: 0 is
+    /// lockstep, four hops per cycle; with a lead the planner and the IK
+    /// work ahead and the sense→act path is two hops. The floor of each
+    /// runs with the same lead.
+    #[arg(long, value_delimiter = ',', default_value = "0,2ms")]
+    pub lead: Vec<Lead>,
     /// Ask for SCHED_FIFO and a CPU per process whatever `auto` would
     /// choose (node.realtime = true; reported); without it, the config's
     /// node.realtime (default auto: where the machine permits it).
@@ -144,9 +149,19 @@ fn refused(args: &BenchArgs) -> Option<ExitCode> {
         eprintln!("error: --rates, --links, --ik, --wait and --lead each need at least one value");
         return Some(ExitCode::from(2));
     }
-    if let Some(l) = args.lead.iter().find(|&&l| l > config::MAX_LEAD_CYCLES) {
-        eprintln!("error: --lead {l} is above {}", config::MAX_LEAD_CYCLES);
-        return Some(ExitCode::from(2));
+    for &rate in &args.rates {
+        if let Some(l) = args
+            .lead
+            .iter()
+            .find(|l| l.cycles_at(rate) > config::MAX_LEAD_CYCLES)
+        {
+            eprintln!(
+                "error: --lead {l} is {} periods at {rate} Hz, above {}",
+                l.cycles_at(rate),
+                config::MAX_LEAD_CYCLES
+            );
+            return Some(ExitCode::from(2));
+        }
     }
     if !(args.duration.is_finite() && args.duration > 0.0) {
         eprintln!("error: --duration {} must be > 0", args.duration);

@@ -191,7 +191,7 @@ pub fn transform(parent: &str, child: &str, by: Vector2<f64>, at: Timestamp) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plots::Limits;
+    use crate::derive::Limits;
     use kinematics::Arm;
 
     fn world() -> World {

@@ -1,6 +1,6 @@
-//! What the viewer knows of the task before it joins the bus: the arm, the
+//! What the observers know of the task before they join the bus: the arm, the
 //! obstacles and inspection points in metres (the task's frame), d_safe,
-//! and the limits the plots are drawn against.
+//! and the limits the derived channels measure against.
 
 use anyhow::Context;
 use config::StackConfig;
@@ -8,7 +8,7 @@ use kinematics::collision::nearest_obstacle_to_link;
 use kinematics::Arm;
 use nalgebra::Vector2;
 
-use crate::plots::Limits;
+use crate::derive::Limits;
 
 /// The task's world as the scene draws it.
 #[derive(Debug, Clone)]
@@ -34,13 +34,7 @@ impl World {
     /// A task that does not load or does not fit the configuration's arm.
     pub fn new(config: &StackConfig, task: Option<&str>) -> anyhow::Result<Self> {
         let arm = Arm::new(config.links, config.link_length)?;
-        let (qmin, qmax) = config.position_limits()?;
-        let limits = Limits {
-            qmin,
-            qmax,
-            vmax: config.velocity_limits(),
-            d_safe_m: config.safety.clearance_m,
-        };
+        let limits = Limits::of(config)?;
         let mut world = World {
             arm,
             obstacles: Vec::new(),

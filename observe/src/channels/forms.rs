@@ -305,6 +305,7 @@ json_form! {
         planner_to_ik_us: f64,
         ik_to_safety_us: f64 = "includes the wait for the state (lead)",
         state_to_command_us: f64 = "state to command sent",
+        lead_margin_us: f64 = "how long before its state the IK published the reference (negative: after it, as in lockstep)",
     }
 }
 
@@ -318,6 +319,7 @@ json_form! {
         stale: u8 = "1: braking for lack of a reference",
         fallback: u8 = "1: braking after a QP failure",
         safety_compute_us: f64,
+        brake: u8 = "1: the command is the brake",
     }
 }
 
@@ -331,5 +333,29 @@ json_form! {
         position_margin_rad: f64 = "min distance of a joint to its range's ends",
         clearance_m: Option<f64>,
         self_clearance_m: Option<f64>,
+        d_safe_m: f64 = "the clearance the barrier keeps (safety.clearance_m): a line to plot clearance_m against",
+    }
+}
+
+json_form! {
+    /// `/derived/joint_velocity`: a state's joint rates with their limits beside them.
+    #[derive(Debug, Clone)]
+    pub struct JointVelocityJson {
+        cycle: u64,
+        qd: Vec<f64> = "q̇_i, rad/s",
+        limit: Vec<f64> = "q̇_max,i, rad/s",
+        ratio: Vec<f64> = "|q̇_i|/q̇_max,i (1: at the limit)",
+    }
+}
+
+json_form! {
+    /// `/live/stats`: what the live viewer itself saw (live only, never recorded).
+    #[derive(Debug, Clone, Default)]
+    pub struct ViewerStatsJson {
+        states: u64,
+        state_gaps: u64 = "missing state cycles: the viewer's taps overflowed (its loss, not the stack's)",
+        trace_gaps: u64,
+        scenes: u64 = "drawings of the arm sent",
+        clients: u64,
     }
 }

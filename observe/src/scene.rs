@@ -1,0 +1,307 @@
+//! When the 3D scene is drawn, the same in the recording and in the live
+//! view: the arm [`SCENE_HZ`] times a second of the stack's clock (on the
+//! first state at or past each step of a 1/[`SCENE_HZ`] grid that starts at
+//! the first state, so a starved observer that drains a burst still draws
+//! it at that rate; after a stall longer than a step the grid starts again
+//! there, with no burst of drawings), and the world with the root frame on
+//! the same kind of grid of [`WORLD_PERIOD_NS`] (a viewer that joins late,
+//! or a file opened in the middle, still gets it). What is drawn is
+//! [`crate::draw`]'s; this only holds the newest inputs and says when.
+
+use bus::messages::{flags, CommandHeader, StateHeader, TrackingMsg};
+use bus::observer::WallClock;
+use foxglove::messages::{FrameTransform, SceneUpdate};
+use nalgebra::Vector2;
+
+use crate::channels::Channel;
+use crate::draw::{arm_scene, stamp, transform, world_scene, ArmPose, ROOT_FRAME, TASK_FRAME};
+use crate::world::World;
+
+/// The arm's drawings per second of the stack's clock.
+pub const SCENE_HZ: u64 = 50;
+/// The world is drawn again after this much of the stack's clock, ns.
+pub const WORLD_PERIOD_NS: u64 = 1_000_000_000;
+/// The arm's grid step, ns.
+pub const ARM_PERIOD_NS: u64 = 1_000_000_000 / SCENE_HZ;
+
+/// Whether a grid of `period` whose next step is `next` is due at `ns`;
+/// if so, moves it on a step (or, past a stall, starts it again at `ns`).
+/// (Public for the tests that count a recording's drawings.)
+pub fn due(next: &mut Option<u64>, ns: u64, period: u64) -> bool {
+    if next.is_some_and(|t| ns < t) {
+        return false;
+    }
+    let step = next.map_or(ns, |t| t) + period;
+    *next = Some(if step > ns { step } else { ns + period });
+    true
+}
+
+/// One message of the scene, for the channel it is given with.
+pub enum Drawn<'a> {
+    Scene(&'a SceneUpdate),
+    Transform(&'a FrameTransform),
+}
+
+/// How many state cycles of targets and commands the scene keeps: more
+/// than an observer's drain holds (its taps' 128-sample buffers).
+const BY_CYCLE: usize = 256;
+
+/// What came for one state cycle (`cycle + 1`; 0: nothing yet).
+#[derive(Clone, Copy, Default)]
+struct ForCycle {
+    key: u64,
+    target: Option<Vector2<f64>>,
+    qp_ran: bool,
+}
+
+/// The scene's inputs by state cycle and when it was last drawn. An
+/// observer drains its taps in bursts (every topic, then the next), so each
+/// drawing takes the target and the commands of its own state's cycle, not
+/// the newest ones.
+pub struct Scene {
+    world: World,
+    /// Targets and whether the QP ran, by state cycle (`cycle % BY_CYCLE`).
+    by_cycle: Vec<ForCycle>,
+    /// The newest target (for a state whose own has not come).
+    target: Option<Vector2<f64>>,
+    /// The last drawn state's cycle: a drawing's links show the QP of
+    /// every command since.
+    drawn_cycle: Option<u64>,
+    /// The newest state's joints, and its cycle and stamp while it is not drawn.
+    q: Vec<f64>,
+    pending: Option<(u64, u64)>,
+    /// The arm's points and its links' colours, reused every drawing.
+    points: Vec<Vector2<f64>>,
+    binding: Vec<bool>,
+    /// The next step of each grid, ns of the stack's clock.
+    next_arm_ns: Option<u64>,
+    next_world_ns: Option<u64>,
+    /// Drawings of the arm so far.
+    pub drawings: u64,
+}
+
+impl Scene {
+    pub fn new(world: World) -> Self {
+        let n = world.arm.links();
+        Scene {
+            world,
+            by_cycle: vec![ForCycle::default(); BY_CYCLE],
+            target: None,
+            drawn_cycle: None,
+            q: Vec::with_capacity(n),
+            pending: None,
+            points: Vec::with_capacity(n + 1),
+            binding: Vec::with_capacity(n),
+            next_arm_ns: None,
+            next_world_ns: None,
+            drawings: 0,
+        }
+    }
+
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The entry of state cycle `cycle`, emptied if it held an older one.
+    fn entry(&mut self, cycle: u64) -> &mut ForCycle {
+        let e = &mut self.by_cycle[(cycle % BY_CYCLE as u64) as usize];
+        if e.key != cycle + 1 {
+            *e = ForCycle {
+                key: cycle + 1,
+                ..ForCycle::default()
+            };
+        }
+        e
+    }
+
+    /// The planner's target for its state's drawing.
+    pub fn on_tracking(&mut self, m: &TrackingMsg) {
+        let target = Vector2::new(m.target[0], m.target[1]);
+        self.entry(m.cycle).target = Some(target);
+        self.target = Some(target);
+    }
+
+    /// Whether the QP ran, for the drawing of the command's state.
+    pub fn on_command(&mut self, h: &CommandHeader) {
+        self.entry(h.state_cycle).qp_ran |= h.flags & flags::QP_ACTIVE != 0;
+    }
+
+    /// The target of state cycle `cycle` (else the newest), and whether the
+    /// QP ran for any state since the last drawing up to `cycle`.
+    fn inputs_for(&self, cycle: u64) -> (Option<Vector2<f64>>, bool) {
+        let own = |c: u64| {
+            let e = self.by_cycle[(c % BY_CYCLE as u64) as usize];
+            (e.key == c + 1).then_some(e)
+        };
+        let target = own(cycle).and_then(|e| e.target).or(self.target);
+        let from = self.drawn_cycle.map_or(cycle, |d| {
+            (d + 1).max(cycle.saturating_sub(BY_CYCLE as u64 - 1))
+        });
+        let qp_ran = (from..=cycle).any(|c| own(c).is_some_and(|e| e.qp_ran));
+        (target, qp_ran)
+    }
+
+    /// A state (header and payload `[q, q̇]`): the world and the arm, each
+    /// if it is due, handed to `out` with its channel and wall-clock time.
+    pub fn on_state<F>(&mut self, h: &StateHeader, p: &[f64], clock: &WallClock, out: &mut F)
+    where
+        F: FnMut(Channel, u64, Drawn<'_>),
+    {
+        let n = (h.links as usize).min(p.len() / 2);
+        self.q.clear();
+        self.q.extend_from_slice(&p[..n]);
+        let ns = h.stamps.state_ns;
+        self.pending = Some((h.cycle, ns));
+        if due(&mut self.next_world_ns, ns, WORLD_PERIOD_NS) {
+            let at = clock.at(ns);
+            let ts = stamp(at);
+            out(
+                Channel::SceneWorld,
+                at,
+                Drawn::Scene(&world_scene(&self.world, ts)),
+            );
+            let root = transform(ROOT_FRAME, TASK_FRAME, Vector2::zeros(), ts);
+            out(Channel::Tf, at, Drawn::Transform(&root));
+        }
+        if due(&mut self.next_arm_ns, ns, ARM_PERIOD_NS) {
+            self.draw_arm(h.cycle, ns, clock, out);
+        }
+    }
+
+    /// At the end: the newest state, if it was not drawn.
+    pub fn finish<F>(&mut self, clock: &WallClock, out: &mut F)
+    where
+        F: FnMut(Channel, u64, Drawn<'_>),
+    {
+        if let Some((cycle, ns)) = self.pending {
+            self.draw_arm(cycle, ns, clock, out);
+        }
+    }
+
+    fn draw_arm<F>(&mut self, cycle: u64, ns: u64, clock: &WallClock, out: &mut F)
+    where
+        F: FnMut(Channel, u64, Drawn<'_>),
+    {
+        self.pending = None;
+        let (target, qp_ran) = self.inputs_for(cycle);
+        self.drawn_cycle = Some(cycle);
+        let Some(arm) = self.world.arm_for(self.q.len()) else {
+            return;
+        };
+        arm.joint_positions_into(&self.q, &mut self.points);
+        self.binding.clear();
+        for seg in self.points.windows(2) {
+            let row = self.world.has_barrier_row(seg[0], seg[1]);
+            self.binding.push(row && qp_ran);
+        }
+        let at = clock.at(ns);
+        let ts = stamp(at);
+        let pose = ArmPose {
+            points: &self.points,
+            binding: &self.binding,
+            target,
+        };
+        out(
+            Channel::SceneArm,
+            at,
+            Drawn::Scene(&arm_scene(&self.world, &pose, ts)),
+        );
+        if let Some(&tip) = self.points.last() {
+            let t = transform(TASK_FRAME, "tip", tip, ts);
+            out(Channel::Tf, at, Drawn::Transform(&t));
+        }
+        if let Some(target) = target {
+            let t = transform(TASK_FRAME, "target", target, ts);
+            out(Channel::Tf, at, Drawn::Transform(&t));
+        }
+        self.drawings += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use config::StackConfig;
+
+    /// States 0..count of a 3-link arm at rest, 1 ms apart from 1 s.
+    fn states<F>(scene: &mut Scene, count: u64, clock: &WallClock, out: &mut F)
+    where
+        F: FnMut(Channel, u64, Drawn<'_>),
+    {
+        let p = [0.1, 0.2, 0.3, 0.0, 0.0, 0.0];
+        for i in 0..count {
+            let mut h = StateHeader {
+                links: 3,
+                cycle: i,
+                ..Default::default()
+            };
+            h.stamps.state_ns = 1_000_000_000 + i * 1_000_000;
+            scene.on_state(&h, &p, clock, out);
+        }
+    }
+
+    /// 1 s of states at 1 kHz: the arm drawn every 20 ms of their stamps,
+    /// the world once, and at the end the newest state if it was not drawn.
+    #[test]
+    fn the_arm_at_scene_hz_and_the_world_each_second() {
+        let world = World::new(&StackConfig::default(), Some("circle")).expect("circle");
+        let mut scene = Scene::new(world);
+        let clock = WallClock::new();
+        let mut seen: Vec<(Channel, u64)> = Vec::new();
+        let mut out = |c: Channel, at: u64, _: Drawn<'_>| seen.push((c, at));
+        states(&mut scene, 1000, &clock, &mut out);
+        scene.finish(&clock, &mut out);
+        let count = |c: Channel| seen.iter().filter(|(x, _)| *x == c).count();
+        // Stamps 0, 20, …, 980 ms: 50 drawings, then the last state (999 ms).
+        assert_eq!(count(Channel::SceneArm), 51);
+        // States 1.3 ms apart: still one drawing each 20 ms step, not one
+        // each 20.8 ms (the first state 20 ms after the last drawn).
+        let mut next = None;
+        let drawn = (0..1000u64)
+            .filter(|i| due(&mut next, i * 1_300_000, ARM_PERIOD_NS))
+            .count();
+        assert_eq!(drawn, 65);
+        // After a stall, one drawing, and the grid from there.
+        assert!(due(&mut next, 5_000_000_000, ARM_PERIOD_NS));
+        assert!(!due(&mut next, 5_010_000_000, ARM_PERIOD_NS));
+        assert!(due(&mut next, 5_020_000_000, ARM_PERIOD_NS));
+        assert_eq!(count(Channel::SceneWorld), 1);
+        // The tip each drawing, the root once (no target yet).
+        assert_eq!(count(Channel::Tf), 52);
+        assert_eq!(scene.drawings, 51);
+    }
+
+    /// A burst as an observer drains it: the tracking of 100 states (each
+    /// its own target) and their commands, then the states. Each drawing's
+    /// target is its own state's, not the newest.
+    #[test]
+    fn a_drained_burst_draws_each_state_with_its_own_inputs() {
+        let world = World::new(&StackConfig::default(), Some("circle")).expect("circle");
+        let mut scene = Scene::new(world);
+        let clock = WallClock::new();
+        for i in 0..100u64 {
+            let m = TrackingMsg {
+                cycle: i,
+                target: [i as f64, 0.0],
+                ..Default::default()
+            };
+            scene.on_tracking(&m);
+            let c = CommandHeader {
+                state_cycle: i,
+                ..Default::default()
+            };
+            scene.on_command(&c);
+        }
+        let mut targets: Vec<f64> = Vec::new();
+        let mut out = |_: Channel, _: u64, d: Drawn<'_>| {
+            if let Drawn::Transform(t) = d {
+                if t.child_frame_id == "target" {
+                    targets.push(t.translation.as_ref().map_or(f64::NAN, |v| v.x));
+                }
+            }
+        };
+        states(&mut scene, 100, &clock, &mut out);
+        // States 0, 20, 40, 60, 80 drawn (every 20 ms), each with its target.
+        assert_eq!(targets, [0.0, 20.0, 40.0, 60.0, 80.0]);
+    }
+}
