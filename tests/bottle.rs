@@ -214,6 +214,50 @@ fn default_run_is_the_bottle_with_figures() {
     assert_no_leftovers(&ns);
 }
 
+/// The commands in the recording say which barrier rows bound: some did
+/// on the pinv IK's way through the neck; a command with rows has their links (each
+/// one of the arm's), had the QP run and is not a brake; none has more rows
+/// than the filter builds.
+fn check_binding_rows(s: &Value, dir: &Path) {
+    use bus::messages::flags;
+    let rec = record::Recording::open(&dir.join("run.mcap")).unwrap();
+    let commands: Vec<record::channels::CommandJson> =
+        rec.messages(record::channels::Channel::Command).unwrap();
+    let links = s["links"].as_u64().unwrap() as u32;
+    let rows = config::SafetyConfig::default().barrier_rows as u32;
+    let mut bound = 0;
+    for c in &commands {
+        assert_eq!(
+            c.binding_rows > 0,
+            !c.binding_links.is_empty(),
+            "cycle {}",
+            c.cycle
+        );
+        assert!(
+            c.binding_rows <= rows,
+            "cycle {}: {} rows",
+            c.cycle,
+            c.binding_rows
+        );
+        assert!(
+            c.binding_links.iter().all(|&l| l < links),
+            "cycle {}: {:?}",
+            c.cycle,
+            c.binding_links
+        );
+        if c.binding_rows > 0 {
+            assert_ne!(c.flags & flags::QP_ACTIVE, 0, "cycle {}", c.cycle);
+            assert_eq!(c.flags & flags::BRAKE, 0, "cycle {}", c.cycle);
+            bound += 1;
+        }
+    }
+    eprintln!(
+        "bottle: {bound} of {} commands with a binding barrier row",
+        commands.len()
+    );
+    assert!(bound > 0, "no binding row in {} commands", commands.len());
+}
+
 #[test]
 fn bottle_with_the_cycloid_profile() {
     let _guard = serial();
@@ -242,7 +286,7 @@ fn bottle_with_the_cycloid_profile() {
 fn bottle_with_the_pinv_ik_from_the_planned_path() {
     let _guard = serial();
     let ns = namespace("bottlepinv");
-    let (code, s, _) = run_stack(
+    let (code, s, dir) = run_stack(
         &ns,
         &[
             "--task",
@@ -257,6 +301,7 @@ fn bottle_with_the_pinv_ik_from_the_planned_path() {
     assert_eq!(code, 0, "{s:#}");
     check_bottle(&s);
     assert_eq!(s["ik"], "pinv");
+    check_binding_rows(&s, &dir);
     assert_no_leftovers(&ns);
 }
 

@@ -184,6 +184,37 @@ pub struct CommandHeader {
     pub links: u32,
     pub flags: u32,
     pub compute_ns: u64,
+    /// Barrier rows that bound the QP's answer this cycle: met with equality
+    /// (or not met, in a relaxed answer). 0 when the QP did not run or the
+    /// command is a brake.
+    pub binding_rows: u32,
+    pub _reserved: u32,
+    /// The links those rows keep apart from an obstacle or from each other:
+    /// link i (0-based) is bit `i % 64` of word `i / 64` ([`CommandHeader::binds`]).
+    pub binding_links: [u64; BINDING_WORDS],
+}
+
+/// Words of [`CommandHeader::binding_links`]: one bit for each of up to
+/// 1024 links (the most a configuration may have).
+pub const BINDING_WORDS: usize = 16;
+
+impl CommandHeader {
+    /// Whether a barrier row of link `i` (0-based) bound the QP's answer.
+    pub fn binds(&self, i: usize) -> bool {
+        link_bit(&self.binding_links, i)
+    }
+}
+
+/// Bit `i % 64` of word `i / 64` of a link mask (false past its end).
+pub fn link_bit(words: &[u64], i: usize) -> bool {
+    words.get(i / 64).is_some_and(|w| w & (1 << (i % 64)) != 0)
+}
+
+/// Sets bit `i % 64` of word `i / 64` (nothing past the mask's end).
+pub fn set_link_bit(words: &mut [u64], i: usize) {
+    if let Some(w) = words.get_mut(i / 64) {
+        *w |= 1 << (i % 64);
+    }
 }
 
 /// Header of `arm/trace`: what `arm_sim` did in the tick that produced the
@@ -307,6 +338,12 @@ pub mod layout {
         }
     }
 
+    impl<const N: usize> FieldType for [u64; N] {
+        fn name() -> String {
+            format!("[u64; {N}]")
+        }
+    }
+
     fn type_of<F: FieldType>(_: &F) -> String {
         F::name()
     }
@@ -394,6 +431,9 @@ pub mod layout {
                 links,
                 flags,
                 compute_ns,
+                binding_rows,
+                _reserved,
+                binding_links,
             }),
             layout!(TrackingMsg {
                 cycle,

@@ -261,7 +261,11 @@ impl Channel {
                 &["since_cycle", "config_hash", "links", "_reserved"],
                 &["q_ref", "qd_ref", "qdd_ref"],
             ),
-            Channel::Command => ("CommandHeader", &["config_hash", "links"], &["qd_cmd"]),
+            Channel::Command => (
+                "CommandHeader",
+                &["config_hash", "links", "_reserved"],
+                &["qd_cmd"],
+            ),
             Channel::Trace => (
                 "TraceHeader",
                 &["links", "_reserved", "state_ns"],
@@ -296,6 +300,8 @@ pub(crate) enum Kind {
     Bool,
     /// An array of numbers.
     Array,
+    /// The indices of the set bits of a bus bit mask.
+    Indices,
     Xy,
     Stamps,
 }
@@ -313,6 +319,7 @@ json_kind!(Num: f64);
 json_kind!(OptNum: Option<f64>);
 json_kind!(Bool: bool);
 json_kind!(Array: Vec<f64>);
+json_kind!(Indices: Vec<u32>);
 json_kind!(Xy: Xy);
 json_kind!(Stamps: StampsJson);
 
@@ -388,6 +395,7 @@ null_as_default!(
     u8,
     bool,
     Vec<f64>,
+    Vec<u32>,
     [f64; 3],
     forms::Xy,
     forms::StampsJson

@@ -104,6 +104,7 @@ impl Deriver {
             fallback: bit(flags::FALLBACK),
             safety_compute_us: h.compute_ns as f64 * 1e-3,
             brake: bit(flags::BRAKE),
+            binding_rows: h.binding_rows,
         }
     }
 }

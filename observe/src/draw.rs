@@ -23,8 +23,8 @@ const OBSTACLE: Color = rgba(0.25, 0.25, 0.25, 1.0);
 const MARGIN: Color = rgba(0.9, 0.2, 0.2, 0.25);
 const INSPECT: Color = rgba(0.1, 0.6, 0.2, 0.9);
 const LINK: Color = rgba(0.15, 0.4, 0.85, 1.0);
-/// A link with a barrier row in a cycle the QP ran.
-const BINDING: Color = rgba(1.0, 0.5, 0.0, 1.0);
+/// A link whose barrier row bound the QP's answer.
+pub(crate) const BINDING: Color = rgba(1.0, 0.5, 0.0, 1.0);
 const JOINT: Color = rgba(0.2, 0.2, 0.3, 1.0);
 const TIP: Color = rgba(0.15, 0.4, 0.85, 1.0);
 const TARGET: Color = rgba(0.1, 0.75, 0.3, 0.7);
@@ -136,7 +136,7 @@ pub fn world_scene(world: &World, at: Timestamp) -> SceneUpdate {
 pub struct ArmPose<'a> {
     /// Base and joints, n + 1 points, m.
     pub points: &'a [Vector2<f64>],
-    /// Per link: it has a barrier row and the QP ran for this state's command.
+    /// Per link: a barrier row of it bound a command since the last drawing.
     pub binding: &'a [bool],
     /// The planner's target for this state's task cycle, if known.
     pub target: Option<Vector2<f64>>,
@@ -200,7 +200,6 @@ mod tests {
             obstacles: vec![vec![Vector2::new(1.0, 1.0), Vector2::new(2.0, 1.0)]],
             inspect: vec![Vector2::new(1.5, 0.5)],
             d_safe_m: 0.05,
-            activation_m: 0.5,
             limits: Limits::default(),
             task: "t".into(),
         }

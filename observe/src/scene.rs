@@ -8,7 +8,7 @@
 //! or a file opened in the middle, still gets it). What is drawn is
 //! [`crate::draw`]'s; this only holds the newest inputs and says when.
 
-use bus::messages::{flags, CommandHeader, StateHeader, TrackingMsg};
+use bus::messages::{link_bit, CommandHeader, StateHeader, TrackingMsg, BINDING_WORDS};
 use bus::observer::WallClock;
 use foxglove::messages::{FrameTransform, SceneUpdate};
 use nalgebra::Vector2;
@@ -51,7 +51,8 @@ const BY_CYCLE: usize = 256;
 struct ForCycle {
     key: u64,
     target: Option<Vector2<f64>>,
-    qp_ran: bool,
+    /// The links whose barrier rows bound a command of this state.
+    binding: [u64; BINDING_WORDS],
 }
 
 /// The scene's inputs by state cycle and when it was last drawn. An
@@ -60,12 +61,12 @@ struct ForCycle {
 /// the newest ones.
 pub struct Scene {
     world: World,
-    /// Targets and whether the QP ran, by state cycle (`cycle % BY_CYCLE`).
+    /// Targets and binding links, by state cycle (`cycle % BY_CYCLE`).
     by_cycle: Vec<ForCycle>,
     /// The newest target (for a state whose own has not come).
     target: Option<Vector2<f64>>,
-    /// The last drawn state's cycle: a drawing's links show the QP of
-    /// every command since.
+    /// The last drawn state's cycle: a drawing's links show the binding
+    /// rows of every command since.
     drawn_cycle: Option<u64>,
     /// The newest state's joints, and its cycle and stamp while it is not drawn.
     q: Vec<f64>,
@@ -121,14 +122,18 @@ impl Scene {
         self.target = Some(target);
     }
 
-    /// Whether the QP ran, for the drawing of the command's state.
+    /// The links whose barrier rows bound, for the drawing of the command's state.
     pub fn on_command(&mut self, h: &CommandHeader) {
-        self.entry(h.state_cycle).qp_ran |= h.flags & flags::QP_ACTIVE != 0;
+        let e = self.entry(h.state_cycle);
+        for (w, b) in e.binding.iter_mut().zip(&h.binding_links) {
+            *w |= b;
+        }
     }
 
-    /// The target of state cycle `cycle` (else the newest), and whether the
-    /// QP ran for any state since the last drawing up to `cycle`.
-    fn inputs_for(&self, cycle: u64) -> (Option<Vector2<f64>>, bool) {
+    /// The target of state cycle `cycle` (else the newest), and the links
+    /// whose rows bound a command of any state since the last drawing up to
+    /// `cycle`.
+    fn inputs_for(&self, cycle: u64) -> (Option<Vector2<f64>>, [u64; BINDING_WORDS]) {
         let own = |c: u64| {
             let e = self.by_cycle[(c % BY_CYCLE as u64) as usize];
             (e.key == c + 1).then_some(e)
@@ -137,8 +142,13 @@ impl Scene {
         let from = self.drawn_cycle.map_or(cycle, |d| {
             (d + 1).max(cycle.saturating_sub(BY_CYCLE as u64 - 1))
         });
-        let qp_ran = (from..=cycle).any(|c| own(c).is_some_and(|e| e.qp_ran));
-        (target, qp_ran)
+        let mut binding = [0; BINDING_WORDS];
+        for e in (from..=cycle).filter_map(own) {
+            for (w, b) in binding.iter_mut().zip(&e.binding) {
+                *w |= b;
+            }
+        }
+        (target, binding)
     }
 
     /// A state (header and payload `[q, q̇]`): the world and the arm, each
@@ -183,17 +193,15 @@ impl Scene {
         F: FnMut(Channel, u64, Drawn<'_>),
     {
         self.pending = None;
-        let (target, qp_ran) = self.inputs_for(cycle);
+        let (target, binding) = self.inputs_for(cycle);
         self.drawn_cycle = Some(cycle);
         let Some(arm) = self.world.arm_for(self.q.len()) else {
             return;
         };
         arm.joint_positions_into(&self.q, &mut self.points);
         self.binding.clear();
-        for seg in self.points.windows(2) {
-            let row = self.world.has_barrier_row(seg[0], seg[1]);
-            self.binding.push(row && qp_ran);
-        }
+        let n = self.points.len().saturating_sub(1);
+        self.binding.extend((0..n).map(|i| link_bit(&binding, i)));
         let at = clock.at(ns);
         let ts = stamp(at);
         let pose = ArmPose {
@@ -221,6 +229,8 @@ impl Scene {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::draw::BINDING;
+    use bus::messages::flags;
     use config::StackConfig;
 
     /// States 0..count of a 3-link arm at rest, 1 ms apart from 1 s.
@@ -303,5 +313,45 @@ mod tests {
         states(&mut scene, 100, &clock, &mut out);
         // States 0, 20, 40, 60, 80 drawn (every 20 ms), each with its target.
         assert_eq!(targets, [0.0, 20.0, 40.0, 60.0, 80.0]);
+    }
+
+    /// A link is drawn binding where a command since the last drawing said
+    /// its row bound, and only there: a QP that ran with no binding row
+    /// (a joint-limit row shaped it) colours nothing.
+    #[test]
+    fn a_link_binds_where_a_command_said_its_row_bound() {
+        let world = World::new(&StackConfig::default(), Some("circle")).expect("circle");
+        let mut scene = Scene::new(world);
+        let clock = WallClock::new();
+        let mut bound = CommandHeader {
+            state_cycle: 5,
+            flags: flags::QP_ACTIVE,
+            binding_rows: 1,
+            ..Default::default()
+        };
+        bound.binding_links[0] = 1 << 1;
+        scene.on_command(&bound);
+        scene.on_command(&CommandHeader {
+            state_cycle: 30,
+            flags: flags::QP_ACTIVE,
+            ..Default::default()
+        });
+        let mut drawn: Vec<Vec<bool>> = Vec::new();
+        let mut out = |c: Channel, _: u64, d: Drawn<'_>| {
+            if let (Channel::SceneArm, Drawn::Scene(s)) = (c, d) {
+                let colors = &s.entities[0].lines[0].colors;
+                drawn.push(colors.iter().step_by(2).map(|&c| c == BINDING).collect());
+            }
+        };
+        states(&mut scene, 60, &clock, &mut out);
+        // Drawn at states 0, 20 (cycles 1–20: link 1's row bound at 5) and 40.
+        assert_eq!(
+            drawn,
+            [
+                vec![false, false, false],
+                vec![false, true, false],
+                vec![false, false, false]
+            ]
+        );
     }
 }

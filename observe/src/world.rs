@@ -4,7 +4,6 @@
 
 use anyhow::Context;
 use config::StackConfig;
-use kinematics::collision::nearest_obstacle_to_link;
 use kinematics::Arm;
 use nalgebra::Vector2;
 
@@ -20,8 +19,6 @@ pub struct World {
     pub inspect: Vec<Vector2<f64>>,
     /// d_safe (`safety.clearance_m`), m.
     pub d_safe_m: f64,
-    /// Link–obstacle pairs nearer than this get a barrier row (`safety.activation_m`), m.
-    pub activation_m: f64,
     pub limits: Limits,
     /// The task's name, or empty without one.
     pub task: String,
@@ -40,7 +37,6 @@ impl World {
             obstacles: Vec::new(),
             inspect: Vec::new(),
             d_safe_m: config.safety.clearance_m,
-            activation_m: config.safety.activation_m,
             limits,
             task: String::new(),
         };
@@ -70,17 +66,6 @@ impl World {
             Arm::new(links, self.arm.link_length()).ok()
         }
     }
-
-    /// Whether link i (`points[i]`–`points[i + 1]`) is near enough an
-    /// obstacle to have a barrier row in the safety filter: the nearest
-    /// pairs within `activation_m` get one.
-    pub fn has_barrier_row(&self, a0: Vector2<f64>, a1: Vector2<f64>) -> bool {
-        match nearest_obstacle_to_link(a0, a1, &self.obstacles) {
-            Some((d, _, _)) => d <= self.activation_m,
-            // Touching one (no normal) counts, no obstacle does not.
-            None => !self.obstacles.is_empty(),
-        }
-    }
 }
 
 #[cfg(test)]
@@ -88,20 +73,12 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_task_gives_the_arm_and_a_link_near_an_obstacle_has_a_row() {
+    fn the_task_gives_the_arm() {
         let config = StackConfig::default();
         // The circle is written for 3 links, the default configuration has 6.
         let w = World::new(&config, Some("circle")).expect("circle");
         assert_eq!((w.arm.links(), w.task.as_str()), (3, "circle"));
         assert!(w.obstacles.is_empty());
-        let near = World {
-            obstacles: vec![vec![Vector2::new(0.0, 0.3), Vector2::new(1.0, 0.3)]],
-            ..w
-        };
-        let (a0, a1) = (Vector2::zeros(), Vector2::new(1.0, 0.0));
-        assert!(near.has_barrier_row(a0, a1));
-        let far = (Vector2::new(0.0, -5.0), Vector2::new(1.0, -5.0));
-        assert!(!near.has_barrier_row(far.0, far.1));
         assert!(World::new(&config, Some("no-such-task")).is_err());
     }
 }

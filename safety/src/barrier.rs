@@ -173,6 +173,18 @@ impl Barriers {
         }
     }
 
+    /// The links barrier row `row` of the last [`Barriers::fill`] keeps
+    /// apart from its feature: the link, and the other link of a self pair
+    /// (0-based); `None` for a row not filled.
+    pub fn row_links(&self, row: usize) -> Option<(usize, Option<usize>)> {
+        let c = self.nearest.get(row)?;
+        let other = match c.feature {
+            Feature::Segment => None,
+            Feature::Link { other, .. } => Some(other),
+        };
+        Some((c.link, other))
+    }
+
     /// Pairs of links that share no joint, within the activation distance.
     /// Link midpoints move at most l apart from one link to the next, so a
     /// far link lets the scan skip the ones that cannot be nearer.

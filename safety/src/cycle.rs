@@ -8,6 +8,7 @@ use kinematics::Arm;
 use nalgebra::Vector2;
 
 use crate::barrier::Barriers;
+use crate::binding::Binding;
 use crate::certify::{Breach, Certifier};
 use crate::filter::{FilterSettings, Outcome, SafetyFilter};
 
@@ -26,6 +27,8 @@ pub struct FilterCycle {
     /// Cycles filtered with at least one barrier row (a link within the
     /// activation distance of an obstacle).
     pub barrier_row_cycles: u64,
+    /// The barrier rows that bound the last QP answer, and their links.
+    pub binding: Binding,
     arm: Arm,
     dt: f64,
     /// Feedback gain g of the tracking law.
@@ -95,6 +98,7 @@ impl FilterCycle {
             certifier,
             last_breach: None,
             barrier_row_cycles: 0,
+            binding: Binding::default(),
             arm,
             dt,
             gain: config.safety.feedback_gain,
@@ -150,6 +154,7 @@ impl FilterCycle {
     /// Copies `nominal` in; of the wrong length, the brake goes to `out` instead.
     fn hold_nominal(&mut self, nominal: &[f64], qd_arm: &[f64], out: &mut [f64]) -> bool {
         if nominal.len() != self.nominal.len() {
+            self.binding = Binding::default();
             self.filter.brake_into(qd_arm, out);
             return false;
         }
@@ -183,8 +188,12 @@ impl FilterCycle {
         self.arm.jacobian_into(q_arm, &mut self.jx, &mut self.jy);
         self.barriers.fill(q_arm, &mut self.filter);
         self.barrier_row_cycles += u64::from(self.filter.barrier_rows_in_use() > 0);
-        self.filter
-            .filter_into(&self.nominal, &self.jx, &self.jy, q_arm, qd_arm, out)
+        let outcome =
+            self.filter
+                .filter_into(&self.nominal, &self.jx, &self.jy, q_arm, qd_arm, out);
+        self.binding
+            .mark(outcome, &self.filter, &self.barriers, out);
+        outcome
     }
 
     /// `out` if the certificate passes it at (`q_arm`, `qd_arm`), else the
@@ -218,6 +227,8 @@ impl FilterCycle {
             }
         }
         out.copy_from_slice(&self.brake);
+        // The brake goes out: no row shaped it.
+        self.binding = Binding::default();
         Outcome::Refused
     }
 }

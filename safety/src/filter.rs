@@ -328,6 +328,24 @@ impl SafetyFilter {
         }
     }
 
+    /// Barrier row `row`'s slack c·u − lower at `u` (the bound as this
+    /// cycle's box clipped it), and the scale to judge it by,
+    /// 1 + |lower| + Σ|c_j·u_j|; `None` for a row not in use.
+    pub fn barrier_slack(&self, row: usize, u: &[f64]) -> Option<(f64, f64)> {
+        let n = self.links;
+        let lower = *self.barrier_lower.get(row)?;
+        if !lower.is_finite() || u.len() != n {
+            return None;
+        }
+        let c = &self.barrier_coeffs[row * n..(row + 1) * n];
+        let (mut dot, mut size) = (0.0, 0.0);
+        for (cj, uj) in c.iter().zip(u) {
+            dot += cj * uj;
+            size += (cj * uj).abs();
+        }
+        Some((dot - lower, 1.0 + lower.abs() + size))
+    }
+
     /// Whether the last QP solution was replaced by its exact active-set polish.
     pub fn polished(&self) -> bool {
         self.polished

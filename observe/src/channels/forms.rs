@@ -198,6 +198,8 @@ json_form! {
         compute_ns: u64 = "safety time",
         stamps: StampsJson,
         qd_cmd: Vec<f64> = "rad/s",
+        binding_rows: u32 = "barrier rows the QP's answer met with equality (or missed)",
+        binding_links: Vec<u32> = "the links (0-based) those rows hold",
     }
 }
 
@@ -213,6 +215,11 @@ impl CommandJson {
             compute_ns: h.compute_ns,
             stamps: h.stamps.into(),
             qd_cmd: p[..n].to_vec(),
+            binding_rows: h.binding_rows,
+            binding_links: (0..h.links as usize)
+                .filter(|&i| h.binds(i))
+                .map(|i| i as u32)
+                .collect(),
         }
     }
 }
@@ -320,6 +327,7 @@ json_form! {
         fallback: u8 = "1: braking after a QP failure",
         safety_compute_us: f64,
         brake: u8 = "1: the command is the brake",
+        binding_rows: u32 = "barrier rows that bound the QP's answer",
     }
 }
 

@@ -22,6 +22,7 @@ fn records_as(ty: &str, kind: Kind) -> bool {
             | ("f64", Kind::Num | Kind::OptNum)
             | ("[f64; 2]", Kind::Xy)
             | ("[f64; 3]", Kind::Array)
+            | ("[u64; 16]", Kind::Indices)
             | ("Stamps", Kind::Stamps)
     )
 }
@@ -134,6 +135,8 @@ fn each_message_round_trips_through_its_schema() {
     };
     command.stamps.state_ns = 1_000;
     command.stamps.safety_ns = 9_000;
+    command.binding_rows = 1;
+    command.binding_links[0] = 1;
     let trace = TraceHeader {
         links: 1,
         clearance_m: f64::NAN,
@@ -268,4 +271,22 @@ fn each_schema_is_one_message_of_the_package() {
             assert_eq!(f.proto3_optional(), form.kind == Kind::OptNum, "{f:?}");
         }
     }
+}
+
+/// The command's binding links go into the file as the indices of the
+/// mask's bits, across its words, up to the command's link count.
+#[test]
+fn binding_links_are_recorded_as_indices() {
+    let mut h = CommandHeader {
+        links: 70,
+        binding_rows: 2,
+        ..Default::default()
+    };
+    h.binding_links[0] = 1 << 3;
+    h.binding_links[1] = (1 << 1) | (1 << 20);
+    let c = CommandJson::new(&h, &[0.0; 70]);
+    // Bit 20 of word 1 is link 84, past the command's 70 links.
+    assert_eq!(c.binding_links, [3, 65]);
+    assert_eq!(c.binding_rows, 2);
+    assert!(h.binds(65) && !h.binds(64) && !h.binds(5000));
 }

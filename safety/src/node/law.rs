@@ -2,6 +2,7 @@
 //! command ([`FilterCycle`]), or, for the bench's floor, the reference's
 //! q̇_ref copied forward ([`CopyForward`]). The stage is the same for both.
 
+use crate::binding::Binding;
 use crate::certify::Breach;
 use crate::cycle::FilterCycle;
 use crate::filter::Outcome;
@@ -34,6 +35,12 @@ pub(super) trait CommandLaw {
 
     /// What the law counted, into the process's report.
     fn close_report(&self, report: &mut Report);
+
+    /// The barrier rows that bound the last command's QP answer (none: no
+    /// filter ran).
+    fn binding(&self) -> Option<&Binding> {
+        None
+    }
 }
 
 impl CommandLaw for FilterCycle {
@@ -59,6 +66,10 @@ impl CommandLaw for FilterCycle {
 
     fn last_breach(&self) -> Option<Breach> {
         self.last_breach
+    }
+
+    fn binding(&self) -> Option<&Binding> {
+        Some(&self.binding)
     }
 
     fn close_report(&self, report: &mut Report) {

@@ -201,7 +201,12 @@ impl<L: CommandLaw> SafetyStage<'_, L> {
             safety_ns: now_ns(),
             ..h.stamps
         };
-        loan.send(self.command_header(s, since, h.run_cycle, stamps, cmd_flags, compute_ns))?;
+        let mut header = self.command_header(s, since, h.run_cycle, stamps, cmd_flags, compute_ns);
+        if let Some(b) = self.filter.binding() {
+            header.binding_rows = b.rows();
+            header.binding_links = *b.links();
+        }
+        loan.send(header)?;
         self.report.cycles += 1;
         Ok(if h.flags & flags::DONE != 0 {
             Flow::Stop
@@ -261,7 +266,8 @@ impl<L: CommandLaw> SafetyStage<'_, L> {
         cmd_flags
     }
 
-    /// The header of the command for pipeline cycle `cycle`, built against the newest state.
+    /// The header of the command for pipeline cycle `cycle`, built against
+    /// the newest state, with no binding row (a filtered command adds those).
     fn command_header(
         &self,
         cycle: u64,
@@ -281,6 +287,7 @@ impl<L: CommandLaw> SafetyStage<'_, L> {
             links: self.links as u32,
             flags: cmd_flags,
             compute_ns,
+            ..CommandHeader::default()
         }
     }
 }
