@@ -80,8 +80,9 @@ fn tip(joints: &[f64], l: f64) -> [f64; 2] {
     [x, y]
 }
 
-/// The run, with the client connected during it; the summary and what the client saw.
-fn run_with_client(net: &NetNs, ns: &str) -> (i32, Value, Value) {
+/// The run, with the client (and its `client_args`) connected during it;
+/// the summary and what the client saw.
+fn run_with_client(net: &NetNs, ns: &str, client_args: &[&str]) -> (i32, Value, Value) {
     let dir = scratch(ns);
     let summary = dir.join("summary.json");
     let client_out = dir.join("client.json");
@@ -105,6 +106,7 @@ fn run_with_client(net: &NetNs, ns: &str) -> (i32, Value, Value) {
         .args(["--url", &format!("ws://{ADDR}"), "--out"])
         .arg(&client_out)
         .args(["--connect-timeout-s", "120", "--max-s", "200"])
+        .args(client_args)
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(dir.join("client.log")).unwrap())
@@ -176,7 +178,7 @@ fn an_independent_client_sees_the_circle_run_live() {
     };
     let _serial = serial();
     let ns = namespace("live");
-    let (code, s, c) = run_with_client(&net, &ns);
+    let (code, s, c) = run_with_client(&net, &ns, &[]);
     assert_eq!(code, 0, "run not ok: {}", s["problems"]);
     // Every channel advertised with a protobuf schema, under the name the
     // client expects (polyarm.v1.* or foxglove.*), and none other.
@@ -229,12 +231,7 @@ fn an_independent_client_sees_the_circle_run_live() {
         "the last state the client saw is of task cycle {run_cycle}, before the hold at the end: {}",
         s["live"]
     );
-    let final_joints: Vec<f64> = s["final_joints"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
+    let final_joints = final_joints(&s);
     for (i, q) in last["q"].as_array().unwrap().iter().enumerate() {
         let off = (q.as_f64().unwrap() - final_joints[i]).abs();
         assert!(
@@ -255,6 +252,79 @@ fn an_independent_client_sees_the_circle_run_live() {
         off <= TIP_TOLERANCE_M,
         "tip {got:?} vs the final joints' {want:?}: {off} m"
     );
+    assert_no_leftovers(&ns);
+}
+
+/// The final joints of the run's summary.
+fn final_joints(s: &Value) -> Vec<f64> {
+    s["final_joints"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect()
+}
+
+/// A client that stops reading for 2.5 s (its TCP buffers 16 KiB, in the
+/// test's namespace): the server drops its oldest messages, so after the
+/// pause it gets states with cycles missing, and still the newest, to the
+/// end of the run at the final joints; the stack loses no cycle, and the
+/// client is not disconnected. (The SDK gives the server no count of what
+/// it dropped: the client counts the gaps.)
+#[test]
+fn a_slow_client_loses_its_oldest_messages_and_the_stack_none() {
+    if let Some(why) = unavailable() {
+        eprintln!("live: skipped: {why}");
+        return;
+    }
+    let net = match NetNs::new("ls") {
+        Ok(n) => n,
+        Err(why) => {
+            eprintln!("live: skipped: no network namespace of the test's own ({why}); the host's loopback is not used");
+            return;
+        }
+    };
+    net.small_tcp_buffers()
+        .expect("the namespace's TCP buffers");
+    let _serial = serial();
+    let ns = namespace("liveslow");
+    let (code, s, c) = run_with_client(&net, &ns, &["--pause-at-s", "0.5", "--pause-s", "2.5"]);
+    assert_eq!(code, 0, "run not ok: {}", s["problems"]);
+    assert_eq!(s["lost_cycles"], 0, "{}", s["problems"]);
+    assert_eq!(c["decode_errors"], 0, "{}", c["error"]);
+    assert_eq!(c["error"], Value::Null, "{c}");
+    let pause = &c["pause"];
+    assert_eq!(pause["resumed"], true, "{c}");
+    let (before, after) = (
+        pause["last_cycle_before"].as_u64().unwrap(),
+        pause["first_cycle_after"].as_u64().unwrap(),
+    );
+    // 2.5 s at 1 kHz is 2500 states, and the backlog of 4096 messages of
+    // every channel holds about 600 of them: most of the pause's states
+    // were dropped by the server (the client's gaps less those the viewer
+    // itself missed, starved, which no client could have had).
+    let gaps = c["state_cycle_gaps"].as_u64().unwrap();
+    let viewer_gaps = s["live"]["state_gaps"].as_u64().unwrap();
+    assert!(
+        gaps.saturating_sub(viewer_gaps) >= 1000,
+        "{gaps} states missed over the pause ({before} → {after}), {viewer_gaps} by the viewer"
+    );
+    eprintln!(
+        "slow client: {} states, {gaps} missed ({viewer_gaps} by the viewer), last before the pause {before}, first after {after}",
+        c["states"]
+    );
+    assert!(pause["states_after"].as_u64() > Some(0), "{c}");
+    // The newest was kept: the last state is of the hold at the end.
+    let last = &c["last_state"];
+    assert!(
+        last["run_cycle"].as_u64().unwrap_or(0) >= HOLD_FROM,
+        "{last}"
+    );
+    let want = final_joints(&s);
+    for (i, q) in last["q"].as_array().unwrap().iter().enumerate() {
+        let off = (q.as_f64().unwrap() - want[i]).abs();
+        assert!(off <= JOINT_TOLERANCE_RAD, "joint {i}: {q} vs {}", want[i]);
+    }
     assert_no_leftovers(&ns);
 }
 

@@ -52,6 +52,29 @@ impl NetNs {
         }
     }
 
+    /// TCP buffers of at most 16 KiB each way in this namespace only (the
+    /// sysctls are the namespace's own): a client that stops reading fills
+    /// them within milliseconds, not after megabytes.
+    pub fn small_tcp_buffers(&self) -> Result<(), String> {
+        for key in ["tcp_rmem", "tcp_wmem"] {
+            let out = self
+                .command("sh")
+                .args([
+                    "-c",
+                    &format!("echo '4096 8192 16384' > /proc/sys/net/ipv4/{key}"),
+                ])
+                .output()
+                .map_err(|e| e.to_string())?;
+            if !out.status.success() {
+                return Err(format!(
+                    "{key}: {}",
+                    String::from_utf8_lossy(&out.stderr).trim()
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// `program args` inside the namespace (`ip netns exec` execs it: the
     /// child's PID is the program's).
     pub fn command(&self, program: &str) -> Command {

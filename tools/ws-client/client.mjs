@@ -12,6 +12,10 @@
 // channels whose schema name was not the one expected, the last state
 // (cycle, phase, joints), the arm's links and tip as the scene drew them,
 // and the cycles it missed.
+//
+// With --pause-at-s A --pause-s P it stops reading its socket A seconds
+// after its first message, for P seconds: a slow client, whose backlog the
+// server must drop (oldest first) without slowing anything else.
 
 import { createRequire } from "node:module";
 import { writeFileSync } from "node:fs";
@@ -40,7 +44,7 @@ const EXPECTED = {
 };
 
 function args() {
-  const out = { url: "", out: "", connectTimeoutS: 60, maxS: 300, retryMs: 50 };
+  const out = { url: "", out: "", connectTimeoutS: 60, maxS: 300, retryMs: 50, pauseAtS: null, pauseS: 0 };
   const argv = process.argv.slice(2);
   for (let i = 0; i < argv.length; i += 2) {
     const [k, v] = [argv[i], argv[i + 1]];
@@ -49,6 +53,8 @@ function args() {
     else if (k === "--connect-timeout-s") out.connectTimeoutS = Number(v);
     else if (k === "--max-s") out.maxS = Number(v);
     else if (k === "--retry-ms") out.retryMs = Number(v);
+    else if (k === "--pause-at-s") out.pauseAtS = Number(v);
+    else if (k === "--pause-s") out.pauseS = Number(v);
     else throw new Error(`unknown argument ${k}`);
   }
   if (!out.url || !out.out) throw new Error("usage: client.mjs --url WS_URL --out FILE");
@@ -71,6 +77,9 @@ const result = {
   tf_children: [],
   close_code: null,
   error: null,
+  // With --pause-at-s: the last state's cycle before the pause and the
+  // first after it, and the states decoded after it.
+  pause: null,
 };
 
 function finish(code) {
@@ -83,6 +92,10 @@ function onState(m) {
     result.state_cycle_gaps += m.cycle - result.last_state.cycle - 1;
   }
   result.states += 1;
+  if (result.pause && result.pause.resumed && result.pause.first_cycle_after === null) {
+    result.pause.first_cycle_after = m.cycle;
+  }
+  if (result.pause && result.pause.resumed) result.pause.states_after += 1;
   result.done_seen ||= m.phase === 2;
   result.last_state = {
     cycle: m.cycle,
@@ -125,6 +138,20 @@ const HANDLERS = {
   },
 };
 
+// Stops reading `ws` for --pause-s, --pause-at-s after the first message.
+function schedulePause(ws) {
+  if (opts.pauseAtS === null || result.pause) return;
+  result.pause = { last_cycle_before: null, first_cycle_after: null, states_after: 0, resumed: false };
+  setTimeout(() => {
+    result.pause.last_cycle_before = result.last_state ? result.last_state.cycle : null;
+    ws.pause();
+    setTimeout(() => {
+      result.pause.resumed = true;
+      ws.resume();
+    }, opts.pauseS * 1000);
+  }, opts.pauseAtS * 1000);
+}
+
 function attach(ws) {
   const client = new FoxgloveClient({ ws });
   const bySubscription = new Map();
@@ -154,6 +181,7 @@ function attach(ws) {
   client.on("message", ({ subscriptionId, data }) => {
     const sub = bySubscription.get(subscriptionId);
     if (!sub) return;
+    schedulePause(ws);
     result.messages[sub.topic] = (result.messages[sub.topic] ?? 0) + 1;
     try {
       const bytes = new Uint8Array(data.buffer, data.byteOffset, data.byteLength);
