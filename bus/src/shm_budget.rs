@@ -18,8 +18,10 @@ const MANAGEMENT_BOUND: u64 = 1 << 20;
 /// publisher's data segment holds every sample its subscribers may buffer or
 /// borrow, plus its own loans, each sample a header, the slice and overhead;
 /// the topics that cross to another half in `ns` hold the link's too.
-/// Measured apparent sizes (README) stay below it: 0.32 MiB against 1.54 MiB
-/// at n = 6, 16.4 MiB against 17.8 MiB at n = 1024.
+/// It is 2.4 MiB at n = 6 and 42.9 MiB at n = 1024 (the command's header
+/// holds its binding links since 2026-12-25); the bottle test checks the
+/// measured size against it, and the footprint result in docs/results has
+/// both per n as they were on 2026-12-13.
 pub fn shm_bound_bytes(links: usize, ns: &Namespace) -> u64 {
     let header = |t: &Topic| -> usize {
         match t.path {

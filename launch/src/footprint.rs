@@ -50,7 +50,7 @@ fn cpu_seconds(pid: u32) -> Option<f64> {
 /// How much a process's VmRSS may grow past its first periodic sample, KiB.
 /// Shared-memory pages count in VmRSS once touched, and a ring's samples are
 /// first touched as it wraps: up to the namespace's whole segment bound
-/// (1.5 MiB at n = 6). Add 1 MiB of allocator and page-cache slack.
+/// (2.4 MiB at n = 6). Add 1 MiB of allocator and page-cache slack.
 pub fn rss_growth_bound_kib(links: usize, namespace: &bus::Namespace) -> u64 {
     bus::shm_bound_bytes(links, namespace) / 1024 + 1024
 }

@@ -9,8 +9,8 @@ use std::sync::Arc;
 use foxglove::messages::{FrameTransform, SceneUpdate};
 use foxglove::{Context, Encode};
 use observe::channels::{
-    Channel, JointVelocityJson, LatencyJson, MarginsJson, QpJson, StateJson, TrackingJson,
-    ViewerStatsJson,
+    Channel, DeclaredChannel, JointVelocityJson, LatencyJson, MarginsJson, QpJson, StateJson,
+    TrackingJson, ViewerStatsJson,
 };
 
 /// The server's channels.
@@ -52,19 +52,9 @@ impl Channels {
     }
 }
 
-/// One advertised channel, as a client sees it.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Advertised {
-    pub topic: String,
-    pub message_encoding: String,
-    pub schema_name: String,
-    pub schema_encoding: String,
-    pub schema: Vec<u8>,
-}
-
 /// What a server of the viewer advertises: its channels built on a context
-/// of their own, read back from it.
-pub fn advertised() -> Vec<Advertised> {
+/// of their own, read back from it, as a client sees them.
+pub fn advertised() -> Vec<DeclaredChannel> {
     let ctx = Context::new();
     let _channels = Channels::new(&ctx);
     Channel::LIVE
@@ -72,7 +62,7 @@ pub fn advertised() -> Vec<Advertised> {
         .filter_map(|c| ctx.get_channel_by_topic(c.topic()))
         .map(|raw| {
             let schema = raw.schema();
-            Advertised {
+            DeclaredChannel {
                 topic: raw.topic().to_string(),
                 message_encoding: raw.message_encoding().to_string(),
                 schema_name: schema.map_or_else(String::new, |s| s.name.clone()),

@@ -28,6 +28,18 @@ pub const SCHEMA_ENCODING: &str = "protobuf";
 /// The message encoding of recordings made before protobuf (read, never written).
 pub const JSON_ENCODING: &str = "json";
 
+/// A channel as it declares itself to a reader: in a file's channel record
+/// or in a live server's advertisement (the tests hold the two side by side).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DeclaredChannel {
+    pub topic: String,
+    pub message_encoding: String,
+    /// The schema's name, encoding and bytes (empty without a schema).
+    pub schema_name: String,
+    pub schema_encoding: String,
+    pub schema: Vec<u8>,
+}
+
 /// The observers' channels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Channel {
@@ -81,22 +93,8 @@ impl Channel {
     ];
 
     /// The channels of a recording, in the order they are created: all but
-    /// the viewer's own counts.
-    pub const FILE: [Channel; 13] = [
-        Channel::State,
-        Channel::Setpoint,
-        Channel::Reference,
-        Channel::Command,
-        Channel::Trace,
-        Channel::Tracking,
-        Channel::Latency,
-        Channel::Qp,
-        Channel::Margins,
-        Channel::JointVelocity,
-        Channel::SceneWorld,
-        Channel::SceneArm,
-        Channel::Tf,
-    ];
+    /// the viewer's own counts (the last of [`Channel::ALL`]).
+    pub const FILE: &'static [Channel] = Channel::ALL.split_at(Channel::ALL.len() - 1).0;
 
     /// The channels of the live view: the scene, the state and what is
     /// plotted, and the viewer's counts. The setpoints, references, commands

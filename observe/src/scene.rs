@@ -139,9 +139,11 @@ impl Scene {
             (e.key == c + 1).then_some(e)
         };
         let target = own(cycle).and_then(|e| e.target).or(self.target);
-        let from = self.drawn_cycle.map_or(cycle, |d| {
-            (d + 1).max(cycle.saturating_sub(BY_CYCLE as u64 - 1))
-        });
+        // From the last drawn state itself: its command mostly comes after
+        // its drawing (a mask shown twice does no harm).
+        let from = self
+            .drawn_cycle
+            .map_or(cycle, |d| d.max(cycle.saturating_sub(BY_CYCLE as u64 - 1)));
         let mut binding = [0; BINDING_WORDS];
         for e in (from..=cycle).filter_map(own) {
             for (w, b) in binding.iter_mut().zip(&e.binding) {
@@ -353,5 +355,44 @@ mod tests {
                 vec![false, false, false]
             ]
         );
+    }
+
+    /// The command of a drawn state mostly comes after its drawing: the next
+    /// drawing shows its rows.
+    #[test]
+    fn a_command_after_its_states_drawing_shows_in_the_next() {
+        let world = World::new(&StackConfig::default(), Some("circle")).expect("circle");
+        let mut scene = Scene::new(world);
+        let clock = WallClock::new();
+        let mut drawn: Vec<Vec<bool>> = Vec::new();
+        let mut out = |c: Channel, _: u64, d: Drawn<'_>| {
+            if let (Channel::SceneArm, Drawn::Scene(s)) = (c, d) {
+                let colors = &s.entities[0].lines[0].colors;
+                drawn.push(colors.iter().step_by(2).map(|&c| c == BINDING).collect());
+            }
+        };
+        let p = [0.1, 0.2, 0.3, 0.0, 0.0, 0.0];
+        for i in 0..=40u64 {
+            let mut h = StateHeader {
+                links: 3,
+                cycle: i,
+                ..Default::default()
+            };
+            h.stamps.state_ns = 1_000_000_000 + i * 1_000_000;
+            scene.on_state(&h, &p, &clock, &mut out);
+            if i == 20 {
+                let mut c = CommandHeader {
+                    state_cycle: 20,
+                    binding_rows: 1,
+                    ..Default::default()
+                };
+                c.binding_links[0] = 1;
+                scene.on_command(&c);
+            }
+        }
+        // Drawn at 0, 20 (before its command came) and 40.
+        assert_eq!(drawn.len(), 3);
+        assert_eq!(drawn[1], [false, false, false]);
+        assert_eq!(drawn[2], [true, false, false]);
     }
 }

@@ -16,15 +16,7 @@ use crate::proto::Decoder;
 pub type TraceRow = TraceJson;
 
 /// One channel of a file, as it declares itself.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct FileChannel {
-    pub topic: String,
-    pub message_encoding: String,
-    /// The schema's name, encoding and bytes (empty without a schema).
-    pub schema_name: String,
-    pub schema_encoding: String,
-    pub schema: Vec<u8>,
-}
+pub type FileChannel = crate::channels::DeclaredChannel;
 
 /// A recording, read whole into memory.
 pub struct Recording {

@@ -95,7 +95,7 @@ impl McapSink {
         if !self.channel_ids.is_empty() {
             return Ok(());
         }
-        for c in Channel::FILE {
+        for &c in Channel::FILE {
             let schema = c.schema();
             let sid = self
                 .writer

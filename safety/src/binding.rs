@@ -11,7 +11,9 @@ use crate::filter::{Outcome, SafetyFilter};
 
 /// A row binds where its slack is at most this share of its scale
 /// ([`SafetyFilter::barrier_slack`]): the exact dual and the active set meet
-/// their rows to rounding, the elastic QP and Clarabel to about 1e-8.
+/// their rows to rounding, the elastic QP to about 1e-8. An unpolished
+/// Clarabel answer can stop short of a weakly active row by more (its
+/// interior point's μ/z); such a row is not marked.
 pub const BINDING_TOLERANCE: f64 = 1e-6;
 
 /// The rows that bound the last answer, and their links as bits.
@@ -48,7 +50,9 @@ impl Binding {
 
     /// The rows of `filter` (built by `barriers`) that `answer` meets with
     /// equality or misses, for an answer the QP gave (`outcome`); none for
-    /// the fast path (the nominal met every row as it was) or a brake.
+    /// the fast path (the nominal met every row as it was) or a brake. A
+    /// command the certificate blends toward the brake keeps the rows of the
+    /// answer it is a share of; one it refuses has none ([`crate::cycle`]).
     pub fn mark(
         &mut self,
         outcome: Outcome,
@@ -94,10 +98,11 @@ mod tests {
 
     /// A straight 3-link arm along x under a segment a hair outside the
     /// rows' margin (1.25·d_safe) above its outer link, turned up at its
-    /// base as fast as the acceleration window allows: the outer
-    /// link's row binds (and only links near the segment are marked); turned
-    /// down, away from it, nothing binds; a nominal of the wrong length
-    /// (a brake) clears the last answer's rows.
+    /// base as fast as the acceleration window allows: the outer link's row
+    /// binds, and only it (the middle link has a row too, 0.21 m from the
+    /// segment, with room to spare); turned down, away from it, the QP runs
+    /// (the box clips the nominal) and nothing binds; a nominal of the wrong
+    /// length (a brake) clears the last answer's rows.
     #[test]
     fn a_row_that_holds_the_answer_back_marks_its_link() {
         let config = StackConfig {
@@ -113,16 +118,18 @@ mod tests {
         let mut out = [0.0; 3];
         let vmax = config.velocity_limits()[0];
         let toward = cycle.filter_nominal(&[vmax, 0.0, 0.0], &q, &qd, &mut out);
-        assert!(
-            !matches!(toward, Outcome::FastPath | Outcome::BadInput),
-            "{toward:?}"
-        );
+        let solved =
+            |o: Outcome| matches!(o, Outcome::RowDual | Outcome::BoxActiveSet | Outcome::Qp);
+        assert!(solved(toward), "{toward:?}");
+        assert_eq!(cycle.filter.barrier_rows_in_use(), 2);
         let b = &cycle.binding;
-        assert!(b.rows() >= 1, "{toward:?}: no row bound");
+        assert_eq!(b.rows(), 1, "{toward:?}");
         assert!(b.binds(2), "{:b}", b.links()[0]);
-        assert!(!b.binds(0), "{:b}", b.links()[0]);
+        assert!(!b.binds(1) && !b.binds(0), "{:b}", b.links()[0]);
         assert_eq!(b.links()[1..], [0; 15]);
         let away = cycle.filter_nominal(&[-0.1 * vmax, 0.0, 0.0], &q, &qd, &mut out);
+        assert!(solved(away), "{away:?}");
+        assert_eq!(cycle.filter.barrier_rows_in_use(), 2);
         assert_eq!(cycle.binding.rows(), 0, "{away:?}");
         assert_eq!(cycle.binding.links()[0], 0);
         let _ = cycle.filter_nominal(&[vmax, 0.0, 0.0], &q, &qd, &mut out);

@@ -14,7 +14,7 @@
 //! the process and `polyarm replay`; [`filter`] orchestrates it over [`rows`]
 //! (the box and the other rows), [`active_set`], [`dual`] and
 //! [`clarabel_qp`], built with [`settings`]; [`barrier`] builds the barrier
-//! rows from the scene, [`binding`] says which of them bound. None of them touches transport. [`node`] is the only
+//! rows from the scene, [`binding`] which of them bound. None of them touches transport. [`node`] is the only
 //! module that talks to the bus; [`lead`] explains its lead misses.
 
 pub mod active_set;

@@ -219,7 +219,7 @@ fn the_scene_channels_have_foxglove_schemas() {
 /// every channel of the file but the wire mirrors it only draws and plots from.
 #[test]
 fn the_file_and_the_live_view_share_all_but_a_few() {
-    let file: BTreeSet<Channel> = Channel::FILE.into_iter().collect();
+    let file: BTreeSet<Channel> = Channel::FILE.iter().copied().collect();
     let live: BTreeSet<Channel> = Channel::LIVE.into_iter().collect();
     let all: BTreeSet<Channel> = Channel::ALL.into_iter().collect();
     assert_eq!(file.union(&live).copied().collect::<BTreeSet<_>>(), all);
