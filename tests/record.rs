@@ -345,22 +345,32 @@ fn polyarm_record_attaches_to_a_running_stack() {
 /// reference reader still validates it against its JSON Schemas.
 #[test]
 fn a_recording_made_before_protobuf_still_reads() {
-    let dir = scratch(&namespace("oldrec"));
-    let file = dir.join("old.mcap");
-    std::fs::copy(
-        concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/tests/fixtures/recording-json-v1-circle.mcap"
-        ),
-        &file,
-    )
-    .unwrap();
+    let (dir, file) = fixture("oldrec", "recording-json-v1-circle.mcap");
     let check = mcap_check(&file);
     assert_eq!(check["invalid"], 0, "{check:#}");
     assert_eq!(check["counts"]["/arm/trace"], 53, "{check:#}");
     for (topic, enc) in check["encodings"].as_object().unwrap() {
         assert_eq!(enc, &serde_json::json!(["json", "jsonschema"]), "{topic}");
     }
+    assert_eq!(exported_rows(&dir, &file), 1 + 53);
+    let same = replays_the_same(&file);
+    assert_eq!(same["cycles"], 51, "{same:#}");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// A copy of the fixture `name` in a scratch folder of its own.
+fn fixture(tag: &str, name: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+    let dir = scratch(&namespace(tag));
+    let file = dir.join("old.mcap");
+    let from = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name);
+    std::fs::copy(from, &file).unwrap();
+    (dir, file)
+}
+
+/// `polyarm export --csv` of `file`: its lines, the header's with them.
+fn exported_rows(dir: &std::path::Path, file: &std::path::Path) -> u64 {
     let csv = dir.join("old.csv");
     polyarm_ok(&[
         "export".as_ref(),
@@ -369,16 +379,19 @@ fn a_recording_made_before_protobuf_still_reads() {
         csv.as_os_str(),
         file.as_os_str(),
     ]);
-    let rows = std::fs::read_to_string(&csv).unwrap().lines().count();
-    assert_eq!(rows, 1 + 53);
-    let same = replay(&file, "polygon", &[]);
-    assert_eq!(same["cycles"], 51, "{same:#}");
+    std::fs::read_to_string(&csv).unwrap().lines().count() as u64
+}
+
+/// `file` replayed through the polygon IK, every cycle answered with the
+/// recorded joint references (to 1e-9 rad); the replay's summary.
+fn replays_the_same(file: &std::path::Path) -> Value {
+    let same = replay(file, "polygon", &[]);
     assert_eq!(same["unanswered_cycles"], 0, "{same:#}");
     assert!(
         same["joint_ref_diff_rad"]["max"].as_f64().unwrap() < 1e-9,
         "{same:#}"
     );
-    let _ = std::fs::remove_dir_all(dir);
+    same
 }
 
 /// A protobuf recording made before the scene and the shared channels (a
@@ -387,50 +400,33 @@ fn a_recording_made_before_protobuf_still_reads() {
 /// topics they read kept their names and schemas.
 #[test]
 fn a_recording_made_before_the_shared_channels_still_reads() {
-    let dir = scratch(&namespace("pbrec"));
-    let file = dir.join("old.mcap");
-    std::fs::copy(
-        concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/tests/fixtures/recording-protobuf-31e6f44-circle.mcap"
-        ),
-        &file,
-    )
-    .unwrap();
+    let (dir, file) = fixture("pbrec", "recording-protobuf-31e6f44-circle.mcap");
     let check = mcap_check(&file);
     assert_eq!(check["invalid"], 0, "{check:#}");
     assert_eq!(check["counts"].as_object().unwrap().len(), 9, "{check:#}");
     assert!(check["counts"]["/scene/arm"].is_null(), "{check:#}");
     let traces = check["counts"]["/arm/trace"].as_u64().unwrap();
     assert_eq!(traces, 51, "{check:#}");
-    // The derived channels gained fields since (the brake, the lead margin,
-    // d_safe): the file's messages read, each new field at its default.
-    use record::channels::{Channel, LatencyJson, MarginsJson, QpJson};
+    // The derived channels and the command gained fields since (the brake,
+    // the lead margin, d_safe, the binding rows): the file's messages read,
+    // each new field at its default.
+    use record::channels::{Channel, CommandJson, LatencyJson, MarginsJson, QpJson};
     let rec = record::Recording::open(&file).unwrap();
     let qp: Vec<QpJson> = rec.messages(Channel::Qp).unwrap();
     let latency: Vec<LatencyJson> = rec.messages(Channel::Latency).unwrap();
     let margins: Vec<MarginsJson> = rec.messages(Channel::Margins).unwrap();
+    let commands: Vec<CommandJson> = rec.messages(Channel::Command).unwrap();
     assert_eq!((qp.len(), latency.len(), margins.len()), (78, 78, 51));
-    assert!(qp.iter().all(|m| m.brake == 0));
+    assert_eq!(commands.len(), 78);
+    assert!(qp.iter().all(|m| m.brake == 0 && m.binding_rows == 0));
     assert!(latency.iter().all(|m| m.lead_margin_us == 0.0));
     assert!(margins.iter().all(|m| m.d_safe_m == 0.0));
-    let csv = dir.join("old.csv");
-    polyarm_ok(&[
-        "export".as_ref(),
-        "--csv".as_ref(),
-        "--out".as_ref(),
-        csv.as_os_str(),
-        file.as_os_str(),
-    ]);
-    let rows = std::fs::read_to_string(&csv).unwrap().lines().count() as u64;
-    assert_eq!(rows, 1 + traces);
-    let same = replay(&file, "polygon", &[]);
+    assert!(commands
+        .iter()
+        .all(|c| c.binding_rows == 0 && c.binding_links.is_empty() && c.qd_cmd.len() == 3));
+    assert_eq!(exported_rows(&dir, &file), 1 + traces);
+    let same = replays_the_same(&file);
     assert!(same["cycles"].as_u64().unwrap() >= 45, "{same:#}");
-    assert_eq!(same["unanswered_cycles"], 0, "{same:#}");
-    assert!(
-        same["joint_ref_diff_rad"]["max"].as_f64().unwrap() < 1e-9,
-        "{same:#}"
-    );
     let _ = std::fs::remove_dir_all(dir);
 }
 
