@@ -296,7 +296,7 @@ impl View {
         let ch = &self.channels;
         let clock = &self.clock;
         taps.setpoint.drain(|_| {});
-        taps.reference.drain(|_, _| {});
+        taps.reference.drain(|h, p| self.scene.on_reference(h, p));
         taps.tracking.drain(|m| {
             self.report.tracking += 1;
             self.scene.on_tracking(m);

@@ -28,6 +28,8 @@ pub(crate) const BINDING: Color = rgba(1.0, 0.5, 0.0, 1.0);
 const JOINT: Color = rgba(0.2, 0.2, 0.3, 1.0);
 const TIP: Color = rgba(0.15, 0.4, 0.85, 1.0);
 const TARGET: Color = rgba(0.1, 0.75, 0.3, 0.7);
+/// The planned shape, beside the actual arm.
+const PLANNED: Color = rgba(0.1, 0.75, 0.3, 0.45);
 
 const fn rgba(r: f64, g: f64, b: f64, a: f64) -> Color {
     Color { r, g, b, a }
@@ -140,9 +142,13 @@ pub struct ArmPose<'a> {
     pub binding: &'a [bool],
     /// The planner's target for this state's task cycle, if known.
     pub target: Option<Vector2<f64>>,
+    /// The planned shape: the IK's reference arm for this state's task
+    /// cycle (base and joints), if it came.
+    pub planned: Option<&'a [Vector2<f64>]>,
 }
 
-/// The arm: links as one line list (coloured per link), joints, tip and target.
+/// The arm: links as one line list (coloured per link), joints, tip and
+/// target, and the planned shape as a thinner translucent line.
 pub fn arm_scene(world: &World, pose: &ArmPose<'_>, at: Timestamp) -> SceneUpdate {
     let mut arm = entity("arm", at);
     let mut links = line(LineType::LineList, Vec::new(), 5.0, true);
@@ -167,9 +173,20 @@ pub fn arm_scene(world: &World, pose: &ArmPose<'_>, at: Timestamp) -> SceneUpdat
     if let Some(target) = pose.target {
         tips.spheres.push(sphere(target, 0.08 * l, TARGET));
     }
+    let mut planned = entity("planned", at);
+    if let Some(points) = pose.planned {
+        let mut shape = line(
+            LineType::LineStrip,
+            points.iter().copied().map(point).collect(),
+            2.5,
+            true,
+        );
+        shape.color = Some(PLANNED);
+        planned.lines.push(shape);
+    }
     SceneUpdate {
         deletions: Vec::new(),
-        entities: vec![arm, tips],
+        entities: vec![arm, tips, planned],
     }
 }
 
@@ -225,6 +242,7 @@ mod tests {
                 points: &points,
                 binding: &[false, true],
                 target: Some(Vector2::new(2.0, 0.1)),
+                planned: Some(&points[..]),
             },
             stamp(0),
         );
@@ -233,6 +251,11 @@ mod tests {
         assert_eq!(links.colors[3], BINDING);
         assert_eq!(links.colors[0], LINK);
         assert_eq!(a.entities[1].spheres.len(), 2);
+        let planned = &a.entities[2];
+        assert_eq!(
+            (planned.id.as_str(), planned.lines[0].points.len()),
+            ("planned", 3)
+        );
         assert_eq!(stamp(1_500_000_000), Timestamp::new(1, 500_000_000));
     }
 }

@@ -8,7 +8,9 @@
 //! or a file opened in the middle, still gets it). What is drawn is
 //! [`crate::draw`]'s; this only holds the newest inputs and says when.
 
-use bus::messages::{link_bit, CommandHeader, StateHeader, TrackingMsg, BINDING_WORDS};
+use bus::messages::{
+    link_bit, CommandHeader, ReferenceHeader, StateHeader, TrackingMsg, BINDING_WORDS,
+};
 use bus::observer::WallClock;
 use foxglove::messages::{FrameTransform, SceneUpdate};
 use nalgebra::Vector2;
@@ -68,9 +70,16 @@ pub struct Scene {
     /// The last drawn state's cycle: a drawing's links show the binding
     /// rows of every command since.
     drawn_cycle: Option<u64>,
-    /// The newest state's joints, and its cycle and stamp while it is not drawn.
+    /// The newest state's joints, and its cycle, task cycle and stamp while
+    /// it is not drawn.
     q: Vec<f64>,
-    pending: Option<(u64, u64)>,
+    pending: Option<(u64, i64, u64)>,
+    /// The IK's reference joints by task cycle (`run_cycle % BY_CYCLE`, n
+    /// values each, sized at the first reference), and the task cycle each
+    /// slot holds.
+    planned_q: Vec<f64>,
+    planned_key: Vec<Option<i64>>,
+    planned_points: Vec<Vector2<f64>>,
     /// The arm's points and its links' colours, reused every drawing.
     points: Vec<Vector2<f64>>,
     binding: Vec<bool>,
@@ -91,6 +100,9 @@ impl Scene {
             drawn_cycle: None,
             q: Vec::with_capacity(n),
             pending: None,
+            planned_q: Vec::new(),
+            planned_key: vec![None; BY_CYCLE],
+            planned_points: Vec::with_capacity(n + 1),
             points: Vec::with_capacity(n + 1),
             binding: Vec::with_capacity(n),
             next_arm_ns: None,
@@ -120,6 +132,30 @@ impl Scene {
         let target = Vector2::new(m.target[0], m.target[1]);
         self.entry(m.cycle).target = Some(target);
         self.target = Some(target);
+    }
+
+    /// The IK's reference joints (`[q_ref | q̇_ref | q̈_ref]`), for the
+    /// drawing of the state of its task cycle: the planned shape.
+    pub fn on_reference(&mut self, h: &ReferenceHeader, p: &[f64]) {
+        let n = h.links as usize;
+        if n == 0 || p.len() < n {
+            return;
+        }
+        if self.planned_q.len() != BY_CYCLE * n {
+            self.planned_q = vec![0.0; BY_CYCLE * n];
+            self.planned_key.fill(None);
+        }
+        let slot = h.run_cycle.rem_euclid(BY_CYCLE as i64) as usize;
+        self.planned_q[slot * n..(slot + 1) * n].copy_from_slice(&p[..n]);
+        self.planned_key[slot] = Some(h.run_cycle);
+    }
+
+    /// Where in `planned_q` the reference joints of task cycle `run_cycle`
+    /// are, if they came and fit an arm of `links` links.
+    fn planned_for(&self, run_cycle: i64, links: usize) -> Option<std::ops::Range<usize>> {
+        let slot = run_cycle.rem_euclid(BY_CYCLE as i64) as usize;
+        let n = self.planned_q.len() / BY_CYCLE;
+        (self.planned_key[slot] == Some(run_cycle) && n == links).then(|| slot * n..(slot + 1) * n)
     }
 
     /// The links whose barrier rows bound, for the drawing of the command's state.
@@ -163,7 +199,7 @@ impl Scene {
         self.q.clear();
         self.q.extend_from_slice(&p[..n]);
         let ns = h.stamps.state_ns;
-        self.pending = Some((h.cycle, ns));
+        self.pending = Some((h.cycle, h.run_cycle, ns));
         if due(&mut self.next_world_ns, ns, WORLD_PERIOD_NS) {
             let at = clock.at(ns);
             let ts = stamp(at);
@@ -176,7 +212,7 @@ impl Scene {
             out(Channel::Tf, at, Drawn::Transform(&root));
         }
         if due(&mut self.next_arm_ns, ns, ARM_PERIOD_NS) {
-            self.draw_arm(h.cycle, ns, clock, out);
+            self.draw_arm(h.cycle, h.run_cycle, ns, clock, out);
         }
     }
 
@@ -185,12 +221,12 @@ impl Scene {
     where
         F: FnMut(Channel, u64, Drawn<'_>),
     {
-        if let Some((cycle, ns)) = self.pending {
-            self.draw_arm(cycle, ns, clock, out);
+        if let Some((cycle, run_cycle, ns)) = self.pending {
+            self.draw_arm(cycle, run_cycle, ns, clock, out);
         }
     }
 
-    fn draw_arm<F>(&mut self, cycle: u64, ns: u64, clock: &WallClock, out: &mut F)
+    fn draw_arm<F>(&mut self, cycle: u64, run_cycle: i64, ns: u64, clock: &WallClock, out: &mut F)
     where
         F: FnMut(Channel, u64, Drawn<'_>),
     {
@@ -204,12 +240,20 @@ impl Scene {
         self.binding.clear();
         let n = self.points.len().saturating_sub(1);
         self.binding.extend((0..n).map(|i| link_bit(&binding, i)));
+        let planned = match self.planned_for(run_cycle, n) {
+            Some(at) => {
+                arm.joint_positions_into(&self.planned_q[at], &mut self.planned_points);
+                Some(self.planned_points.as_slice())
+            }
+            None => None,
+        };
         let at = clock.at(ns);
         let ts = stamp(at);
         let pose = ArmPose {
             points: &self.points,
             binding: &self.binding,
             target,
+            planned,
         };
         out(
             Channel::SceneArm,
@@ -394,5 +438,61 @@ mod tests {
         assert_eq!(drawn.len(), 3);
         assert_eq!(drawn[1], [false, false, false]);
         assert_eq!(drawn[2], [true, false, false]);
+    }
+
+    /// The planned shape is the IK's reference arm of the drawn state's own
+    /// task cycle, and only where that reference came.
+    #[test]
+    fn the_planned_shape_is_the_reference_of_the_states_task_cycle() {
+        let world = World::new(&StackConfig::default(), Some("circle")).expect("circle");
+        let mut scene = Scene::new(world);
+        let clock = WallClock::new();
+        let reference = ReferenceHeader {
+            run_cycle: 20,
+            links: 3,
+            ..Default::default()
+        };
+        let q_ref = [0.5, -0.25, 0.125];
+        let mut p = q_ref.to_vec();
+        p.extend([0.0; 6]);
+        scene.on_reference(&reference, &p);
+        let mut planned: Vec<Vec<(f64, f64)>> = Vec::new();
+        let mut out = |c: Channel, _: u64, d: Drawn<'_>| {
+            if let (Channel::SceneArm, Drawn::Scene(s)) = (c, d) {
+                let e = s
+                    .entities
+                    .iter()
+                    .find(|e| e.id == "planned")
+                    .expect("planned");
+                planned.push(
+                    e.lines
+                        .iter()
+                        .flat_map(|l| l.points.iter().map(|p| (p.x, p.y)))
+                        .collect(),
+                );
+            }
+        };
+        let q = [0.1, 0.2, 0.3, 0.0, 0.0, 0.0];
+        for i in 0..=40u64 {
+            let mut h = StateHeader {
+                links: 3,
+                cycle: i,
+                run_cycle: i as i64,
+                ..Default::default()
+            };
+            h.stamps.state_ns = 1_000_000_000 + i * 1_000_000;
+            scene.on_state(&h, &q, &clock, &mut out);
+        }
+        // Drawn at 0, 20 and 40: only 20 had its reference.
+        assert_eq!(planned.len(), 3);
+        assert!(planned[0].is_empty() && planned[2].is_empty());
+        let mut want = Vec::new();
+        kinematics::Arm::new(3, 1.0)
+            .unwrap()
+            .joint_positions_into(&q_ref, &mut want);
+        assert_eq!(planned[1].len(), 4);
+        for (got, w) in planned[1].iter().zip(&want) {
+            assert!((got.0 - w.x).abs() < 1e-12 && (got.1 - w.y).abs() < 1e-12);
+        }
     }
 }

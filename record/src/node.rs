@@ -363,6 +363,7 @@ impl Tape {
             );
         });
         taps.reference.drain(|h, p| {
+            self.scene.on_reference(h, p);
             self.running(Channel::Reference, h.run_cycle);
             self.write(
                 Channel::Reference,
