@@ -223,6 +223,15 @@ fn an_independent_client_sees_the_circle_run_live() {
         "{states} {drained} {published}"
     );
     assert_eq!(c["messages"]["/arm/state"].as_u64(), Some(states));
+    // Every state the viewer sent that the client did not get was dropped
+    // by the server, and counted.
+    let missed = c["state_cycle_gaps"].as_u64().unwrap();
+    let viewer_gaps = s["live"]["state_gaps"].as_u64().unwrap();
+    let drops = s["live"]["client_drops"].as_u64().unwrap();
+    assert!(
+        drops >= missed.saturating_sub(viewer_gaps),
+        "{missed} states missed ({viewer_gaps} by the viewer), {drops} counted"
+    );
     // The last state it decoded is from the hold at the end (the DONE one
     // unless the viewer was starved then), at the run's final joints.
     let run_cycle = last["run_cycle"].as_u64().unwrap_or(0);
@@ -269,8 +278,9 @@ fn final_joints(s: &Value) -> Vec<f64> {
 /// test's namespace): the server drops its oldest messages, so after the
 /// pause it gets states with cycles missing, and still the newest, to the
 /// end of the run at the final joints; the stack loses no cycle, and the
-/// client is not disconnected. (The SDK gives the server no count of what
-/// it dropped: the client counts the gaps.)
+/// client is not disconnected. The server counts what it dropped
+/// (`client_drops`, the vendored SDK's patch): at least every state the
+/// client missed that the viewer had sent.
 #[test]
 fn a_slow_client_loses_its_oldest_messages_and_the_stack_none() {
     if let Some(why) = unavailable() {
@@ -309,8 +319,13 @@ fn a_slow_client_loses_its_oldest_messages_and_the_stack_none() {
         gaps.saturating_sub(viewer_gaps) >= 1000,
         "{gaps} states missed over the pause ({before} → {after}), {viewer_gaps} by the viewer"
     );
+    let drops = s["live"]["client_drops"].as_u64().unwrap();
+    assert!(
+        drops >= gaps - viewer_gaps,
+        "the server counted {drops} dropped messages, the client missed {gaps} states ({viewer_gaps} by the viewer)"
+    );
     eprintln!(
-        "slow client: {} states, {gaps} missed ({viewer_gaps} by the viewer), last before the pause {before}, first after {after}",
+        "slow client: {} states, {gaps} missed ({viewer_gaps} by the viewer), last before the pause {before}, first after {after}; the server dropped {drops} messages",
         c["states"]
     );
     assert!(pause["states_after"].as_u64() > Some(0), "{c}");

@@ -281,6 +281,19 @@ impl<H: std::fmt::Debug + ZeroCopySend + 'static> SliceTap<H> {
         }
         count
     }
+
+    /// Hands the oldest pending sample to `each`, if there is one; whether
+    /// there was. For a reader that must know it has room before it takes a
+    /// sample off the tap's buffer.
+    pub fn take_one(&self, each: impl FnOnce(&H, &[f64])) -> bool {
+        match self.subscriber.receive() {
+            Ok(Some(sample)) => {
+                each(sample.user_header(), sample.payload());
+                true
+            }
+            _ => false,
+        }
+    }
 }
 
 /// An observer's subscriber of a fixed-struct topic.
@@ -297,5 +310,17 @@ impl<T: std::fmt::Debug + ZeroCopySend + 'static> StructTap<T> {
             count += 1;
         }
         count
+    }
+
+    /// Hands the oldest pending message to `each`, if there is one; whether
+    /// there was (see [`SliceTap::take_one`]).
+    pub fn take_one(&self, each: impl FnOnce(&T)) -> bool {
+        match self.subscriber.receive() {
+            Ok(Some(sample)) => {
+                each(sample.payload());
+                true
+            }
+            _ => false,
+        }
     }
 }

@@ -182,6 +182,11 @@ impl<'a> RuntimeBuilder<'a> {
     /// # Errors
     /// [`BusError::Node`] if the WaitSet cannot be created.
     pub fn create(self) -> Result<Runtime, BusError> {
+        // iceoryx2 installs its SIGINT/SIGTERM handler at its first look
+        // for a request, which a WaitSet makes only when it first waits:
+        // look once now, so that a request between here and the first wait
+        // (a stage's set-up, a recorder's `--ready`) is handled, not fatal.
+        let _ = iceoryx2_bb_posix::signal::SignalHandler::termination_requested();
         let waitset = WaitSetBuilder::new()
             .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
             .create::<ipc::Service>()

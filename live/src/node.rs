@@ -79,6 +79,9 @@ pub struct Report {
     pub scenes: u64,
     /// Most clients connected at once.
     pub clients_max: u64,
+    /// Messages the server dropped, oldest first, because a client read too
+    /// slowly (its queue of [`Report::backlog`] was full), all clients.
+    pub client_drops: u64,
     /// Messages queued per client before its oldest are dropped.
     pub backlog: usize,
     pub done_seen: bool,
@@ -207,6 +210,7 @@ impl NodeProgram for Viewer {
         if stage.server.clients() > 0 {
             std::thread::sleep(FLUSH.min(stage.linger));
         }
+        stage.view.report.client_drops = stage.server.dropped();
         stage.server.stop();
         let mut report = stage.view.report.clone();
         report.elapsed_s = stage.started.elapsed().as_secs_f64();
@@ -239,6 +243,7 @@ impl Stage for ViewStage<'_> {
         let clients = self.server.clients() as u64;
         let report = &mut self.view.report;
         report.clients_max = report.clients_max.max(clients);
+        report.client_drops = self.server.dropped();
         if self.slow_at.is_none_or(|t| t.elapsed() >= SLOW) {
             self.slow_at = Some(Instant::now());
             self.view.slow(clients);
@@ -368,6 +373,7 @@ impl View {
                 trace_gaps: r.trace_gaps,
                 scenes: r.scenes,
                 clients,
+                client_drops: r.client_drops,
             };
             ch.stats.log_with_time(&stats, self.clock.at(0));
         }

@@ -1,6 +1,7 @@
 //! The WebSocket server: the SDK's, on a runtime of one worker thread made
 //! here (it inherits the observer's scheduling, below every stage), with a
-//! per-client backlog whose oldest messages go when a client is slow.
+//! per-client backlog whose oldest messages go when a client is slow, and
+//! are counted ([`Server::dropped`]).
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -57,6 +58,15 @@ impl Server {
         self.handle
             .as_ref()
             .map_or(0, WebSocketServerHandle::client_count)
+    }
+
+    /// Messages dropped so far, oldest first, because a client read too
+    /// slowly (its queue of [`BACKLOG`] was full), over all clients. The
+    /// count is the vendored SDK's patch (vendor/README.md).
+    pub fn dropped(&self) -> u64 {
+        self.handle
+            .as_ref()
+            .map_or(0, WebSocketServerHandle::dropped_messages)
     }
 
     /// Closes every connection, then the runtime.

@@ -161,9 +161,7 @@ impl Scene {
     /// The links whose barrier rows bound, for the drawing of the command's state.
     pub fn on_command(&mut self, h: &CommandHeader) {
         let e = self.entry(h.state_cycle);
-        for (w, b) in e.binding.iter_mut().zip(&h.binding_links) {
-            *w |= b;
-        }
+        add_links(&mut e.binding, &h.binding_links);
     }
 
     /// The target of state cycle `cycle` (else the newest), and the links
@@ -182,9 +180,7 @@ impl Scene {
             .map_or(cycle, |d| d.max(cycle.saturating_sub(BY_CYCLE as u64 - 1)));
         let mut binding = [0; BINDING_WORDS];
         for e in (from..=cycle).filter_map(own) {
-            for (w, b) in binding.iter_mut().zip(&e.binding) {
-                *w |= b;
-            }
+            add_links(&mut binding, &e.binding);
         }
         (target, binding)
     }
@@ -269,6 +265,13 @@ impl Scene {
             out(Channel::Tf, at, Drawn::Transform(&t));
         }
         self.drawings += 1;
+    }
+}
+
+/// `mask |= more`: the links of both link masks.
+fn add_links(mask: &mut [u64; BINDING_WORDS], more: &[u64; BINDING_WORDS]) {
+    for (w, b) in mask.iter_mut().zip(more) {
+        *w |= b;
     }
 }
 

@@ -10,7 +10,9 @@
 //! are the `observe` crate's, shared with the live viewer, so a file shows
 //! what a live session shows; it is re-exported here as [`channels`],
 //! [`derive`] and [`proto`]. [`writer`] owns the file, [`node`] is the
-//! recorder process and [`read`] reads a recording back.
+//! recorder process (its tap thread), [`spool`] the history between that
+//! thread and the writer thread of [`tape`], and [`read`] reads a recording
+//! back.
 //!
 //! The recorder is an observer: it holds one subscriber per topic and polls
 //! it below every stage, so it never wakes on a publisher's notify and never
@@ -20,6 +22,8 @@ pub use observe::{channels, derive, proto};
 
 pub mod node;
 pub mod read;
+pub mod spool;
+pub mod tape;
 pub mod writer;
 
 pub use read::{FileChannel, Recording, TraceRow};

@@ -9,17 +9,20 @@
 //! stages, so that a stage that wakes preempts it at once while other work
 //! on the machine cannot starve it; SCHED_IDLE beside stages on the normal
 //! scheduler. The runtime's clock check ends it once arm_sim's node is gone.
-//! It drains its subscribers on a 5 ms timer; a subscriber buffers 128
-//! samples, so it may fall behind by a tenth of a second at 1 kHz without
-//! losing one. Gaps in the state and trace cycles count any loss.
+//! Its stage only copies: on a 5 ms timer it moves every pending sample of
+//! its taps (128 samples each, a tenth of a second at 1 kHz) into the spool
+//! ([`crate::spool`], seconds of history), and a writer thread
+//! ([`crate::tape`]) encodes and writes them, so a chunk's compression or a
+//! slow disk never keeps the taps from being emptied. Gaps in the state and
+//! trace cycles count any loss.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use bus::iceoryx2::prelude::*;
-use bus::messages::phase;
 use bus::node::{run_node, CommonArgs, NodeProgram, Process, Wiring};
 use bus::observer::{ClockArrival, WallClock};
 use bus::runtime::{Flow, Stage, Wake};
@@ -28,14 +31,13 @@ use bus::Namespace;
 use config::StackConfig;
 use serde::Serialize;
 
-use observe::scene::{Drawn, Scene};
+use observe::scene::Scene;
 use observe::world::World;
 
-use crate::channels::{
-    Channel, CommandJson, ReferenceJson, SetpointJson, StateJson, TraceJson, TrackingJson,
-};
 use crate::derive::{Deriver, Limits};
-use crate::writer::{McapSink, RecordError, SinkCounts};
+use crate::spool::{spool, Depth, HistoryCounts, SpoolIn};
+use crate::tape::{Ending, Tape, Written};
+use crate::writer::{McapSink, RecordError};
 
 /// How often the subscribers are drained.
 const POLL: Duration = Duration::from_millis(5);
@@ -70,6 +72,14 @@ pub struct Args {
     /// points the scene channels draw; without one, the arm alone.
     #[arg(long)]
     pub task: Option<String>,
+    /// Seconds of the run the recorder may hold between emptying its taps
+    /// and writing the file (each tap itself holds 128 samples).
+    #[arg(long, default_value_t = 4.0)]
+    pub history_s: f64,
+    /// No more than this many MiB for that history: with many links it is
+    /// shorter (about 0.8 s at n = 1024 and 1 kHz).
+    #[arg(long, default_value_t = 64)]
+    pub history_mib: u64,
 }
 
 /// The recorder's end-of-run report. How it was scheduled (below SCHED_FIFO
@@ -83,12 +93,9 @@ pub struct Report {
     #[serde(skip)]
     close_error: Option<RecordError>,
     #[serde(flatten)]
-    pub counts: SinkCounts,
-    /// Messages of the running phase per wire topic (warm-up excluded).
-    pub running_messages: BTreeMap<String, u64>,
-    /// Missing state and trace cycles (a subscriber overflowed): 0 in a full recording.
-    pub state_gaps: u64,
-    pub trace_gaps: u64,
+    pub written: Written,
+    #[serde(flatten)]
+    pub history: HistoryCounts,
     pub done_seen: bool,
     pub elapsed_s: f64,
 }
@@ -112,6 +119,7 @@ pub struct Recorder {
     limit_bytes: u64,
     deriver: Deriver,
     world: World,
+    depth: Depth,
     started: Instant,
 }
 
@@ -124,12 +132,17 @@ impl Recorder {
             limit_bytes: args.limit_mib << 20,
             deriver: Deriver::new(Limits::of(config)?),
             world: World::new(config, args.task.as_deref())?,
+            depth: Depth::of(
+                config.rate_hz,
+                config.links,
+                args.history_s,
+                args.history_mib << 20,
+            ),
             started: Instant::now(),
         })
     }
 
-    /// Creates the file with its metadata and attachments, then the
-    /// `--ready` file (the taps are open by then).
+    /// Creates the file with its metadata and attachments.
     fn create_file(&self, config: &StackConfig, clock: &WallClock) -> anyhow::Result<McapSink> {
         let mut sink = McapSink::create(&self.out, self.limit_bytes)?;
         let mut meta = BTreeMap::new();
@@ -149,10 +162,15 @@ impl Recorder {
                 .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
             sink.attach(&name, "application/toml", &data, clock.at(0))?;
         }
+        Ok(sink)
+    }
+
+    /// The `--ready` file, once the taps are open and the spool is made.
+    fn announce_ready(&self) -> anyhow::Result<()> {
         if let Some(ready) = &self.ready {
             std::fs::write(ready, b"").with_context(|| format!("writing {}", ready.display()))?;
         }
-        Ok(sink)
+        Ok(())
     }
 }
 
@@ -194,22 +212,20 @@ impl NodeProgram for Recorder {
         let clock = WallClock::new();
         let sink = self.create_file(config, &clock)?;
         tracing::info!(file = %self.out.display(), "recording");
-        let report = Report {
-            file: self.out.display().to_string(),
-            ..Report::default()
-        };
+        let (spool_in, spool_out) = spool(self.depth);
+        let file = self.out.display().to_string();
+        self.announce_ready()?;
+        let tape = Tape::new(sink, clock, self.deriver, Scene::new(self.world));
+        let writer = tape
+            .spawn(spool_out)
+            .context("the recorder's writer thread")?;
         Ok(RecordStage {
             taps: &ports.taps,
-            tape: Tape {
-                sink,
-                clock,
-                report,
-                last_state: None,
-                last_trace: None,
-                error: None,
-                scene: Scene::new(self.world),
-            },
-            deriver: self.deriver,
+            spool: Some(spool_in),
+            writer: Some(writer),
+            ending: None,
+            history: HistoryCounts::default(),
+            file,
             done_at: None,
             arrival: ClockArrival::new(config, self.started),
             started: self.started,
@@ -228,11 +244,17 @@ impl NodeProgram for Recorder {
     }
 }
 
-/// The recorder's loop: on every tick, everything pending into the file.
+/// The recorder's loop: on every tick, everything pending into the spool.
 pub struct RecordStage<'p> {
     taps: &'p bus::open::Taps,
-    tape: Tape,
-    deriver: Deriver,
+    /// Dropped to end the writer.
+    spool: Option<SpoolIn>,
+    writer: Option<JoinHandle<Ending>>,
+    /// The writer's, once it has ended.
+    ending: Option<Ending>,
+    /// The spool's counts, once the writer has ended.
+    history: HistoryCounts,
+    file: String,
     /// When the DONE state came.
     done_at: Option<Instant>,
     arrival: ClockArrival,
@@ -244,19 +266,23 @@ impl Stage for RecordStage<'_> {
         if !matches!(wake, Wake::Tick(_)) {
             return Ok(Flow::Continue);
         }
-        let done = self.tape.drain(self.taps, &self.deriver);
-        if let Some(e) = self.tape.error.take() {
-            return Err(e.into());
-        }
+        let Some(spool) = self.spool.as_mut() else {
+            return Ok(Flow::Stop);
+        };
+        let copied = spool.copy(self.taps);
+        let writer_ended = self.writer.as_ref().is_none_or(JoinHandle::is_finished);
+        let done = match copied {
+            Ok(done) if !writer_ended => done,
+            _ => return Err(self.writer_failure()),
+        };
         if done && self.done_at.is_none() {
             self.done_at = Some(Instant::now());
-            self.tape.report.done_seen = true;
         }
         if self.done_at.is_some_and(|t| t.elapsed() > LINGER) {
             return Ok(Flow::Stop);
         }
         if self.arrival.never_came() {
-            if !self.tape.report.done_seen {
+            if self.done_at.is_none() {
                 tracing::warn!(
                     "no {} in namespace '{}': closing the recording",
                     self.arrival.node,
@@ -270,148 +296,44 @@ impl Stage for RecordStage<'_> {
 }
 
 impl RecordStage<'_> {
-    /// Drains the taps a last time and closes the file; a failure to close
-    /// it goes into the report (`close_error`). A write failure of the last
-    /// drain is not one.
+    /// Drops the tap thread's end and waits for the writer to close the file.
+    fn end_writer(&mut self) {
+        if let Some(spool) = self.spool.take() {
+            self.history = spool.counts();
+        }
+        if let Some(writer) = self.writer.take() {
+            self.ending = Some(writer.join().unwrap_or_else(|_| Ending {
+                close_error: Some(RecordError::WriterPanicked),
+                ..Ending::default()
+            }));
+        }
+    }
+
+    /// The writer stopped before it was asked to: its failure.
+    fn writer_failure(&mut self) -> anyhow::Error {
+        self.end_writer();
+        match self.ending.as_mut().and_then(|e| e.write_error.take()) {
+            Some(e) => e.into(),
+            None => anyhow::anyhow!("the recorder's writer thread ended early"),
+        }
+    }
+
+    /// Copies the taps a last time, then ends the writer, which closes the
+    /// file. A write failure not yet reported, or a failure to close the
+    /// file, goes into the report (`close_error`): the process fails with it.
     fn close(mut self) -> Report {
-        self.tape.drain(self.taps, &self.deriver);
-        self.tape.finish_scene();
-        let Tape {
-            sink, mut report, ..
-        } = self.tape;
-        report.counts = sink.counts.clone();
-        match sink.finish() {
-            Ok(counts) => {
-                report.counts = counts;
-                tracing::info!(bytes = report.counts.bytes, "recording closed");
-            }
-            Err(e) => report.close_error = Some(e),
+        if let Some(spool) = self.spool.as_mut() {
+            let _ = spool.copy(self.taps);
         }
-        report.elapsed_s = self.started.elapsed().as_secs_f64();
-        report
-    }
-}
-
-/// The file being written, and what the report counts on the way.
-struct Tape {
-    sink: McapSink,
-    clock: WallClock,
-    report: Report,
-    last_state: Option<u64>,
-    last_trace: Option<u64>,
-    error: Option<RecordError>,
-    scene: Scene,
-}
-
-/// Writes one drawing of the scene (its wall-clock time given) into `sink`.
-fn write_drawn(
-    sink: &mut McapSink,
-    error: &mut Option<RecordError>,
-    channel: Channel,
-    wall_ns: u64,
-    drawn: Drawn<'_>,
-) {
-    if error.is_some() {
-        return;
-    }
-    let written = match drawn {
-        Drawn::Scene(m) => sink.write(channel, wall_ns, m),
-        Drawn::Transform(m) => sink.write(channel, wall_ns, m),
-    };
-    if let Err(e) = written {
-        *error = Some(e);
-    }
-}
-
-impl Tape {
-    /// The newest state drawn, if it was not: the file ends on the last pose.
-    fn finish_scene(&mut self) {
-        let (sink, error) = (&mut self.sink, &mut self.error);
-        let mut out = |c: Channel, at: u64, d: Drawn<'_>| write_drawn(sink, error, c, at, d);
-        self.scene.finish(&self.clock, &mut out);
-    }
-
-    fn write<T: foxglove::Encode>(&mut self, channel: Channel, mono_ns: u64, msg: &T) {
-        if self.error.is_none() {
-            if let Err(e) = self.sink.write(channel, self.clock.at(mono_ns), msg) {
-                self.error = Some(e);
-            }
+        self.end_writer();
+        let ending = self.ending.take().unwrap_or_default();
+        Report {
+            file: self.file,
+            close_error: ending.write_error.or(ending.close_error),
+            written: ending.written,
+            history: self.history,
+            done_seen: self.done_at.is_some(),
+            elapsed_s: self.started.elapsed().as_secs_f64(),
         }
-    }
-
-    fn running(&mut self, channel: Channel, run_cycle: i64) {
-        if run_cycle >= 0 {
-            *self
-                .report
-                .running_messages
-                .entry(channel.topic().to_string())
-                .or_default() += 1;
-        }
-    }
-
-    /// Writes everything pending; whether a DONE state was among it. The
-    /// planner's tracking and the commands go before the states, as in the
-    /// live view, so that a drawing has the newest target and QP activity.
-    fn drain(&mut self, taps: &bus::open::Taps, deriver: &Deriver) -> bool {
-        let mut done = false;
-        taps.setpoint.drain(|m| {
-            self.running(Channel::Setpoint, m.run_cycle);
-            self.write(
-                Channel::Setpoint,
-                m.stamps.planner_ns,
-                &SetpointJson::new(m),
-            );
-        });
-        taps.reference.drain(|h, p| {
-            self.scene.on_reference(h, p);
-            self.running(Channel::Reference, h.run_cycle);
-            self.write(
-                Channel::Reference,
-                h.stamps.ik_ns,
-                &ReferenceJson::new(h, p),
-            );
-        });
-        taps.tracking.drain(|m| {
-            self.scene.on_tracking(m);
-            self.write(Channel::Tracking, m.state_ns, &TrackingJson::new(m));
-        });
-        taps.command.drain(|h, p| {
-            self.scene.on_command(h);
-            self.running(Channel::Command, h.run_cycle);
-            self.write(
-                Channel::Command,
-                h.stamps.safety_ns,
-                &CommandJson::new(h, p),
-            );
-            self.write(Channel::Latency, h.stamps.safety_ns, &Deriver::latency(h));
-            self.write(Channel::Qp, h.stamps.safety_ns, &Deriver::qp(h));
-        });
-        taps.trace.drain(|h, p| {
-            if let Some(last) = self.last_trace {
-                self.report.trace_gaps += h.cycle.saturating_sub(last + 1);
-            }
-            self.last_trace = Some(h.cycle);
-            self.running(Channel::Trace, 0);
-            self.write(Channel::Trace, h.state_ns, &TraceJson::new(h, p));
-            let margins = deriver.margins(h, p);
-            self.write(Channel::Margins, h.state_ns, &margins);
-        });
-        taps.state.drain(|h, p| {
-            if let Some(last) = self.last_state {
-                self.report.state_gaps += h.cycle.saturating_sub(last + 1);
-            }
-            self.last_state = Some(h.cycle);
-            done |= h.phase == phase::DONE;
-            if h.phase != phase::WARMUP {
-                self.running(Channel::State, 0);
-            }
-            let ns = h.stamps.state_ns;
-            self.write(Channel::State, ns, &StateJson::new(h, p));
-            self.write(Channel::JointVelocity, ns, &deriver.joint_velocity(h, p));
-            let (sink, error) = (&mut self.sink, &mut self.error);
-            let mut out = |c: Channel, at: u64, d: Drawn<'_>| write_drawn(sink, error, c, at, d);
-            self.scene.on_state(h, p, &self.clock, &mut out);
-        });
-        done
     }
 }

@@ -12,7 +12,7 @@ use serde::Serialize;
 use crate::channels::{Channel, MESSAGE_ENCODING, SCHEMA_ENCODING};
 
 /// Chunk size before compression: about 0.8 s of a 6-link stack at 1 kHz;
-/// a chunk is compressed whole when it is full, on the recorder's thread.
+/// a chunk is compressed whole when it is full, on the recorder's writer thread.
 const CHUNK_BYTES: u64 = 1 << 20;
 /// zstd's default level.
 const ZSTD_LEVEL: u32 = 3;
@@ -24,6 +24,8 @@ pub enum RecordError {
     Create { path: PathBuf, reason: String },
     #[error("writing {path}: {reason}")]
     Write { path: PathBuf, reason: String },
+    #[error("the recorder's writer thread panicked; the file may not be closed")]
+    WriterPanicked,
 }
 
 /// What the sink wrote, for the recorder's report.

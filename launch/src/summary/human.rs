@@ -307,6 +307,16 @@ fn recording_and_link_lines(s: &Value, out: &mut String) {
             e(&rec["tip"]["rms_m"]),
             e(&rec["tip"]["undisturbed_max_m"]),
         );
+        if rec["history_depth"].is_u64() {
+            *out += &format!(
+                "    recorder: the writer at most {} of {} records behind (full {} times); a tap at most {} of {} samples full\n",
+                rec["history_peak"],
+                rec["history_depth"],
+                rec["history_full"],
+                rec["tap_peak"],
+                bus::topics::BUFFER,
+            );
+        }
     }
     let link = &s["link"];
     if link.is_object() {

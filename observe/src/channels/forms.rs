@@ -365,5 +365,6 @@ json_form! {
         trace_gaps: u64,
         scenes: u64 = "drawings of the arm sent",
         clients: u64,
+        client_drops: u64 = "messages the server dropped, oldest first, because a client read too slowly (all clients)",
     }
 }
