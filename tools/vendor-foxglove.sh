@@ -11,7 +11,7 @@ if [ -z "$src" ]; then
 fi
 rm -rf vendor/foxglove
 cp -r "$src" vendor/foxglove
-rm -f vendor/foxglove/.cargo_vcs_info.json
+rm -f vendor/foxglove/.cargo_vcs_info.json vendor/foxglove/.cargo-ok
 if ! (cd vendor/foxglove && patch -p1 --forward < ../foxglove.patch); then
   echo "tools/vendor-foxglove.sh: the patch does not apply to $version: port vendor/foxglove.patch by hand" >&2
   exit 1

@@ -282,6 +282,11 @@ impl<H: std::fmt::Debug + ZeroCopySend + 'static> SliceTap<H> {
         count
     }
 
+    /// Whether a sample is pending (a failed look is none).
+    pub fn has_samples(&self) -> bool {
+        self.subscriber.has_samples().unwrap_or(false)
+    }
+
     /// Hands the oldest pending sample to `each`, if there is one; whether
     /// there was. For a reader that must know it has room before it takes a
     /// sample off the tap's buffer.
@@ -310,6 +315,11 @@ impl<T: std::fmt::Debug + ZeroCopySend + 'static> StructTap<T> {
             count += 1;
         }
         count
+    }
+
+    /// Whether a message is pending (a failed look is none).
+    pub fn has_samples(&self) -> bool {
+        self.subscriber.has_samples().unwrap_or(false)
     }
 
     /// Hands the oldest pending message to `each`, if there is one; whether

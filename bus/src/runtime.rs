@@ -183,10 +183,11 @@ impl<'a> RuntimeBuilder<'a> {
     /// [`BusError::Node`] if the WaitSet cannot be created.
     pub fn create(self) -> Result<Runtime, BusError> {
         // iceoryx2 installs its SIGINT/SIGTERM handler at its first look
-        // for a request, which a WaitSet makes only when it first waits:
-        // look once now, so that a request between here and the first wait
-        // (a stage's set-up, a recorder's `--ready`) is handled, not fatal.
-        let _ = iceoryx2_bb_posix::signal::SignalHandler::termination_requested();
+        // for a request (a WaitSet's first wait, or a publisher zeroing its
+        // memory): look now, so that a request between here and the first
+        // wait (a stage's set-up, a recorder's `--ready`) is handled, not
+        // fatal. The look takes the request: `run` acts on it first.
+        let early_termination = iceoryx2_bb_posix::signal::SignalHandler::termination_requested();
         let waitset = WaitSetBuilder::new()
             .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
             .create::<ipc::Service>()
@@ -208,6 +209,7 @@ impl<'a> RuntimeBuilder<'a> {
             period: Duration::from_secs_f64(self.config.period_s()),
             watch_clock: self.watch_clock,
             report: RuntimeReport::default(),
+            early_termination,
         })
     }
 }
@@ -225,6 +227,8 @@ pub struct Runtime {
     period: Duration,
     watch_clock: bool,
     report: RuntimeReport,
+    /// A termination request came before the loop's first wait.
+    early_termination: bool,
 }
 
 impl Runtime {
@@ -240,6 +244,12 @@ impl Runtime {
         inputs: &[&dyn Inlet],
         timer: Option<&PeriodicTimer>,
     ) -> anyhow::Result<RuntimeReport> {
+        if std::mem::take(&mut self.early_termination) {
+            self.report.termination_requests += 1;
+            if stage.terminate() == Flow::Stop {
+                return Ok(self.report.clone());
+            }
+        }
         let ws = &self.waitset;
         let attach_err = |e| anyhow::anyhow!("{}: waitset: {e:?}", self.role);
         let mut guards = Vec::with_capacity(inputs.len());

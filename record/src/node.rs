@@ -35,7 +35,7 @@ use observe::scene::Scene;
 use observe::world::World;
 
 use crate::derive::{Deriver, Limits};
-use crate::spool::{spool, Depth, HistoryCounts, SpoolIn};
+use crate::spool::{spool, Depth, HistoryCounts, Pass, SpoolIn};
 use crate::tape::{Ending, Tape, Written};
 use crate::writer::{McapSink, RecordError};
 
@@ -43,6 +43,9 @@ use crate::writer::{McapSink, RecordError};
 const POLL: Duration = Duration::from_millis(5);
 /// After the DONE state, how long the last commands and traces may take.
 const LINGER: Duration = Duration::from_millis(300);
+/// At the end, how long the tap thread waits for records to empty the taps
+/// into (the writer frees them as it writes).
+const EMPTYING: Duration = Duration::from_secs(1);
 
 /// `recorder --out FILE` + the common arguments.
 #[derive(Debug, clap::Parser)]
@@ -272,7 +275,7 @@ impl Stage for RecordStage<'_> {
         let copied = spool.copy(self.taps);
         let writer_ended = self.writer.as_ref().is_none_or(JoinHandle::is_finished);
         let done = match copied {
-            Ok(done) if !writer_ended => done,
+            Ok(pass) if !writer_ended => pass.done,
             _ => return Err(self.writer_failure()),
         };
         if done && self.done_at.is_none() {
@@ -309,24 +312,38 @@ impl RecordStage<'_> {
         }
     }
 
-    /// The writer stopped before it was asked to: its failure.
+    /// The writer stopped before it was asked to: its failure (a write
+    /// error, or its panic).
     fn writer_failure(&mut self) -> anyhow::Error {
         self.end_writer();
-        match self.ending.as_mut().and_then(|e| e.write_error.take()) {
+        let ending = self.ending.as_mut();
+        match ending.and_then(|e| e.write_error.take().or_else(|| e.close_error.take())) {
             Some(e) => e.into(),
             None => anyhow::anyhow!("the recorder's writer thread ended early"),
         }
     }
 
-    /// Copies the taps a last time, then ends the writer, which closes the
-    /// file. A write failure not yet reported, or a failure to close the
-    /// file, goes into the report (`close_error`): the process fails with it.
+    /// Empties the taps into the spool (waiting, up to [`EMPTYING`], for
+    /// the writer to free records if it is full), then ends the writer,
+    /// which closes the file. A write failure not yet reported, or a
+    /// failure to close the file, goes into the report (`close_error`): the
+    /// process fails with it.
     fn close(mut self) -> Report {
         if let Some(spool) = self.spool.as_mut() {
-            let _ = spool.copy(self.taps);
+            let since = Instant::now();
+            while let Ok(Pass { left: true, .. }) = spool.copy(self.taps) {
+                if since.elapsed() > EMPTYING {
+                    tracing::warn!("recording: the taps were not emptied within {EMPTYING:?}");
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(1));
+            }
         }
         self.end_writer();
         let ending = self.ending.take().unwrap_or_default();
+        if let (Some(_), Some(close)) = (&ending.write_error, &ending.close_error) {
+            tracing::warn!("recording: {close}");
+        }
         Report {
             file: self.file,
             close_error: ending.write_error.or(ending.close_error),

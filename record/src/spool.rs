@@ -9,10 +9,11 @@
 //! at 1 kHz), the spool [`Depth::records`] per topic (4 s of the run by
 //! default, less when the links make a cycle large). The records are made
 //! once, with room for their topic's payload at the run's link count, so
-//! neither thread allocates per cycle. When every record of a topic is
-//! queued, the tap thread leaves the rest in the tap's own buffer and counts
-//! it (`history_full`); a loss beyond that is a gap in the state or trace
-//! cycles, which the writer counts.
+//! copying allocates nothing. When every record of a topic is queued and
+//! its tap holds more, the tap thread leaves them in the tap's own buffer
+//! and counts the pass (`history_full`); if the tap then overflows, the
+//! loss shows as gaps in the state and trace cycles, which the writer
+//! counts (the other topics carry no cycle of their own to count by).
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TryRecvError};
@@ -47,8 +48,9 @@ impl Depth {
 
     /// One cycle's records over all topics, in bytes.
     pub fn cycle_bytes(links: usize) -> usize {
+        // A record's slot in its free list and in its queue, and its payload.
         fn one<H>(topic: &Topic, links: usize) -> usize {
-            std::mem::size_of::<Entry<H>>() + topic.values_per_link * links * 8
+            2 * std::mem::size_of::<Entry<H>>() + topic.values_per_link * links * 8
         }
         one::<StateHeader>(&topics::STATE, links)
             + one::<SetpointMsg>(&topics::SETPOINT, links)
@@ -122,14 +124,19 @@ fn topic<H: Copy + Default>(records: usize, payload: usize) -> (TopicIn<H>, Topi
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 struct Copied {
     count: usize,
-    /// Every record was queued: the tap's samples, if any, wait in its buffer.
+    /// Every record was queued while the tap held more: they wait in its
+    /// buffer (`count` is then not all it held).
     full: bool,
 }
 
 impl<H> TopicIn<H> {
     /// Copies samples with `take` (one a call, false when none is pending)
-    /// while a record is free.
-    fn copy(&mut self, mut take: impl FnMut(&mut Entry<H>) -> bool) -> Result<Copied, WriterGone> {
+    /// while a record is free; `pending` says whether the tap holds more.
+    fn copy(
+        &mut self,
+        mut take: impl FnMut(&mut Entry<H>) -> bool,
+        pending: impl Fn() -> bool,
+    ) -> Result<Copied, WriterGone> {
         let mut copied = Copied::default();
         loop {
             let entry = match self.spare.take() {
@@ -141,14 +148,14 @@ impl<H> TopicIn<H> {
                 },
             };
             let Some(mut entry) = entry else {
-                copied.full = true;
+                copied.full = pending();
                 return Ok(copied);
             };
             if !take(&mut entry) {
                 self.spare = Some(entry);
                 return Ok(copied);
             }
-            self.in_flight.fetch_add(1, Ordering::Relaxed);
+            self.in_flight.fetch_add(1, Ordering::Release);
             // Never full: there are only as many records as it holds.
             self.queued.try_send(entry).map_err(|_| WriterGone)?;
             copied.count += 1;
@@ -156,7 +163,7 @@ impl<H> TopicIn<H> {
     }
 
     fn queued(&self) -> usize {
-        self.in_flight.load(Ordering::Relaxed)
+        self.in_flight.load(Ordering::Acquire)
     }
 }
 
@@ -169,11 +176,11 @@ fn fill<H: Copy>(entry: &mut Entry<H>, header: &H, payload: &[f64]) {
 
 impl<H: Copy + std::fmt::Debug + bus::iceoryx2::prelude::ZeroCopySend> TopicIn<H> {
     fn copy_slices(&mut self, tap: &SliceTap<H>) -> Result<Copied, WriterGone> {
-        self.copy(|e| tap.take_one(|h, p| fill(e, h, p)))
+        self.copy(|e| tap.take_one(|h, p| fill(e, h, p)), || tap.has_samples())
     }
 
     fn copy_structs(&mut self, tap: &StructTap<H>) -> Result<Copied, WriterGone> {
-        self.copy(|e| tap.take_one(|m| e.header = *m))
+        self.copy(|e| tap.take_one(|m| e.header = *m), || tap.has_samples())
     }
 }
 
@@ -186,16 +193,24 @@ pub enum Open {
 }
 
 impl<H> TopicOut<H> {
-    /// Hands every queued record's sample to `each`, oldest first, and
-    /// gives the records back.
+    /// Hands each record's sample queued when it is called to `each`,
+    /// oldest first, and gives the records back. Not those queued meanwhile:
+    /// a writer slower than the stack still comes to every topic.
     fn drain_entries(&self, mut each: impl FnMut(&H, &[f64])) -> Open {
+        // At least what is queued: a record is counted before it is sent.
+        let queued = self.in_flight.load(Ordering::Acquire);
+        let mut handed = 0;
         loop {
             match self.queued.try_recv() {
                 Ok(entry) => {
                     each(&entry.header, &entry.payload);
-                    self.in_flight.fetch_sub(1, Ordering::Relaxed);
+                    self.in_flight.fetch_sub(1, Ordering::Release);
                     // Never full; gone only with the tap thread's end.
                     let _ = self.free.try_send(entry);
+                    handed += 1;
+                    if handed >= queued {
+                        return Open::Yes;
+                    }
                 }
                 Err(TryRecvError::Empty) => return Open::Yes,
                 Err(TryRecvError::Disconnected) => return Open::Closed,
@@ -221,15 +236,26 @@ impl<H> TopicOut<H> {
 pub struct HistoryCounts {
     /// Records per topic.
     pub history_depth: usize,
-    /// The spool's size, MiB.
-    pub history_mib: f64,
+    /// The spool's size, MiB (at most `--history-mib`).
+    pub history_size_mib: f64,
     /// The most records of one topic queued at once.
     pub history_peak: usize,
-    /// Passes that found every record of a topic queued.
+    /// Passes that found every record of a topic queued while its tap held
+    /// more (they waited in the tap's buffer).
     pub history_full: u64,
-    /// The most samples one tap held when the tap thread came (of its
-    /// 128: at 128 it may have lost some).
+    /// The most samples one tap held when a pass emptied it (of its 128: at
+    /// 128 it may have lost some). Passes that found the spool full are not
+    /// in it: `history_full` counts them.
     pub tap_peak: usize,
+}
+
+/// What a pass of the tap thread found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Pass {
+    /// A DONE state was among the samples.
+    pub done: bool,
+    /// A tap still holds samples: its spool was full.
+    pub left: bool,
 }
 
 /// The tap thread's end of every topic.
@@ -266,7 +292,7 @@ pub fn spool(depth: Depth) -> (SpoolIn, SpoolOut) {
     let (state_in, state) = topic(r, room(&topics::STATE));
     let counts = HistoryCounts {
         history_depth: r,
-        history_mib: depth.bytes() as f64 / f64::from(1u32 << 20),
+        history_size_mib: depth.bytes() as f64 / f64::from(1u32 << 20),
         ..HistoryCounts::default()
     };
     (
@@ -291,12 +317,11 @@ pub fn spool(depth: Depth) -> (SpoolIn, SpoolOut) {
 }
 
 impl SpoolIn {
-    /// Copies everything pending in `taps` that there is room for; whether
-    /// a DONE state was among it.
+    /// Copies everything pending in `taps` that there is room for.
     ///
     /// # Errors
     /// [`WriterGone`] once the writer thread has stopped.
-    pub fn copy(&mut self, taps: &Taps) -> Result<bool, WriterGone> {
+    pub fn copy(&mut self, taps: &Taps) -> Result<Pass, WriterGone> {
         let passes = [
             self.setpoint.copy_structs(&taps.setpoint)?,
             self.reference.copy_slices(&taps.reference)?,
@@ -305,15 +330,22 @@ impl SpoolIn {
             self.trace.copy_slices(&taps.trace)?,
         ];
         let mut done = false;
-        let states = self.state.copy(|e| {
-            taps.state.take_one(|h, p| {
-                done |= h.phase == phase::DONE;
-                fill(e, h, p);
-            })
-        })?;
+        let states = self.state.copy(
+            |e| {
+                taps.state.take_one(|h, p| {
+                    done |= h.phase == phase::DONE;
+                    fill(e, h, p);
+                })
+            },
+            || taps.state.has_samples(),
+        )?;
+        let mut left = false;
         for pass in passes.iter().chain([&states]) {
+            left |= pass.full;
             self.counts.history_full += u64::from(pass.full);
-            self.counts.tap_peak = self.counts.tap_peak.max(pass.count);
+            if !pass.full {
+                self.counts.tap_peak = self.counts.tap_peak.max(pass.count);
+            }
         }
         let peak = [
             self.setpoint.queued(),
@@ -327,7 +359,7 @@ impl SpoolIn {
         .max()
         .unwrap_or(0);
         self.counts.history_peak = self.counts.history_peak.max(peak);
-        Ok(done)
+        Ok(Pass { done, left })
     }
 
     /// What the spool saw so far.
@@ -388,16 +420,16 @@ mod tests {
     fn a_full_spool_leaves_the_rest_in_the_tap_and_takes_it_later() {
         let (mut tap_end, writer_end) = topic::<u64>(4, 3);
         let mut source = Source { next: 0, end: 10 };
-        let copied = tap_end.copy(|e| source.take(e)).unwrap();
+        let copied = tap_end.copy(|e| source.take(e), || true).unwrap();
         assert_eq!((copied.count, copied.full), (4, true));
         assert_eq!(source.next, 4, "a sample was taken without room for it");
         assert_eq!(tap_end.queued(), 4);
         assert_eq!(drained(&writer_end), (vec![0, 1, 2, 3], Open::Yes));
         assert_eq!(tap_end.queued(), 0);
-        let copied = tap_end.copy(|e| source.take(e)).unwrap();
+        let copied = tap_end.copy(|e| source.take(e), || true).unwrap();
         assert_eq!((copied.count, copied.full), (4, true));
         assert_eq!(drained(&writer_end).0, vec![4, 5, 6, 7]);
-        let copied = tap_end.copy(|e| source.take(e)).unwrap();
+        let copied = tap_end.copy(|e| source.take(e), || true).unwrap();
         assert_eq!((copied.count, copied.full), (2, false));
         assert_eq!(drained(&writer_end).0, vec![8, 9]);
     }
@@ -406,9 +438,25 @@ mod tests {
     fn the_writer_sees_everything_queued_before_the_tap_end_is_dropped() {
         let (mut tap_end, writer_end) = topic::<u64>(8, 3);
         let mut source = Source { next: 0, end: 5 };
-        tap_end.copy(|e| source.take(e)).unwrap();
+        tap_end.copy(|e| source.take(e), || true).unwrap();
         drop(tap_end);
-        assert_eq!(drained(&writer_end), (vec![0, 1, 2, 3, 4], Open::Closed));
+        assert_eq!(drained(&writer_end), (vec![0, 1, 2, 3, 4], Open::Yes));
+        assert_eq!(drained(&writer_end), (vec![], Open::Closed));
+    }
+
+    #[test]
+    fn a_drain_hands_what_was_queued_when_it_began() {
+        let (mut tap_end, writer_end) = topic::<u64>(8, 3);
+        let mut source = Source { next: 0, end: 3 };
+        tap_end.copy(|e| source.take(e), || true).unwrap();
+        let mut more = Source { next: 3, end: 6 };
+        let mut seen = Vec::new();
+        writer_end.drain(|h, _| {
+            seen.push(*h);
+            tap_end.copy(|e| more.take(e), || true).unwrap();
+        });
+        assert_eq!(seen, vec![0, 1, 2]);
+        assert_eq!(drained(&writer_end).0, vec![3, 4, 5]);
     }
 
     #[test]
@@ -416,7 +464,7 @@ mod tests {
         let (mut tap_end, writer_end) = topic::<u64>(2, 3);
         let mut source = Source { next: 0, end: 5 };
         drop(writer_end);
-        assert_eq!(tap_end.copy(|e| source.take(e)), Err(WriterGone));
+        assert_eq!(tap_end.copy(|e| source.take(e), || true), Err(WriterGone));
     }
 
     #[test]
@@ -429,7 +477,7 @@ mod tests {
         let (allocations, seen) = bus::alloc_count::count(|| {
             let mut seen = 0u64;
             while source.next < source.end {
-                tap_end.copy(|e| source.take(e)).unwrap();
+                tap_end.copy(|e| source.take(e), || true).unwrap();
                 writer_end.drain(|h, _| seen += h);
             }
             seen

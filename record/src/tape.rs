@@ -31,7 +31,7 @@ pub struct Written {
     #[serde(flatten)]
     pub counts: SinkCounts,
     /// Messages of the running phase per wire topic (warm-up excluded).
-    pub running_messages: BTreeMap<String, u64>,
+    pub running_messages: BTreeMap<&'static str, u64>,
     /// Missing state and trace cycles (a tap overflowed): 0 in a full recording.
     pub state_gaps: u64,
     pub trace_gaps: u64,
@@ -141,7 +141,7 @@ impl Tape {
             *self
                 .written
                 .running_messages
-                .entry(channel.topic().to_string())
+                .entry(channel.topic())
                 .or_default() += 1;
         }
     }
