@@ -41,6 +41,9 @@ use crate::writer::{McapSink, RecordError};
 
 /// How often the subscribers are drained.
 const POLL: Duration = Duration::from_millis(5);
+/// The spool's default depth in seconds of the run, and its default bound.
+pub const HISTORY_S: f64 = 4.0;
+pub const HISTORY_MIB: u64 = 64;
 /// After the DONE state, how long the last commands and traces may take.
 const LINGER: Duration = Duration::from_millis(300);
 /// At the end, how long the tap thread waits for records to empty the taps
@@ -77,11 +80,11 @@ pub struct Args {
     pub task: Option<String>,
     /// Seconds of the run the recorder may hold between emptying its taps
     /// and writing the file (each tap itself holds 128 samples).
-    #[arg(long, default_value_t = 4.0)]
+    #[arg(long, default_value_t = HISTORY_S)]
     pub history_s: f64,
     /// No more than this many MiB for that history: with many links it is
     /// shorter (about 0.8 s at n = 1024 and 1 kHz).
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = HISTORY_MIB)]
     pub history_mib: u64,
 }
 

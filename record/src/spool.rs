@@ -193,10 +193,11 @@ pub enum Open {
 }
 
 impl<H> TopicOut<H> {
-    /// Hands each record's sample queued when it is called to `each`,
-    /// oldest first, and gives the records back. Not those queued meanwhile:
-    /// a writer slower than the stack still comes to every topic.
-    fn drain_entries(&self, mut each: impl FnMut(&H, &[f64])) -> Open {
+    /// Hands each record's sample queued when it is called to `each`
+    /// (header and payload, as [`SliceTap::drain`] hands them), oldest
+    /// first, and gives the records back. Not those queued meanwhile: a
+    /// writer slower than the stack still comes to every topic.
+    pub fn drain(&self, mut each: impl FnMut(&H, &[f64])) -> Open {
         // At least what is queued: a record is counted before it is sent.
         let queued = self.in_flight.load(Ordering::Acquire);
         let mut handed = 0;
@@ -217,17 +218,10 @@ impl<H> TopicOut<H> {
             }
         }
     }
-}
-
-impl<H> TopicOut<H> {
-    /// A slice topic's samples, as [`SliceTap::drain`] hands them.
-    pub fn drain(&self, each: impl FnMut(&H, &[f64])) -> Open {
-        self.drain_entries(each)
-    }
 
     /// A struct topic's messages, as [`StructTap::drain`] hands them.
     pub fn drain_structs(&self, mut each: impl FnMut(&H)) -> Open {
-        self.drain_entries(|h, _| each(h))
+        self.drain(|h, _| each(h))
     }
 }
 

@@ -53,8 +53,8 @@ fn args(name: &str, dir: &std::path::Path) -> record::node::Args {
         ready: Some(dir.join("ready")),
         limit_mib: 16,
         task: None,
-        history_s: 4.0,
-        history_mib: 64,
+        history_s: record::node::HISTORY_S,
+        history_mib: record::node::HISTORY_MIB,
     }
 }
 

@@ -24,8 +24,8 @@ fn sigterm_closes_the_recording() {
         ready: Some(path("ready")),
         limit_mib: 16,
         task: None,
-        history_s: 4.0,
-        history_mib: 64,
+        history_s: record::node::HISTORY_S,
+        history_mib: record::node::HISTORY_MIB,
     };
     let recorder = std::thread::spawn(move || record::node::run(args));
     let since = Instant::now();
